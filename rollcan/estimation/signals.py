@@ -1,0 +1,140 @@
+"""What goes into the estimator bank and what comes out: plain numbers in SI units, ISO 8855.
+
+A left turn has delta_f > 0, r > 0, a_y > 0 and phi > 0 (right side down).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum, IntFlag
+
+
+class Input(IntFlag):
+    """One bit per estimator input; a set bit in `Inputs.valid` means usable now.
+
+    The bit order is also the order of the fault bits in the warning frame.
+    """
+
+    STEER = 1 << 0
+    WHEEL_FL = 1 << 1
+    WHEEL_FR = 1 << 2
+    WHEEL_RL = 1 << 3
+    WHEEL_RR = 1 << 4
+    YAW_RATE = 1 << 5
+    LAT_ACCEL = 1 << 6
+    LONG_ACCEL = 1 << 7
+    ROLL_RATE = 1 << 8
+
+
+ALL_INPUTS = Input(sum(int(flag) for flag in Input))
+
+
+@dataclass(slots=True)
+class Inputs:
+    """One snapshot of the sensor values. A value is used only if its bit is in `valid`.
+
+    delta_f: road-wheel angle, rad, + left. wheel_*: wheel circumferential speeds, m/s,
+    negative when reversing if the car reports direction. yaw_rate: r_m, rad/s.
+    ay_m, ax_m: body-fixed accelerometer, m/s^2 (a_y,m = a_y cos(phi) + g sin(phi)).
+    roll_rate: p_m, rad/s (many cars have no roll-rate sensor: leave its bit clear).
+    """
+
+    delta_f: float = 0.0
+    wheel_fl: float = 0.0
+    wheel_fr: float = 0.0
+    wheel_rl: float = 0.0
+    wheel_rr: float = 0.0
+    yaw_rate: float = 0.0
+    ay_m: float = 0.0
+    ax_m: float = 0.0
+    roll_rate: float = 0.0
+    valid: Input = Input(0)
+
+    def usable(self, flag: Input) -> bool:
+        """True if `flag`'s input is marked valid and its value is finite."""
+        return bool(self.valid & flag) and math.isfinite(getattr(self, _FIELD[flag]))
+
+    def usable_set(self) -> Input:
+        """The inputs that are both marked valid and finite."""
+        usable = Input(0)
+        for flag, name in _FIELD.items():
+            if self.valid & flag and math.isfinite(getattr(self, name)):
+                usable |= flag
+        return usable
+
+
+_FIELD: dict[Input, str] = {
+    Input.STEER: "delta_f",
+    Input.WHEEL_FL: "wheel_fl",
+    Input.WHEEL_FR: "wheel_fr",
+    Input.WHEEL_RL: "wheel_rl",
+    Input.WHEEL_RR: "wheel_rr",
+    Input.YAW_RATE: "yaw_rate",
+    Input.LAT_ACCEL: "ay_m",
+    Input.LONG_ACCEL: "ax_m",
+    Input.ROLL_RATE: "roll_rate",
+}
+
+
+class Estimator(IntEnum):
+    """Which estimator a primary value comes from (also the warning frame's VAL_ table)."""
+
+    NONE = 0
+    E1 = 1  # 3-DOF KF, r_m and p_m
+    E2 = 2  # 1-DOF KF, p_m
+    E3 = 3  # 3-DOF KF, r_m only
+    E4 = 4  # 1-DOF open loop, eq. (6)
+    VY_NEW = 5  # lateral velocity by eq. (8)-(10)
+    VY_OLD = 6  # lateral velocity by eq. (7)
+
+
+class WarningLevel(IntEnum):
+    """Rollover warning levels, as in the warning frame's VAL_ table."""
+
+    NONE = 0
+    CAUTION = 1
+    WARNING = 2
+    CRITICAL = 3
+
+
+@dataclass(slots=True)
+class States:
+    """Every estimator's output for one step, plus one primary value per state.
+
+    Angles rad, rates rad/s, velocities m/s. Prefixes name the estimator (PAPER.md).
+    """
+
+    e1_vy: float = 0.0
+    e1_r: float = 0.0
+    e1_phi: float = 0.0
+    e1_p: float = 0.0
+    e2_phi: float = 0.0
+    e2_p: float = 0.0
+    e3_vy: float = 0.0
+    e3_r: float = 0.0
+    e3_phi: float = 0.0
+    e3_p: float = 0.0
+    e4_phi: float = 0.0
+    e4_p: float = 0.0
+    vy_old: float = 0.0
+    vy_new: float = 0.0
+    vx: float = 0.0
+    phi: float = 0.0
+    p: float = 0.0
+    vy: float = 0.0
+    phi_source: Estimator = Estimator.NONE
+    vy_source: Estimator = Estimator.NONE
+    phi_valid: bool = False
+    p_valid: bool = False
+    vy_valid: bool = False
+    vx_valid: bool = False
+    ltr: float = 0.0
+    time_to_rollover: float = math.inf
+    rollover_index: float = 0.0
+    warning_level: WarningLevel = WarningLevel.NONE
+    used: Input = Input(0)
+    """The inputs that were usable and used this step."""
+    low_speed: bool = False
+    """True while v_x is below the 3-DOF model's minimum speed (E1/E3 held)."""
+    extra: dict[str, float] = field(default_factory=dict)

@@ -1,0 +1,1 @@
+"""The CAN side: DBC, signal mapping, input checks, the fixed-step loop, the daemon."""

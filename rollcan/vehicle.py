@@ -1,0 +1,235 @@
+"""Vehicle parameters in the paper's symbols (Ryu, Moshchuk and Chen, ACC 2007), SI units.
+
+The default is an SUV-like van: the nominal values are computed from the CommonRoad
+vehicle-model parameter set 3 (VW Vanagon, `vehiclemodels.parameters_vehicle3`,
+commonroad-vehicle-models 3.0.2, TU Munich), which is also the reference simulator's
+plant. They are *nominal*: PAPER.md explains why a real car's effective 1-DOF roll
+coefficients differ from them by tens of percent, so `roll` (d_r1, c_r1, c_r2) can be
+set directly from calibration and then overrides the physical derivation.
+
+    M_s, M_u   sprung mass 1316.6 kg; unsupported mass 4 x 81.1 kg (m_uf, m_ur)
+    I_x        479.9 kg m^2 (I_Phi_s, sprung mass about its CG)
+    I_z        2473.1 kg m^2; I_xz 0 (I_xz_s)
+    a, b       1.151 m, 1.321 m
+    h_s        0.804 m (h_s; CommonRoad's roll axis is at ground level, h_raf = h_rar = 0)
+    k_phi      46 559 N m/rad = (K_sf T_f^2 + K_sr T_r^2) / 2 + K_tsf + K_tsr
+    c_phi      6 281 N m s/rad = (K_sdf T_f^2 + K_sdr T_r^2) / 2
+    C_f, C_r   170 000, 148 000 N/rad per axle = 2 |p_ky1| F_z,static per wheel
+    track      1.574 m (T_f); wheel radius 0.344 m (R_w)
+    steering ratio 16 (typical for a van; CommonRoad has no handwheel)
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields, replace
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+G = 9.81
+"""Gravitational acceleration, m/s^2."""
+
+
+class DrivenAxle(str, Enum):
+    """Which axle is driven; eq. (8) takes v_x from the un-driven wheels."""
+
+    REAR = "rear"
+    FRONT = "front"
+    ALL = "all"
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing or outside its allowed range.
+
+    The message names the file (when known), the key and the allowed range.
+    """
+
+
+@dataclass(frozen=True, slots=True)
+class RollCoefficients:
+    """Coefficients of the 1-DOF roll model, eq. (6): phi'' + c_r1 phi' + c_r2 phi = d_r1 a_y,m.
+
+    d_r1 in rad/(m s^2) per s^2 (M_s h_s / I_eq), c_r1 in 1/s (c_phi / I_eq),
+    c_r2 in 1/s^2 (k_phi / I_eq).
+    """
+
+    d_r1: float
+    c_r1: float
+    c_r2: float
+
+    @property
+    def roll_gain(self) -> float:
+        """Steady-state roll per unit measured lateral acceleration, rad/(m/s^2)."""
+        return self.d_r1 / self.c_r2
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleParams:
+    """Parameters of the 3-DOF yaw-roll and 1-DOF roll models, SI units (see module docs)."""
+
+    name: str = "CommonRoad vehicle 3 (VW Vanagon), nominal"
+    M_s: float = 1316.6  # kg
+    M_u: float = 324.6  # kg, all four unsprung masses
+    I_x: float = 479.9  # kg m^2, sprung mass roll inertia about its CG
+    I_z: float = 2473.1  # kg m^2
+    I_xz: float = 0.0  # kg m^2
+    a: float = 1.151  # m, CG to front axle
+    b: float = 1.321  # m, CG to rear axle
+    h_s: float = 0.804  # m, sprung CG above the roll axis
+    k_phi: float = 46559.0  # N m/rad
+    c_phi: float = 6281.0  # N m s/rad
+    C_f: float = 170000.0  # N/rad, front axle
+    C_r: float = 148000.0  # N/rad, rear axle
+    eps_f: float = 0.0  # rad/rad, front roll steer
+    eps_r: float = 0.0  # rad/rad, rear roll steer
+    track: float = 1.574  # m
+    cg_height: float = 0.748  # m, whole-vehicle CG above ground (for the rollover index)
+    steering_ratio: float = 16.0  # handwheel angle / road-wheel angle
+    driven_axle: DrivenAxle = DrivenAxle.REAR
+    wheel_radius: float = 0.344  # m
+    roll: RollCoefficients | None = field(default=None)
+    """Calibrated 1-DOF coefficients; None derives them from the physical parameters."""
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+    @property
+    def mass(self) -> float:
+        """Total mass, kg."""
+        return self.M_s + self.M_u
+
+    @property
+    def wheelbase(self) -> float:
+        """a + b, m."""
+        return self.a + self.b
+
+    @property
+    def I_eq(self) -> float:
+        """Roll inertia about the roll axis, I_x + M_s h_s^2, kg m^2 (the paper's choice)."""
+        return self.I_x + self.M_s * self.h_s**2
+
+    def roll_coefficients(self) -> RollCoefficients:
+        """The 1-DOF coefficients: calibrated if given, else from the physical parameters.
+
+        With the accelerometer on the sprung mass at its CG (PAPER.md), the exact inertia is
+        I_x alone, not I_x + M_s h_s^2: a_y,m already contains the -h_s dp/dt term.
+        """
+        if self.roll is not None:
+            return self.roll
+        return RollCoefficients(
+            d_r1=self.M_s * self.h_s / self.I_x,
+            c_r1=self.c_phi / self.I_x,
+            c_r2=self.k_phi / self.I_x,
+        )
+
+    def understeer_gradient(self) -> float:
+        """K_us = m (b C_r - a C_f) / (L C_f C_r), rad/(m/s^2) (linear bicycle model)."""
+        return self.mass * (self.b * self.C_r - self.a * self.C_f) / (
+            self.wheelbase * self.C_f * self.C_r
+        )
+
+    def with_roll(self, roll: RollCoefficients) -> VehicleParams:
+        """A copy with calibrated 1-DOF coefficients."""
+        return replace(self, roll=roll)
+
+
+_POSITIVE = (
+    "M_s",
+    "M_u",
+    "I_x",
+    "I_z",
+    "h_s",
+    "k_phi",
+    "c_phi",
+    "C_f",
+    "C_r",
+    "track",
+    "cg_height",
+    "steering_ratio",
+    "wheel_radius",
+)
+
+
+def validate(v: VehicleParams) -> None:
+    """Raise ConfigError naming the key and the allowed range if `v` is not physical."""
+    for key in _POSITIVE:
+        value = getattr(v, key)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"{key} = {value!r}: must be a finite number > 0")
+    for key in ("a", "b", "I_xz", "eps_f", "eps_r"):
+        value = getattr(v, key)
+        if not (isinstance(value, int | float) and math.isfinite(value)):
+            raise ConfigError(f"{key} = {value!r}: must be a finite number")
+    if v.a + v.b <= 0:
+        raise ConfigError(f"a + b = {v.a + v.b}: must be > 0")
+    min_k = v.M_s * G * v.h_s
+    if v.k_phi <= min_k:
+        raise ConfigError(
+            f"k_phi = {v.k_phi} N m/rad: must exceed M_s g h_s = {min_k:.0f} N m/rad, "
+            "or the roll model is unstable"
+        )
+    if v.roll is not None:
+        for key in ("d_r1", "c_r1", "c_r2"):
+            value = getattr(v.roll, key)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"roll.{key} = {value!r}: must be a finite number > 0")
+
+
+def vehicle_from_dict(data: dict[str, Any], source: str = "vehicle") -> VehicleParams:
+    """Build parameters from a TOML table; unknown keys are an error, missing keys default."""
+    known = {f.name for f in fields(VehicleParams)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {sorted(known)}")
+    kwargs = dict(data)
+    if "driven_axle" in kwargs:
+        try:
+            kwargs["driven_axle"] = DrivenAxle(kwargs["driven_axle"])
+        except ValueError:
+            allowed = [a.value for a in DrivenAxle]
+            raise ConfigError(
+                f"{source}: driven_axle = {data['driven_axle']!r}: must be one of {allowed}"
+            ) from None
+    if "roll" in kwargs:
+        roll = kwargs["roll"]
+        if not isinstance(roll, dict) or set(roll) != {"d_r1", "c_r1", "c_r2"}:
+            raise ConfigError(f"{source}: [roll] must hold exactly d_r1, c_r1, c_r2")
+        kwargs["roll"] = RollCoefficients(**{k: float(v) for k, v in roll.items()})
+    try:
+        return VehicleParams(**kwargs)
+    except (ConfigError, TypeError) as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+
+
+def load_vehicle(path: str | Path) -> VehicleParams:
+    """Load a vehicle TOML file (as `rollcan calibrate` writes it; keys are the field names)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return vehicle_from_dict(data.get("vehicle", data), source=str(path))
+
+
+def vehicle_to_toml(v: VehicleParams) -> str:
+    """Serialise parameters to TOML that `load_vehicle` reads back to an equal object."""
+    lines = ["[vehicle]"]
+    data = asdict(v)
+    roll = data.pop("roll")
+    for key, value in data.items():
+        if isinstance(value, DrivenAxle):
+            value = value.value
+        lines.append(f"{key} = {_toml_value(value)}")
+    if roll is not None:
+        lines.append("")
+        lines.append("[vehicle.roll]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in roll.items())
+    return "\n".join(lines) + "\n"
+
+
+def _toml_value(value: object) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return repr(float(value)) if isinstance(value, int | float) else str(value)
