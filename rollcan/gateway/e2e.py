@@ -24,7 +24,8 @@ def crc_function(name: str) -> Callable[[bytes], int]:
     try:
         return CRC_ALGORITHMS[name]
     except KeyError:
-        raise ValueError(f"unknown CRC algorithm {name!r}; known: {sorted(CRC_ALGORITHMS)}") from None
+        known = sorted(CRC_ALGORITHMS)
+        raise ValueError(f"unknown CRC algorithm {name!r}; known: {known}") from None
 
 
 def compute_crc(

@@ -1,0 +1,89 @@
+"""What the gateway counts: every frame in, every frame out, every rejection by reason.
+
+Nothing is dropped silently: a received frame is exactly one of decoded, ignored
+(unmapped ID), error frame or rejected (one reason); a decoded frame can still reject
+single signals (out of range, not finite, the sensor's own valid bit clear).
+"""
+
+from __future__ import annotations
+
+import copy
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+
+class Reject(StrEnum):
+    """Why a frame or a signal was not used."""
+
+    DLC = "dlc"  # payload length differs from the DBC's
+    CRC = "crc"
+    COUNTER = "counter"  # alive counter repeated or skipped
+    DECODE = "decode"  # cantools could not decode the payload
+    RANGE = "range"  # signal outside the DBC's [min, max]
+    NOT_FINITE = "not_finite"
+    SENSOR_INVALID = "sensor_invalid"  # the sensor's own valid bit is clear
+
+
+FRAME_REASONS = (Reject.DLC, Reject.CRC, Reject.COUNTER, Reject.DECODE)
+"""Reasons that reject a whole frame; the others reject one signal of a decoded frame."""
+
+
+@dataclass(slots=True)
+class Counts:
+    """Running totals since start. Keys of the Counters are names (message, input, signal)."""
+
+    received: int = 0
+    decoded: int = 0
+    ignored: int = 0
+    error_frames: int = 0
+    rejected: Counter[Reject] = field(default_factory=Counter)
+    """Frames rejected, by reason."""
+    signal_rejected: Counter[tuple[str, Reject]] = field(default_factory=Counter)
+    """Signals of decoded frames rejected, by (input name, reason)."""
+    decoded_by_message: Counter[str] = field(default_factory=Counter)
+    went_stale: Counter[str] = field(default_factory=Counter)
+    """How often each input turned stale (fresh -> stale transitions)."""
+    steps: int = 0
+    overruns: int = 0
+    """Loop deadlines missed (each skipped deadline counts once)."""
+    sent: int = 0
+    send_errors: int = 0
+    send_skipped: int = 0
+    """Output frames not sent because the bus was down."""
+    clipped: Counter[str] = field(default_factory=Counter)
+    """Output values clipped to the DBC range, by signal."""
+    not_finite_out: Counter[str] = field(default_factory=Counter)
+    """Output values that were NaN/inf and sent as 0 with their valid bit clear, by signal."""
+    bus_errors: int = 0
+    bus_reopens: int = 0
+
+    def total_rejected(self) -> int:
+        """Frames rejected for any reason."""
+        return sum(self.rejected.values())
+
+    def copy(self) -> Counts:
+        """An independent copy (for rates between two health lines)."""
+        return copy.deepcopy(self)
+
+
+def _fmt(counter: Counter) -> str:
+    names = {(":".join(k) if isinstance(k, tuple) else str(k)): v for k, v in counter.items()}
+    items = sorted(names.items())
+    return ",".join(f"{k}={v}" for k, v in items if v) or "0"
+
+
+def summary(now: Counts, before: Counts, interval: float, stale: list[str]) -> str:
+    """One health line: rates over the last `interval` s, totals, and the stale inputs."""
+    interval = max(interval, 1e-9)
+    rx = (now.received - before.received) / interval
+    tx = (now.sent - before.sent) / interval
+    steps = (now.steps - before.steps) / interval
+    return (
+        f"health: rx {rx:.1f}/s tx {tx:.1f}/s steps {steps:.1f}/s | "
+        f"decoded {now.decoded} ignored {now.ignored} error_frames {now.error_frames} "
+        f"rejected {_fmt(now.rejected)} signals_rejected {_fmt(now.signal_rejected)} | "
+        f"overruns {now.overruns} send_errors {now.send_errors} send_skipped {now.send_skipped} "
+        f"bus_errors {now.bus_errors} reopens {now.bus_reopens} clipped {_fmt(now.clipped)} | "
+        f"stale {','.join(stale) or 'none'}"
+    )

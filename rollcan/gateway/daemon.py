@@ -1,0 +1,220 @@
+"""`rollcan run`: the live loop around `Gateway.step`, with systemd notify and signals.
+
+The loop runs on absolute deadlines t_start + k * period of time.monotonic(): it does not
+drift, and a late wake-up skips the missed deadlines (each counted as an overrun) instead
+of running them back to back. Each step: snapshot -> EstimatorBank.step -> encode -> send.
+
+SIGTERM / SIGINT end the loop within one step (status 0). SIGHUP reloads the config file:
+a valid new config replaces the running one (the estimators restart from zero and the bus
+is reopened); an invalid one is logged and the old one keeps running.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+
+from rollcan.gateway.buslink import BusLink
+from rollcan.gateway.config import GatewayConfig, load_config, with_bus
+from rollcan.gateway.counts import summary
+from rollcan.gateway.gateway import Bank, Gateway
+from rollcan.gateway.notify import SystemdNotifier
+from rollcan.vehicle import ConfigError
+
+log = logging.getLogger(__name__)
+
+BusFactory = Callable[[GatewayConfig, list[dict[str, Any]]], can.BusABC]
+
+
+def open_python_can_bus(config: GatewayConfig, filters: list[dict[str, Any]]) -> can.BusABC:
+    """can.Bus from the [bus] config, receiving only `filters` (kernel-side on SocketCAN)."""
+    bus = config.bus
+    kwargs = dict(bus.kwargs)
+    if bus.bitrate is not None:
+        kwargs["bitrate"] = bus.bitrate
+    return can.Bus(interface=bus.interface, channel=bus.channel, can_filters=filters, **kwargs)
+
+
+class Daemon:
+    """The running gateway. `run()` blocks until `stop()` (or a signal); returns the status."""
+
+    def __init__(
+        self,
+        config: GatewayConfig,
+        *,
+        config_path: str | Path | None = None,
+        bus_overrides: dict[str, Any] | None = None,
+        open_bus: BusFactory = open_python_can_bus,
+        notifier: SystemdNotifier | None = None,
+        bank_factory: Callable[[GatewayConfig], Bank] | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.config = config
+        self.config_path = config_path
+        self.bus_overrides = bus_overrides or {}
+        self._open_bus = open_bus
+        self.notifier = notifier if notifier is not None else SystemdNotifier()
+        self._bank_factory = bank_factory
+        self._clock = clock
+        self._stop = threading.Event()
+        self._reload = threading.Event()
+        self.gateway: Gateway | None = None
+        self.link: BusLink | None = None
+        self.running = threading.Event()
+        """Set once the loop is stepping (after READY=1)."""
+
+    def stop(self) -> None:
+        """End the loop at the next step (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    def request_reload(self) -> None:
+        """Reload the config file before the next step (SIGHUP)."""
+        self._reload.set()
+
+    def install_signal_handlers(self) -> None:
+        """SIGTERM/SIGINT stop, SIGHUP reloads. Only from the main thread."""
+        signal.signal(signal.SIGTERM, lambda *_: self.stop())
+        signal.signal(signal.SIGINT, lambda *_: self.stop())
+        signal.signal(signal.SIGHUP, lambda *_: self.request_reload())
+
+    def run(self) -> int:
+        """Run until stopped; 0 on a clean stop, 1 on a fatal bus error (exit_on_error)."""
+        status = 0
+        first = True
+        while True:
+            self._start(self.config)
+            if first:
+                self.notifier.ready(f"running at {self.config.rate_hz:g} Hz")
+                first = False
+            status = self._loop()
+            self._shutdown()
+            if status != 0 or self._stop.is_set() or not self._reload.is_set():
+                break
+            self._reload.clear()
+            self._reload_config()
+        self.notifier.stopping()
+        self.notifier.close()
+        return status
+
+    def _start(self, config: GatewayConfig) -> None:
+        bank = self._bank_factory(config) if self._bank_factory else None
+        gateway = Gateway(config, bank)
+        filters = gateway.can_filters()
+        self.link = BusLink(
+            open_bus=lambda: self._open_bus(config, filters),
+            on_frame=gateway.on_frame,
+            on_fault=gateway.mark_bus_fault,
+            counts=gateway.counts,
+            reopen_min=config.bus.reopen_min,
+            reopen_max=config.bus.reopen_max,
+            exit_on_error=config.bus.exit_on_error,
+            send_timeout=config.period / 2,
+            clock=self._clock,
+        )
+        self.gateway = gateway
+        log.info(
+            "rollcan running: %s %s, %d inputs mapped from %s, %g Hz",
+            config.bus.interface,
+            config.bus.channel,
+            len(config.inputs),
+            config.dbc,
+            config.rate_hz,
+        )
+        self.link.start()
+
+    def _shutdown(self) -> None:
+        if self.link is not None:
+            self.link.stop()
+        self.running.clear()
+
+    def _reload_config(self) -> None:
+        if self.config_path is None:
+            log.warning("SIGHUP: no config file to reload; restarting with the defaults")
+        try:
+            config = with_bus(load_config(self.config_path), **self.bus_overrides)
+        except ConfigError as exc:
+            log.error("SIGHUP: config not reloaded, keeping the running one: %s", exc)
+            return
+        log.warning("SIGHUP: config reloaded from %s; estimators restart", config.source)
+        self.config = config
+
+    def _loop(self) -> int:
+        gateway, link, config = self.gateway, self.link, self.config
+        assert gateway is not None and link is not None
+        period = config.period
+        clock = self._clock
+        watchdog = self.notifier.watchdog_interval
+        t_start = clock()
+        next_watchdog = t_start
+        last_health = t_start
+        health_before = gateway.counts_snapshot()
+        k = 0
+        previous = t_start - period
+        self.running.set()
+        while not self._stop.is_set() and not self._reload.is_set():
+            deadline = t_start + k * period
+            delay = deadline - clock()
+            if delay > 0 and self._stop.wait(delay):
+                break
+            late = int((clock() - deadline) / period)
+            if late > 0:
+                # Skip the missed deadlines: running them back to back would only send
+                # stale frames in a burst. The estimator gets the true elapsed dt.
+                gateway.counts.overruns += late
+                k += late
+                deadline = t_start + k * period
+            result = gateway.step(deadline, deadline - previous)
+            previous = deadline
+            sent = [link.send(frame) for frame in result.frames]
+            if result.bus_fault and all(sent):
+                gateway.clear_bus_fault(result)
+            if link.fatal is not None:
+                log.error("exiting on bus error (exit_on_error): %s", link.fatal)
+                return 1
+            now = clock()
+            if watchdog is not None and now >= next_watchdog:
+                self.notifier.watchdog()
+                next_watchdog = now + watchdog
+            if now - last_health >= config.health_interval:
+                counts = gateway.counts_snapshot()
+                stale = gateway.stale_inputs()
+                log.info("%s", summary(counts, health_before, now - last_health, stale))
+                self.notifier.status(
+                    f"bus {'up' if link.up else 'DOWN'}, stale: {','.join(stale) or 'none'}, "
+                    f"rejected {counts.total_rejected()}, overruns {counts.overruns}"
+                )
+                health_before, last_health = counts, now
+            k += 1
+        return 0
+
+
+def run(
+    config_path: str | Path | None = None,
+    *,
+    interface: str | None = None,
+    channel: str | None = None,
+    bitrate: int | None = None,
+    exit_on_error: bool | None = None,
+) -> int:
+    """`rollcan run`: load the config, apply command-line bus overrides, run until a signal."""
+    overrides = {
+        "interface": interface,
+        "channel": channel,
+        "bitrate": bitrate,
+        "exit_on_error": exit_on_error,
+    }
+    try:
+        config = with_bus(load_config(config_path), **overrides)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    daemon = Daemon(config, config_path=config_path, bus_overrides=overrides)
+    daemon.install_signal_handlers()
+    return daemon.run()

@@ -1,0 +1,172 @@
+"""The one step shared by `rollcan run` and `rollcan replay`: frames in, frames out.
+
+    gw = Gateway(config)
+    gw.on_frame(msg, now)          # any number of times, from any thread
+    result = gw.step(now)          # snapshot -> EstimatorBank.step -> encode
+    for result in run_frames(gw, LogReader("drive.blf")): ...   # offline, on log time
+
+Time is always passed in (s, any monotonic clock: log timestamps or time.monotonic());
+nothing in here reads a clock, so a replay is deterministic.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import can
+
+from rollcan.estimation.signals import Input, Inputs, States
+from rollcan.gateway.config import GatewayConfig, load_database
+from rollcan.gateway.counts import Counts
+from rollcan.gateway.decoder import InputDecoder
+from rollcan.gateway.encoder import OutputEncoder
+from rollcan.gateway.store import SignalStore
+from rollcan.vehicle import VehicleParams
+
+
+class Bank(Protocol):
+    """What the gateway needs of rollcan.estimation.EstimatorBank."""
+
+    def step(self, inputs: Inputs, dt: float) -> States: ...
+
+    def reset(self) -> None: ...
+
+
+def make_bank(vehicle: VehicleParams, estimator: dict) -> Bank:
+    """The EstimatorBank for `vehicle`, configured by the [estimator] table."""
+    from rollcan.estimation import EstimatorBank, estimator_config_from_dict
+
+    return EstimatorBank(vehicle, estimator_config_from_dict(estimator, "[estimator]"))
+
+
+@dataclass(slots=True)
+class StepResult:
+    """One step: when, what went in, what came out, and the frames to send."""
+
+    now: float
+    """Step time, s (the caller's clock)."""
+    dt: float
+    """Time since the previous step, s, as given to the estimator."""
+    inputs: Inputs
+    states: States
+    faults: Input
+    """Mapped inputs that were stale, invalid or had a frame rejected since the last step."""
+    frames: list[can.Message] = field(default_factory=list)
+    bus_fault: bool = False
+    """FaultBus as sent in `frames`."""
+    bus_fault_seq: int = 0
+
+
+class Gateway:
+    """Codec + signal store + estimator bank + encoder for one configuration.
+
+    `on_frame` may be called from a receive thread while `step` runs in the loop thread:
+    both hold one lock. The estimator runs outside it, so reception never waits for it.
+    """
+
+    def __init__(self, config: GatewayConfig, bank: Bank | None = None) -> None:
+        self.config = config
+        self.counts = Counts()
+        self._lock = threading.Lock()
+        db = load_database(config.dbc)
+        self.decoder = InputDecoder(db, config.inputs, self.counts)
+        self.store = SignalStore(config.inputs, self.counts)
+        self.encoder = OutputEncoder(load_database(config.output.dbc), config.output, self.counts)
+        self.bank = bank if bank is not None else make_bank(config.vehicle, config.estimator)
+        self._mapped = Input(0)
+        for m in config.inputs:
+            self._mapped |= m.flag
+        self._flag_of = {m.name: m.flag for m in config.inputs}
+        self._last_step: float | None = None
+        self._bus_fault_seq = 0  # incremented by every mark; 0 = no fault pending
+        self._bus_fault_cleared = 0
+
+    def can_filters(self) -> list[dict[str, int | bool]]:
+        """python-can receive filters for the mapped IDs."""
+        return self.decoder.can_filters()
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        """Decode and store one received frame; `now` is its arrival time, s."""
+        with self._lock:
+            for value in self.decoder.decode(msg, now):
+                self.store.update(value.name, value.value, value.sensor_valid, now)
+
+    def mark_bus_fault(self) -> None:
+        """The bus failed: set FaultBus in every frame until `clear_bus_fault`."""
+        with self._lock:
+            self._bus_fault_seq += 1
+
+    def clear_bus_fault(self, result: StepResult) -> None:
+        """`result`'s frames, FaultBus set, have gone out: the receivers have been told.
+
+        A fault marked after `result` was encoded stays set for the next frames.
+        """
+        with self._lock:
+            self._bus_fault_cleared = max(self._bus_fault_cleared, result.bus_fault_seq)
+
+    def counts_snapshot(self) -> Counts:
+        """A consistent copy of the counts (the receive thread keeps counting)."""
+        with self._lock:
+            return self.counts.copy()
+
+    def stale_inputs(self) -> list[str]:
+        """Inputs stale at the last step."""
+        with self._lock:
+            return self.store.stale_names()
+
+    def step(self, now: float, dt: float | None = None) -> StepResult:
+        """One estimator step at time `now`, s.
+
+        dt defaults to the time since the previous step (the loop period on the first),
+        so a skipped deadline gives the estimator the true elapsed time.
+        """
+        if dt is None:
+            dt = self.config.period if self._last_step is None else now - self._last_step
+        self._last_step = now
+        with self._lock:
+            inputs, stale = self.store.snapshot(now)
+            rejected = Input(0)
+            for name in self.decoder.take_rejected():
+                rejected |= self._flag_of[name]
+            seq = self._bus_fault_seq
+            bus_fault = seq > self._bus_fault_cleared
+            self.counts.steps += 1
+        faults = (stale | rejected | (self._mapped & ~inputs.usable_set())) & self._mapped
+        states = self.bank.step(inputs, dt)
+        with self._lock:
+            frames = self.encoder.encode(states, faults, bus_fault, now)
+        return StepResult(now, dt, inputs, states, Input(faults), frames, bus_fault, seq)
+
+    def reset(self) -> None:
+        """Forget all inputs and estimator state (e.g. before a new log)."""
+        with self._lock:
+            self.store.clear()
+            self._last_step = None
+        self.bank.reset()
+
+
+def run_frames(
+    gateway: Gateway, frames: Iterable[can.Message], rate_hz: float | None = None
+) -> Iterator[StepResult]:
+    """Step `gateway` over recorded frames on the log's own clock.
+
+    Step k runs at t0 + k / rate_hz (t0 = the first frame's timestamp, rate_hz defaults
+    to the config's), after every frame stamped at or before it has been fed with its own
+    timestamp as arrival time. Stops at the first step at or after the last frame.
+    """
+    period = 1.0 / (rate_hz or gateway.config.rate_hz)
+    t0: float | None = None
+    k = 0
+    for msg in frames:
+        if t0 is None:
+            t0 = msg.timestamp
+        # Deadlines are t0 + k * period, never a running sum, so long logs do not drift.
+        while t0 + k * period < msg.timestamp:
+            yield gateway.step(t0 + k * period, period)
+            k += 1
+        gateway.on_frame(msg, msg.timestamp)
+    if t0 is not None:
+        yield gateway.step(t0 + k * period, period)
