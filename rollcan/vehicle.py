@@ -12,7 +12,9 @@ set directly from calibration and then overrides the physical derivation.
     I_z        2473.1 kg m^2; I_xz 0 (I_xz_s)
     a, b       1.151 m, 1.321 m
     h_s        0.804 m (h_s; CommonRoad's roll axis is at ground level, h_raf = h_rar = 0)
-    k_phi      46 559 N m/rad = (K_sf T_f^2 + K_sr T_r^2) / 2 + K_tsf + K_tsr
+    k_phi      129 918 N m/rad = (K_sf T_f^2 + K_sr T_r^2) / 2 - K_tsf - K_tsr (springs plus
+               CommonRoad's auxiliary torsion stiffness, negative in its sign convention;
+               tyre vertical compliance in series is not included)
     c_phi      6 281 N m s/rad = (K_sdf T_f^2 + K_sdr T_r^2) / 2
     C_f, C_r   170 000, 148 000 N/rad per axle = 2 |p_ky1| F_z,static per wheel
     track      1.574 m (T_f); wheel radius 0.344 m (R_w)
@@ -24,7 +26,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +34,7 @@ G = 9.81
 """Gravitational acceleration, m/s^2."""
 
 
-class DrivenAxle(str, Enum):
+class DrivenAxle(StrEnum):
     """Which axle is driven; eq. (8) takes v_x from the un-driven wheels."""
 
     REAR = "rear"
@@ -78,7 +80,7 @@ class VehicleParams:
     a: float = 1.151  # m, CG to front axle
     b: float = 1.321  # m, CG to rear axle
     h_s: float = 0.804  # m, sprung CG above the roll axis
-    k_phi: float = 46559.0  # N m/rad
+    k_phi: float = 129918.0  # N m/rad
     c_phi: float = 6281.0  # N m s/rad
     C_f: float = 170000.0  # N/rad, front axle
     C_r: float = 148000.0  # N/rad, rear axle
@@ -126,8 +128,10 @@ class VehicleParams:
 
     def understeer_gradient(self) -> float:
         """K_us = m (b C_r - a C_f) / (L C_f C_r), rad/(m/s^2) (linear bicycle model)."""
-        return self.mass * (self.b * self.C_r - self.a * self.C_f) / (
-            self.wheelbase * self.C_f * self.C_r
+        return (
+            self.mass
+            * (self.b * self.C_r - self.a * self.C_f)
+            / (self.wheelbase * self.C_f * self.C_r)
         )
 
     def with_roll(self, roll: RollCoefficients) -> VehicleParams:

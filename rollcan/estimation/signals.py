@@ -28,11 +28,13 @@ class Input(IntFlag):
 
 
 ALL_INPUTS = Input(sum(int(flag) for flag in Input))
+NO_INPUTS = Input(0)
 
 
 @dataclass(slots=True)
 class Inputs:
-    """One snapshot of the sensor values. A value is used only if its bit is in `valid`.
+    """One snapshot of the sensor values. A value is used only if its bit is in `valid`
+    and it is finite and within PLAUSIBLE_LIMIT.
 
     delta_f: road-wheel angle, rad, + left. wheel_*: wheel circumferential speeds, m/s,
     negative when reversing if the car reports direction. yaw_rate: r_m, rad/s.
@@ -49,32 +51,32 @@ class Inputs:
     ay_m: float = 0.0
     ax_m: float = 0.0
     roll_rate: float = 0.0
-    valid: Input = Input(0)
-
-    def usable(self, flag: Input) -> bool:
-        """True if `flag`'s input is marked valid and its value is finite."""
-        return bool(self.valid & flag) and math.isfinite(getattr(self, _FIELD[flag]))
+    valid: Input = NO_INPUTS
 
     def usable_set(self) -> Input:
-        """The inputs that are both marked valid and finite."""
-        usable = Input(0)
-        for flag, name in _FIELD.items():
-            if self.valid & flag and math.isfinite(getattr(self, name)):
+        """The inputs marked valid whose values are finite and physically plausible."""
+        usable = NO_INPUTS
+        for flag, (name, limit) in _FIELDS.items():
+            # abs() <= limit is False for NaN and for +-inf.
+            if self.valid & flag and abs(getattr(self, name)) <= limit:
                 usable |= flag
         return usable
 
 
-_FIELD: dict[Input, str] = {
-    Input.STEER: "delta_f",
-    Input.WHEEL_FL: "wheel_fl",
-    Input.WHEEL_FR: "wheel_fr",
-    Input.WHEEL_RL: "wheel_rl",
-    Input.WHEEL_RR: "wheel_rr",
-    Input.YAW_RATE: "yaw_rate",
-    Input.LAT_ACCEL: "ay_m",
-    Input.LONG_ACCEL: "ax_m",
-    Input.ROLL_RATE: "roll_rate",
+_FIELDS: dict[Input, tuple[str, float]] = {
+    # input: (field, largest plausible magnitude in SI units); beyond it a value is a fault
+    Input.STEER: ("delta_f", 1.0),  # rad road-wheel angle (57 deg)
+    Input.WHEEL_FL: ("wheel_fl", 150.0),  # m/s
+    Input.WHEEL_FR: ("wheel_fr", 150.0),
+    Input.WHEEL_RL: ("wheel_rl", 150.0),
+    Input.WHEEL_RR: ("wheel_rr", 150.0),
+    Input.YAW_RATE: ("yaw_rate", 5.0),  # rad/s
+    Input.LAT_ACCEL: ("ay_m", 50.0),  # m/s^2
+    Input.LONG_ACCEL: ("ax_m", 50.0),  # m/s^2
+    Input.ROLL_RATE: ("roll_rate", 5.0),  # rad/s
 }
+PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}
+"""Largest plausible magnitude of each Inputs field, SI units."""
 
 
 class Estimator(IntEnum):
@@ -133,7 +135,7 @@ class States:
     time_to_rollover: float = math.inf
     rollover_index: float = 0.0
     warning_level: WarningLevel = WarningLevel.NONE
-    used: Input = Input(0)
+    used: Input = NO_INPUTS
     """The inputs that were usable and used this step."""
     low_speed: bool = False
     """True while v_x is below the 3-DOF model's minimum speed (E1/E3 held)."""

@@ -1,0 +1,162 @@
+"""The estimator bank: every estimator of the paper, stepped side by side, one call a step.
+
+    bank = EstimatorBank(vehicle, config)
+    states = bank.step(inputs, dt)
+
+Each step runs E1..E4, the speed filter and both lateral-velocity integrations, then picks
+one primary value per state from what the valid inputs allow:
+- roll and roll rate: E2 when the roll-rate sensor and the accelerometer are usable, else
+  E4 on the accelerometer, else E1 (roll rate, above the minimum speed), else E3;
+- lateral velocity: the new method (8)-(10) when accelerometer, yaw rate and wheel speeds
+  are usable, else E1, else E3.
+Invalid or non-finite inputs are never used; a primary with no usable source holds its
+last value and is flagged invalid. No input makes the bank raise or output NaN.
+"""
+
+from __future__ import annotations
+
+import math
+
+from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.lateral_velocity import LeakyIntegrator, vy_rate_new, vy_rate_old
+from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
+from rollcan.estimation.rollover import RolloverMonitor
+from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States
+from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
+from rollcan.estimation.yaw_roll_kf import YawRollKF
+from rollcan.vehicle import G, VehicleParams
+
+_USED_BY_BANK = ALL_INPUTS & ~Input.LONG_ACCEL  # a_x,m is decoded but no estimator uses it
+
+
+class EstimatorBank:
+    """Runs E1, E2, E3, E4 and both v_y methods; `step` returns all of them as States."""
+
+    def __init__(self, vehicle: VehicleParams, config: EstimatorConfig | None = None) -> None:
+        self.vehicle = vehicle
+        self.config = config or EstimatorConfig()
+        c = self.config
+        roll = vehicle.roll_coefficients()
+        self.e1 = YawRollKF(vehicle, c, uses_roll_rate=True)
+        self.e2 = RollRateKF(roll, c)
+        self.e3 = YawRollKF(vehicle, c, uses_roll_rate=False)
+        self.e4 = OpenLoopRoll(roll)
+        self.speed = SpeedFilter(c.speed_filter_hz, c.speed_filter_zeta, c.speed_filter_dv1)
+        self.vy_old = LeakyIntegrator(c.tau_vy_old)
+        self.vy_new = LeakyIntegrator(c.tau_vy_new)
+        self.rollover = RolloverMonitor(vehicle, c)
+        self._last = States()
+        self._vx_wheels = 0.0  # last usable un-driven wheel speed, m/s (old method, eq. 7)
+
+    def reset(self) -> None:
+        """Forget all state, as at start-up."""
+        self.__init__(self.vehicle, self.config)
+
+    def step(self, inputs: Inputs, dt: float) -> States:
+        """Advance every estimator by `dt` seconds with this snapshot of the inputs."""
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a finite number of seconds > 0, got {dt!r}")
+        usable = inputs.usable_set() & _USED_BY_BANK
+        ay = inputs.ay_m if usable & Input.LAT_ACCEL else None
+        r_m = inputs.yaw_rate if usable & Input.YAW_RATE else None
+        p_m = inputs.roll_rate if usable & Input.ROLL_RATE else None
+        delta = inputs.delta_f if usable & Input.STEER else None
+        last = self._last
+        out = States(used=usable)
+
+        # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
+        vx_m, vx_wheels = wheel_speed_vx(inputs, usable, self.vehicle.driven_axle)
+        if vx_m is not None:
+            out.vx = self.speed.step(vx_m, dt)
+            out.vx_valid = True
+            self._vx_wheels = vx_wheels
+        else:
+            out.vx = last.vx
+
+        # 1-DOF roll: E2 (roll-rate KF) and E4 (open loop); without a_y,m they coast.
+        self.e2.step(ay if ay is not None else 0.0, dt, p_m)
+        self.e4.step(ay if ay is not None else 0.0, dt)
+        self._guard_1dof()
+        out.e2_phi, out.e2_p = float(self.e2.state[0]), float(self.e2.state[1])
+        out.e4_phi, out.e4_p = float(self.e4.x[0]), float(self.e4.x[1])
+
+        # 3-DOF yaw-roll: E1 and E3 above the minimum speed, held below it.
+        out.low_speed = not (out.vx_valid and out.vx >= self.config.min_speed)
+        three_dof = not out.low_speed and delta is not None
+        if three_dof:
+            self.e1.step(out.vx, delta, dt, r_m, p_m)
+            self.e3.step(out.vx, delta, dt, r_m, None)
+            self._guard_3dof(r_m, out)
+        else:
+            held_r = r_m if r_m is not None else 0.0
+            held_phi, held_p = (out.e2_phi, out.e2_p) if p_m is not None else (out.e4_phi, 0.0)
+            self.e1.hold(held_r, held_phi, held_p)
+            self.e3.hold(held_r, out.e4_phi, 0.0)
+        out.e1_vy, out.e1_r, out.e1_phi, out.e1_p = (float(v) for v in self.e1.state)
+        out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = (float(v) for v in self.e3.state)
+
+        self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
+        self._lateral_velocity(out, ay, r_m, self._vx_wheels, dt)
+        self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
+
+        # Rollover index from the primary roll and the measured (or modelled) a_y,m.
+        if ay is not None:
+            ay_index = ay
+        elif r_m is not None and out.vx_valid:
+            ay_index = r_m * out.vx + G * math.sin(out.phi)
+        else:
+            ay_index = G * math.sin(out.phi)
+        risk = self.rollover.assess(ay_index, out.phi, out.p, dt)
+        out.ltr, out.time_to_rollover = risk.ltr, risk.time_to_rollover
+        out.rollover_index, out.warning_level = risk.index, risk.level
+        self._last = out
+        return out
+
+    def _choose_roll(
+        self, out: States, has_ay: bool, has_p: bool, three_dof: bool, last: States
+    ) -> None:
+        if has_ay and has_p:
+            out.phi, out.p, out.phi_source = out.e2_phi, out.e2_p, Estimator.E2
+        elif has_ay:
+            out.phi, out.p, out.phi_source = out.e4_phi, out.e4_p, Estimator.E4
+        elif three_dof and has_p:
+            out.phi, out.p, out.phi_source = out.e1_phi, out.e1_p, Estimator.E1
+        elif three_dof:
+            out.phi, out.p, out.phi_source = out.e3_phi, out.e3_p, Estimator.E3
+        else:
+            out.phi, out.p, out.phi_source = last.phi, last.p, Estimator.NONE
+        out.phi_valid = out.p_valid = out.phi_source is not Estimator.NONE
+
+    def _lateral_velocity(
+        self, out: States, ay: float | None, r_m: float | None, vx_wheels: float, dt: float
+    ) -> None:
+        if ay is not None and r_m is not None:
+            rate_old = vy_rate_old(ay, r_m, vx_wheels)
+            rate_new = vy_rate_new(ay, r_m, out.vx, out.phi if out.phi_valid else 0.0)
+        else:
+            rate_old = rate_new = 0.0  # no kinematics: let the leak pull towards zero
+        out.vy_old = self.vy_old.step(rate_old, dt)
+        out.vy_new = self.vy_new.step(rate_new, dt)
+
+    def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:
+        if has_kinematics and out.vx_valid:
+            out.vy, out.vy_source = out.vy_new, Estimator.VY_NEW
+        elif three_dof and out.used & (Input.YAW_RATE | Input.ROLL_RATE):
+            out.vy, out.vy_source = out.e1_vy, Estimator.E1
+        elif three_dof:
+            out.vy, out.vy_source = out.e3_vy, Estimator.E3
+        else:
+            out.vy, out.vy_source = last.vy, Estimator.NONE
+        out.vy_valid = out.vy_source is not Estimator.NONE
+
+    def _guard_1dof(self) -> None:
+        # Finite inputs keep these finite; a restart protects against anything else.
+        if not all(math.isfinite(v) for v in self.e2.state):
+            self.e2.reset()
+        if not all(math.isfinite(v) for v in self.e4.x):
+            self.e4.reset()
+
+    def _guard_3dof(self, r_m: float | None, out: States) -> None:
+        for kf in (self.e1, self.e3):
+            if not all(math.isfinite(v) for v in kf.state):
+                kf.hold(r_m if r_m is not None else 0.0, out.e4_phi, 0.0)

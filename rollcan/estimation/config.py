@@ -1,0 +1,85 @@
+"""Estimator settings: sensor noise figures, model uncertainty, filters and warning thresholds.
+
+Every covariance in the Kalman filters is built from the figures here (standard
+deviations in SI units), never from numbers inside the filter code. The sensor defaults
+are the reference simulator's default sensor model (yaw gyro 0.2 deg/s, lateral
+accelerometer 0.08 m/s^2, roll gyro 0.2 deg/s rms white noise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any
+
+from rollcan.vehicle import ConfigError
+
+_DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True, slots=True)
+class EstimatorConfig:
+    """Settings of the estimator bank. Angles in rad, rates in rad/s, times in s."""
+
+    # Sensor white noise (1 sigma).
+    sigma_delta: float = 0.1 * _DEG / 16.0  # road-wheel angle, rad (0.1 deg at the handwheel)
+    sigma_yaw_rate: float = 0.2 * _DEG  # rad/s
+    sigma_roll_rate: float = 0.2 * _DEG  # rad/s
+    sigma_ay: float = 0.08  # m/s^2
+    # Model uncertainty: white disturbances on the model's accelerations (1 sigma per step).
+    sigma_lateral_accel: float = 0.5  # m/s^2, on dv_y/dt (tyre-force model error)
+    sigma_yaw_accel: float = 0.2  # rad/s^2, on dr/dt
+    sigma_roll_accel: float = 0.5  # rad/s^2, on dp/dt (roll-moment model error)
+    # Initial uncertainty (1 sigma) of the Kalman filters.
+    initial_sigma_vy: float = 0.5  # m/s
+    initial_sigma_r: float = 0.05  # rad/s
+    initial_sigma_phi: float = 2.0 * _DEG  # rad
+    initial_sigma_p: float = 5.0 * _DEG  # rad/s
+    # 3-DOF model scheduling.
+    min_speed: float = 3.0  # m/s; below it (or reversing) E1/E3 are held and flagged
+    vx_quantum: float = 0.05  # m/s; discretisations are cached per quantum of v_x (0: exact)
+    # Longitudinal speed filter, eq. (9): c_v2 = w^2, c_v1 = 2 zeta w, d_v2 = c_v2.
+    speed_filter_hz: float = 2.0  # natural frequency w / 2 pi, Hz
+    speed_filter_zeta: float = 0.7
+    speed_filter_dv1: float | None = 0.0  # 1/s; None: d_v1 = c_v1 (no ramp lag, passes spikes)
+    # Lateral velocity integrators (leaky: 1 / (s + 1/tau)).
+    tau_vy_old: float = 2.0  # s
+    tau_vy_new: float = 2.0  # s
+    # Rollover warning.
+    ltr_caution: float = 0.6
+    ltr_warning: float = 0.8
+    ltr_critical: float = 0.95
+    warning_hysteresis: float = 0.1  # the index must fall this far below a level to leave it
+    warning_hold: float = 0.5  # s a level is held at least
+    lookahead: float = 0.3  # s, roll extrapolation horizon of the predicted index
+    ttr_critical: float = 0.25  # s, time to rollover that raises the level to critical
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if value is None:
+                continue
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{f.name} = {value!r}: must be a finite number >= 0")
+        for name in ("sigma_yaw_rate", "sigma_roll_rate", "sigma_ay", "tau_vy_old", "tau_vy_new"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
+        if not self.ltr_caution < self.ltr_warning < self.ltr_critical:
+            raise ConfigError(
+                "ltr_caution < ltr_warning < ltr_critical must hold, got "
+                f"{self.ltr_caution}, {self.ltr_warning}, {self.ltr_critical}"
+            )
+        if self.speed_filter_hz <= 0 or self.speed_filter_zeta <= 0:
+            raise ConfigError("speed_filter_hz and speed_filter_zeta must be > 0")
+
+
+def estimator_config_from_dict(data: dict[str, Any], source: str = "estimator") -> EstimatorConfig:
+    """Build settings from a TOML table; unknown keys are an error, missing keys default."""
+    known = {f.name for f in fields(EstimatorConfig)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {sorted(known)}")
+    try:
+        return EstimatorConfig(**data)
+    except (ConfigError, TypeError) as exc:
+        raise ConfigError(f"{source}: {exc}") from None

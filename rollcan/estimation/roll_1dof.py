@@ -1,0 +1,99 @@
+"""E2 and E4: estimators on the 1-DOF roll model, eq. (5)-(6).
+
+    d2phi/dt2 + c_r1 dphi/dt + c_r2 phi = d_r1 a_y,m,    x = [phi, p], input a_y,m
+
+E2 is a Kalman filter on this model measuring the roll rate p_m; E4 is the model run open
+loop (no feedback), i.e. the transfer function (6) discretised exactly with a
+zero-order hold. The measured lateral acceleration already carries the tyres'
+non-linearity, which is why this model stays usable beyond the linear range.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.discretize import zoh
+from rollcan.estimation.kalman import LinearKalmanFilter
+from rollcan.vehicle import RollCoefficients
+
+_H_P = np.array([[0.0, 1.0]])
+
+
+def roll_matrices(c: RollCoefficients) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time (A (2, 2), B (2, 1)) of the 1-DOF roll model."""
+    A = np.array([[0.0, 1.0], [-c.c_r2, -c.c_r1]])
+    B = np.array([[0.0], [c.d_r1]])
+    return A, B
+
+
+class _Discretised:
+    """ZOH matrices of the roll model for one step size, recomputed if dt changes."""
+
+    def __init__(self, coefficients: RollCoefficients) -> None:
+        self.A, self.B = roll_matrices(coefficients)
+        self.dt = -1.0
+        self.Ad = np.eye(2)
+        self.Bd = np.zeros(2)
+
+    def at(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        if dt != self.dt:
+            Ad, Bd = zoh(self.A, self.B, dt)
+            self.Ad, self.Bd, self.dt = Ad, Bd[:, 0].copy(), dt
+        return self.Ad, self.Bd
+
+
+class OpenLoopRoll:
+    """E4: eq. (6) run open loop. State [phi rad, p rad/s]."""
+
+    def __init__(self, coefficients: RollCoefficients) -> None:
+        self._model = _Discretised(coefficients)
+        self.x = np.zeros(2)
+
+    def step(self, ay_m: float, dt: float) -> None:
+        """Advance one step with a_y,m (m/s^2) held over it."""
+        Ad, Bd = self._model.at(dt)
+        self.x = Ad @ self.x + Bd * ay_m
+
+    def reset(self) -> None:
+        self.x = np.zeros(2)
+
+
+class RollRateKF:
+    """E2: Kalman filter on the 1-DOF model, input a_y,m, measurement p_m.
+
+    Process noise is the accelerometer's white noise through the input matrix plus a white
+    roll-acceleration disturbance (config); measurement noise is the roll gyro's.
+    """
+
+    def __init__(self, coefficients: RollCoefficients, config: EstimatorConfig) -> None:
+        self._model = _Discretised(coefficients)
+        self.config = config
+        self._P0 = np.diag([config.initial_sigma_phi, config.initial_sigma_p]) ** 2
+        self.kf = LinearKalmanFilter(np.zeros(2), self._P0)
+        self._R = np.array([[config.sigma_roll_rate**2]])
+        self._Q_dt = -1.0
+        self._Q = np.zeros((2, 2))
+
+    def _process_noise(self, dt: float, Bd: np.ndarray) -> np.ndarray:
+        if dt != self._Q_dt:
+            c = self.config
+            disturbance = np.array([0.0, c.sigma_roll_accel * dt])
+            self._Q = np.outer(Bd, Bd) * c.sigma_ay**2 + np.diag(disturbance**2)
+            self._Q_dt = dt
+        return self._Q
+
+    def step(self, ay_m: float, dt: float, roll_rate: float | None) -> None:
+        """One predict with a_y,m (m/s^2) and, if given, an update with p_m (rad/s)."""
+        Ad, Bd = self._model.at(dt)
+        self.kf.predict(Ad, self._process_noise(dt, Bd), Bd * ay_m)
+        if roll_rate is not None:
+            self.kf.update(np.array([roll_rate]), _H_P, self._R)
+
+    def reset(self) -> None:
+        self.kf.reset(np.zeros(2), self._P0)
+
+    @property
+    def state(self) -> np.ndarray:
+        """[phi rad, p rad/s]."""
+        return self.kf.x

@@ -1,0 +1,94 @@
+"""Longitudinal speed from the wheels: eq. (8) and the second-order filter (9).
+
+    v_x,m = v_x,wh cos(delta_f)                 (8, un-driven steered front wheels)
+    V_x,flt(s) = (d_v1 s + d_v2) / (s^2 + c_v1 s + c_v2) V_x,m(s),  d_v2 = c_v2   (9)
+
+With d_v1 = 0 (the default) it is a plain second-order low-pass that rejects wheel-slip
+spikes but lags a speed ramp by 2 zeta / w; with d_v1 = c_v1 it follows a ramp without
+lag but passes short spikes almost unattenuated. The choice is vehicle dependent (PAPER.md).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rollcan.estimation.discretize import zoh
+from rollcan.estimation.signals import Input, Inputs
+from rollcan.vehicle import DrivenAxle
+
+_FRONT = ((Input.WHEEL_FL, "wheel_fl"), (Input.WHEEL_FR, "wheel_fr"))
+_REAR = ((Input.WHEEL_RL, "wheel_rl"), (Input.WHEEL_RR, "wheel_rr"))
+
+
+def _mean_of_usable(inputs: Inputs, wheels: tuple, usable: Input) -> float | None:
+    values = [getattr(inputs, name) for flag, name in wheels if usable & flag]
+    return sum(values) / len(values) if values else None
+
+
+def wheel_speed_vx(
+    inputs: Inputs, usable: Input, driven: DrivenAxle
+) -> tuple[float | None, float | None]:
+    """(v_x by eq. (8), plain mean un-driven wheel speed), m/s; None where no wheel is usable.
+
+    Front wheels are corrected by cos(delta_f) (eq. 8) when the steering angle is usable.
+    Preference: the un-driven axle; if its wheels are all invalid, the other axle; for
+    all-wheel drive, every usable wheel. The second value is the old method's v_x (7).
+    """
+    front = _mean_of_usable(inputs, _FRONT, usable)
+    rear = _mean_of_usable(inputs, _REAR, usable)
+    steer = math.cos(inputs.delta_f) if usable & Input.STEER else 1.0
+    if driven is DrivenAxle.REAR:
+        order = ((front, steer), (rear, 1.0))
+    elif driven is DrivenAxle.FRONT:
+        order = ((rear, 1.0), (front, steer))
+    else:
+        both = [(s, k) for s, k in ((front, steer), (rear, 1.0)) if s is not None]
+        if not both:
+            return None, None
+        plain = sum(s for s, _ in both) / len(both)
+        return sum(s * k for s, k in both) / len(both), plain
+    for speed, factor in order:
+        if speed is not None:
+            return speed * factor, speed
+    return None, None
+
+
+class SpeedFilter:
+    """Filter (9) with unity DC gain, discretised exactly (ZOH) for the step size."""
+
+    def __init__(self, natural_hz: float, zeta: float, dv1: float | None = 0.0) -> None:
+        w = 2.0 * math.pi * natural_hz
+        self.c_v1 = 2.0 * zeta * w
+        self.c_v2 = w * w
+        self.d_v1 = self.c_v1 if dv1 is None else dv1
+        self.d_v2 = self.c_v2
+        # Controllable canonical form: y = [d_v2, d_v1] z, z'' + c_v1 z' + c_v2 z = u.
+        self._A = np.array([[0.0, 1.0], [-self.c_v2, -self.c_v1]])
+        self._B = np.array([[0.0], [1.0]])
+        self._C = np.array([self.d_v2, self.d_v1])
+        self._dt = -1.0
+        self.z = np.zeros(2)
+        self.started = False
+
+    def step(self, vx_m: float, dt: float) -> float:
+        """Feed one sample of v_x,m (m/s); returns the filtered speed, m/s."""
+        if not self.started:
+            # Start at equilibrium on the first sample rather than ramping up from zero.
+            self.z = np.array([vx_m / self.c_v2, 0.0])
+            self.started = True
+        if dt != self._dt:
+            Ad, Bd = zoh(self._A, self._B, dt)
+            self._Ad, self._Bd, self._dt = Ad, Bd[:, 0].copy(), dt
+        self.z = self._Ad @ self.z + self._Bd * vx_m
+        return float(self._C @ self.z)
+
+    @property
+    def output(self) -> float:
+        """The last filtered speed, m/s."""
+        return float(self._C @ self.z)
+
+    def reset(self) -> None:
+        self.z = np.zeros(2)
+        self.started = False
