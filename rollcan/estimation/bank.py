@@ -26,7 +26,11 @@ from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.estimation.yaw_roll_kf import YawRollKF
 from rollcan.vehicle import G, VehicleParams
 
-_USED_BY_BANK = ALL_INPUTS & ~Input.LONG_ACCEL  # a_x,m is decoded but no estimator uses it
+_USED_BY_BANK = int(ALL_INPUTS & ~Input.LONG_ACCEL)  # a_x,m is decoded, no estimator uses it
+# Plain-int bits for the hot path: IntFlag operators cost about 1 us each.
+_AY, _R, _P, _STEER = (
+    int(f) for f in (Input.LAT_ACCEL, Input.YAW_RATE, Input.ROLL_RATE, Input.STEER)
+)
 
 
 class EstimatorBank:
@@ -56,13 +60,13 @@ class EstimatorBank:
         """Advance every estimator by `dt` seconds with this snapshot of the inputs."""
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite number of seconds > 0, got {dt!r}")
-        usable = inputs.usable_set() & _USED_BY_BANK
-        ay = inputs.ay_m if usable & Input.LAT_ACCEL else None
-        r_m = inputs.yaw_rate if usable & Input.YAW_RATE else None
-        p_m = inputs.roll_rate if usable & Input.ROLL_RATE else None
-        delta = inputs.delta_f if usable & Input.STEER else None
+        usable = int(inputs.usable_set()) & _USED_BY_BANK
+        ay = inputs.ay_m if usable & _AY else None
+        r_m = inputs.yaw_rate if usable & _R else None
+        p_m = inputs.roll_rate if usable & _P else None
+        delta = inputs.delta_f if usable & _STEER else None
         last = self._last
-        out = States(used=usable)
+        out = States(used=Input(usable))
 
         # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
         vx_m, vx_wheels = wheel_speed_vx(inputs, usable, self.vehicle.driven_axle)
@@ -141,7 +145,7 @@ class EstimatorBank:
     def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:
         if has_kinematics and out.vx_valid:
             out.vy, out.vy_source = out.vy_new, Estimator.VY_NEW
-        elif three_dof and out.used & (Input.YAW_RATE | Input.ROLL_RATE):
+        elif three_dof and int(out.used) & (_R | _P):
             out.vy, out.vy_source = out.e1_vy, Estimator.E1
         elif three_dof:
             out.vy, out.vy_source = out.e3_vy, Estimator.E3

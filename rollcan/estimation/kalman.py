@@ -1,10 +1,11 @@
 """A lean linear Kalman filter, numerically the same as filterpy's KalmanFilter.
 
-filterpy's `KalmanFilter.predict`/`update` cost about 60-70 us per call pair for a 4-state
-filter on these machines, mostly per-call bookkeeping (copies of priors and posteriors,
-deepcopy of z, likelihood resets). The estimator bank runs three filters every 10 ms, so
-this class keeps the same equations (including the Joseph-form covariance update) and
-drops the bookkeeping. tests/estimation/test_kalman.py checks it against filterpy to 1e-9.
+Same equations as filterpy 2.0 (including the Joseph-form covariance update), without
+its per-call bookkeeping (copies of priors and posteriors, deepcopy of z, likelihood
+resets) and with 1-D state vectors. Measured on the development machine (2 cores, see
+scripts/bench-estimators): a 4-state predict plus 2-measurement update takes 17 us here
+against 21 us with filterpy. tests/estimation/test_kalman.py checks it against filterpy
+to 1e-9, reduced measurement sets included.
 """
 
 from __future__ import annotations
@@ -34,8 +35,7 @@ class LinearKalmanFilter:
         """Measurement update with z = H x + v, v ~ N(0, R); Joseph-form covariance."""
         P = self.P
         PHT = P @ H.T
-        S = H @ PHT + R
-        K = PHT @ np.linalg.inv(S)
+        K = PHT @ _inverse(H @ PHT + R)
         self.x = self.x + K @ (z - H @ self.x)
         I_KH = self._eye - K @ H
         self.P = I_KH @ P @ I_KH.T + K @ R @ K.T
@@ -44,3 +44,18 @@ class LinearKalmanFilter:
         """Start again from `x0`, `P0`."""
         self.x = np.array(x0, dtype=float)
         self.P = np.array(P0, dtype=float)
+
+
+def _inverse(S: np.ndarray) -> np.ndarray:
+    """Inverse of the innovation covariance; closed form for the 1x1 and 2x2 cases.
+
+    np.linalg.inv costs about 14 us a call on these tiny matrices, more than the rest
+    of the update; the closed forms give the same result to rounding.
+    """
+    n = S.shape[0]
+    if n == 1:
+        return 1.0 / S
+    if n == 2:
+        a, b, c, d = S[0, 0], S[0, 1], S[1, 0], S[1, 1]
+        return np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+    return np.linalg.inv(S)

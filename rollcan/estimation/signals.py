@@ -55,12 +55,13 @@ class Inputs:
 
     def usable_set(self) -> Input:
         """The inputs marked valid whose values are finite and physically plausible."""
-        usable = NO_INPUTS
-        for flag, (name, limit) in _FIELDS.items():
+        valid = int(self.valid)  # plain ints: IntFlag operators cost ~1 us each
+        usable = 0
+        for bit, name, limit in _CHECKS:
             # abs() <= limit is False for NaN and for +-inf.
-            if self.valid & flag and abs(getattr(self, name)) <= limit:
-                usable |= flag
-        return usable
+            if valid & bit and abs(getattr(self, name)) <= limit:
+                usable |= bit
+        return Input(usable)
 
 
 _FIELDS: dict[Input, tuple[str, float]] = {
@@ -75,6 +76,7 @@ _FIELDS: dict[Input, tuple[str, float]] = {
     Input.LONG_ACCEL: ("ax_m", 50.0),  # m/s^2
     Input.ROLL_RATE: ("roll_rate", 5.0),  # rad/s
 }
+_CHECKS = tuple((int(flag), name, limit) for flag, (name, limit) in _FIELDS.items())
 PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}
 """Largest plausible magnitude of each Inputs field, SI units."""
 

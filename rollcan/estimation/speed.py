@@ -18,17 +18,18 @@ from rollcan.estimation.discretize import zoh
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.vehicle import DrivenAxle
 
-_FRONT = ((Input.WHEEL_FL, "wheel_fl"), (Input.WHEEL_FR, "wheel_fr"))
-_REAR = ((Input.WHEEL_RL, "wheel_rl"), (Input.WHEEL_RR, "wheel_rr"))
+_FRONT = ((int(Input.WHEEL_FL), "wheel_fl"), (int(Input.WHEEL_FR), "wheel_fr"))
+_REAR = ((int(Input.WHEEL_RL), "wheel_rl"), (int(Input.WHEEL_RR), "wheel_rr"))
+_STEER = int(Input.STEER)
 
 
-def _mean_of_usable(inputs: Inputs, wheels: tuple, usable: Input) -> float | None:
+def _mean_of_usable(inputs: Inputs, wheels: tuple, usable: int) -> float | None:
     values = [getattr(inputs, name) for flag, name in wheels if usable & flag]
     return sum(values) / len(values) if values else None
 
 
 def wheel_speed_vx(
-    inputs: Inputs, usable: Input, driven: DrivenAxle
+    inputs: Inputs, usable: Input | int, driven: DrivenAxle
 ) -> tuple[float | None, float | None]:
     """(v_x by eq. (8), plain mean un-driven wheel speed), m/s; None where no wheel is usable.
 
@@ -36,9 +37,10 @@ def wheel_speed_vx(
     Preference: the un-driven axle; if its wheels are all invalid, the other axle; for
     all-wheel drive, every usable wheel. The second value is the old method's v_x (7).
     """
+    usable = int(usable)
     front = _mean_of_usable(inputs, _FRONT, usable)
     rear = _mean_of_usable(inputs, _REAR, usable)
-    steer = math.cos(inputs.delta_f) if usable & Input.STEER else 1.0
+    steer = math.cos(inputs.delta_f) if usable & _STEER else 1.0
     if driven is DrivenAxle.REAR:
         order = ((front, steer), (rear, 1.0))
     elif driven is DrivenAxle.FRONT:
