@@ -1,0 +1,243 @@
+"""Driving manoeuvres: a road-wheel angle and a speed demand against time, ISO 8855 axes.
+
+The manoeuvre clock starts at t = 0 when the recorded part begins (after the plant has
+settled). Steering is piecewise linear between breakpoints (rad, + left); the handwheel
+rates of the test standards are turned into road-wheel rates with the steering ratio.
+"A" is the handwheel angle for 0.3 g in a slowly increasing steer; the plant is close to
+neutral steer (see tests/sim/test_steady_state.py), so A = ratio L 0.3 g / v^2.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+G = 9.81
+MPH = 0.44704  # m/s per mph
+KMH = 1 / 3.6  # m/s per km/h
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    """A steering and speed programme.
+
+    steer_t, steer: breakpoints, s and road-wheel rad (+ left). speed_t, speed: speed
+    demand breakpoints, s and m/s; the driver holds it until `coast_from` s, then lifts
+    off the throttle (no drive or brake torque). duration: s of recording.
+    end_at_lift_off: the manoeuvre is meant to lift a wheel. Every run stops
+    `lift_off_margin` s after a wheel lifts, meant or not: the plant is not valid after it
+    (see `rollcan.sim.traps`). friction_scale: tyre friction this manoeuvre is driven on.
+    """
+
+    name: str
+    description: str
+    duration: float
+    steer_t: tuple[float, ...]
+    steer: tuple[float, ...]
+    speed_t: tuple[float, ...]
+    speed: tuple[float, ...]
+    coast_from: float = math.inf
+    friction_scale: float = 1.0
+    end_at_lift_off: bool = False
+    lift_off_margin: float = 0.1
+
+    @property
+    def v0(self) -> float:
+        """Initial speed, m/s."""
+        return self.speed[0]
+
+    def steer_at(self, t: float) -> tuple[float, float]:
+        """Road-wheel angle, rad, and its rate, rad/s, at `t` s."""
+        return _interp_with_slope(t, self.steer_t, self.steer)
+
+    def speed_at(self, t: float) -> tuple[float, float] | None:
+        """Speed demand, m/s, and its rate, m/s^2, at `t` s; None while coasting."""
+        if t >= self.coast_from:
+            return None
+        return _interp_with_slope(t, self.speed_t, self.speed)
+
+    def summary(self) -> dict[str, object]:
+        """What the JSON sidecar records about the manoeuvre."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "duration_s": self.duration,
+            "initial_speed_mps": self.v0,
+            "coast_from_s": None if math.isinf(self.coast_from) else self.coast_from,
+            "friction_scale": self.friction_scale,
+            "end_at_lift_off": self.end_at_lift_off,
+            "max_road_wheel_angle_deg": math.degrees(max(abs(s) for s in self.steer)),
+        }
+
+
+def _interp_with_slope(
+    t: float, xs: tuple[float, ...], ys: tuple[float, ...]
+) -> tuple[float, float]:
+    if t <= xs[0]:
+        return ys[0], 0.0
+    if t >= xs[-1]:
+        return ys[-1], 0.0
+    i = int(np.searchsorted(xs, t, side="right")) - 1
+    slope = (ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i])
+    return ys[i] + slope * (t - xs[i]), slope
+
+
+def angle_for_03g(v: float, wheelbase: float) -> float:
+    """Road-wheel angle, rad, for 0.3 g at `v` m/s on a neutral-steer vehicle."""
+    return wheelbase * 0.3 * G / v**2
+
+
+def _ramp_sequence(
+    t0: float, targets: list[tuple[float, float]], rate: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Breakpoints from 0 at `t0`: for each (angle, hold s), ramp at `rate` rad/s, then hold."""
+    ts, ys = [0.0, t0], [0.0, 0.0]
+    for angle, hold in targets:
+        ts.append(ts[-1] + abs(angle - ys[-1]) / rate)
+        ys.append(angle)
+        if hold > 0:
+            ts.append(ts[-1] + hold)
+            ys.append(angle)
+    return tuple(ts), tuple(ys)
+
+
+def straight(v: float = 25.0, duration: float = 20.0) -> Manoeuvre:
+    """Straight driving at constant speed: the no-warning case."""
+    return Manoeuvre(
+        "straight", f"straight ahead at {v} m/s", duration, (0.0,), (0.0,), (0.0,), (v,)
+    )
+
+
+def linear(wheelbase: float, duration: float = 100.0) -> Manoeuvre:
+    """The paper's linear-range drive: v_x sweeping 5..25 m/s, random-looking steering
+    scaled so |a_y| stays near or below 0.4 g."""
+    t = np.arange(0.0, duration + 0.005, 0.01)
+    v = 15.0 - 10.0 * np.cos(2 * math.pi * t / 50.0)
+    # incommensurate frequencies, 0.1-0.9 Hz: a deterministic "random" steering signal
+    freqs = (0.11, 0.23, 0.37, 0.53, 0.71, 0.89)
+    phases = (0.3, 1.9, 4.1, 2.6, 5.3, 0.8)
+    shape = sum(np.sin(2 * math.pi * f * t + ph) for f, ph in zip(freqs, phases, strict=True))
+    shape = shape / np.max(np.abs(shape))
+    amp = np.minimum(wheelbase * 0.4 * G / v**2, 0.08)
+    fade = np.clip(t / 2.0, 0.0, 1.0)  # start straight, as the settle phase left it
+    steer = amp * shape * fade
+    return Manoeuvre(
+        "linear",
+        "paper's linear range: v_x 5-25 m/s, sum-of-sines steering, |a_y| < 0.5 g",
+        duration,
+        tuple(t.tolist()),
+        tuple(steer.tolist()),
+        tuple(t.tolist()),
+        tuple(v.tolist()),
+    )
+
+
+def fishhook(
+    wheelbase: float,
+    steering_ratio: float,
+    v: float = 50 * MPH,
+    scale: float = 6.5,
+    friction_scale: float = 0.65,
+    name: str = "fishhook",
+    end_at_lift_off: bool = False,
+) -> Manoeuvre:
+    """NHTSA fishhook 1a: throttle off, handwheel to +scale A at 720 deg/s, 250 ms dwell,
+    to -scale A at 720 deg/s, hold 3 s, back to zero."""
+    a = scale * angle_for_03g(v, wheelbase)
+    rate = math.radians(720.0) / steering_ratio
+    ts, ys = _ramp_sequence(0.5, [(a, 0.25), (-a, 3.0), (0.0, 0.0)], rate)
+    return Manoeuvre(
+        name,
+        f"NHTSA fishhook 1a at {v / MPH:.0f} mph, {scale} A, friction x{friction_scale}",
+        ts[-1] + 0.5,
+        ts,
+        ys,
+        (0.0,),
+        (v,),
+        coast_from=0.5,
+        friction_scale=friction_scale,
+        end_at_lift_off=end_at_lift_off,
+    )
+
+
+def sine_with_dwell(
+    wheelbase: float,
+    v: float = 80 * KMH,
+    scale: float = 6.5,
+    freq: float = 0.7,
+    friction_scale: float = 0.65,
+) -> Manoeuvre:
+    """FMVSS 126 sine with dwell: 0.7 Hz sine of amplitude scale A, 500 ms dwell at the
+    second peak, throttle off. On stock friction the plant lifts wheels in it, hence the
+    friction scale."""
+    a = scale * angle_for_03g(v, wheelbase)
+    t0, period, dwell = 0.5, 1.0 / freq, 0.5
+    t1 = np.linspace(0.0, 0.75 * period, 60)
+    t2 = np.linspace(0.75 * period, period, 20)
+    ts = [0.0, *(t0 + t1), *(t0 + dwell + t2)]
+    ys = [0.0, *(a * np.sin(2 * math.pi * freq * t1)), *(a * np.sin(2 * math.pi * freq * t2))]
+    return Manoeuvre(
+        "sine-dwell",
+        f"FMVSS 126 sine with dwell at {v / KMH:.0f} km/h, {scale} A, {freq} Hz",
+        ts[-1] + 2.5,
+        tuple(float(x) for x in ts),
+        tuple(float(y) for y in ys),
+        (0.0,),
+        (v,),
+        coast_from=t0,
+        friction_scale=friction_scale,
+    )
+
+
+def j_turn(
+    wheelbase: float,
+    steering_ratio: float,
+    v: float = 50 * MPH,
+    scale: float = 8.0,
+    friction_scale: float = 0.65,
+) -> Manoeuvre:
+    """NHTSA J-turn: throttle off, handwheel to scale A at 1000 deg/s, hold 4 s."""
+    a = scale * angle_for_03g(v, wheelbase)
+    rate = math.radians(1000.0) / steering_ratio
+    ts, ys = _ramp_sequence(0.5, [(a, 4.0), (0.0, 0.0)], rate)
+    return Manoeuvre(
+        "j-turn",
+        f"NHTSA J-turn at {v / MPH:.0f} mph, {scale} A, friction x{friction_scale}",
+        ts[-1] + 0.5,
+        ts,
+        ys,
+        (0.0,),
+        (v,),
+        coast_from=0.5,
+        friction_scale=friction_scale,
+    )
+
+
+def double_lane_change(wheelbase: float, v: float = 60 * KMH, offset: float = 3.5) -> Manoeuvre:
+    """ISO 3888-1 double lane change, open loop: the curvature of a smooth path through
+    the standard's lanes (change over 30 m, 25 m in the offset lane, back over 25 m; each
+    change y = offset (x/l - sin(2 pi x/l) / (2 pi)), whose curvature is zero at both
+    ends) turned into a neutral-steer feed-forward road-wheel angle L kappa. No driver
+    feedback, so the exit lateral position drifts somewhat. 60 km/h: at 80 km/h the stock
+    plant lifts wheels in it."""
+    s = np.linspace(0.0, 30.0 + 25.0 + 25.0, 801)
+
+    def curvature(x: np.ndarray, length: float, sign: float) -> np.ndarray:
+        k = sign * offset * 2 * math.pi / length**2 * np.sin(2 * math.pi * x / length)
+        return np.where((x >= 0) & (x <= length), k, 0.0)
+
+    kappa = curvature(s, 30.0, 1.0) + curvature(s - 55.0, 25.0, -1.0)
+    t0 = 1.0 + 15.0 / v  # 15 m entry lane
+    ts = [0.0, *(t0 + s / v)]
+    ys = [0.0, *(wheelbase * kappa)]
+    return Manoeuvre(
+        "dlc",
+        f"ISO 3888-1 double lane change at {v / KMH:.0f} km/h, open-loop feed-forward",
+        ts[-1] + 3.0,
+        tuple(float(x) for x in ts),
+        tuple(float(y) for y in ys),
+        (0.0,),
+        (v,),
+    )

@@ -1,0 +1,114 @@
+"""The plant: CommonRoad's multi-body model (`vehicle_dynamics_mb`, 29 states) with the fixes
+of `rollcan.sim.traps`, driven by a road-wheel angle and a longitudinal acceleration.
+
+CommonRoad's own axes are SAE (checked by simulation, pinned by a test): x forward, **y
+right, z down**; a positive steering angle turns right, the left wheels are then outside
+(faster, loaded) and the body rolls left side down, i.e. a *negative* roll angle. Roll is
+positive right side down in SAE and in ISO 8855 alike, so only the lateral quantities
+(steer, lateral velocity, yaw rate, lateral acceleration) change sign; the ISO mapping
+lives in `rollcan.sim.truth`. Inputs to this module are in the model's axes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from vehiclemodels.init_mb import init_mb
+from vehiclemodels.parameters_vehicle1 import parameters_vehicle1
+from vehiclemodels.parameters_vehicle2 import parameters_vehicle2
+from vehiclemodels.parameters_vehicle3 import parameters_vehicle3
+
+from rollcan.sim import traps
+
+VEHICLES = {1: parameters_vehicle1, 2: parameters_vehicle2, 3: parameters_vehicle3}
+"""CommonRoad parameter sets: 1 Ford Escort, 2 BMW 320i, 3 VW Vanagon."""
+
+VEHICLE_NAMES = {1: "Ford Escort", 2: "BMW 320i", 3: "VW Vanagon"}
+
+G = 9.81
+"""Gravity, m/s^2, as the library uses it."""
+
+# Indices into CommonRoad's 29-element state (0-based; the library's comments count from 1).
+STEER, VX, YAW, YAW_RATE, ROLL, ROLL_RATE, PITCH, PITCH_RATE, VY, Z, VZ = (
+    2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12,
+)  # fmt: skip
+ROLL_F, ROLL_RATE_F, VY_F, Z_F, VZ_F = 13, 14, 15, 16, 17
+ROLL_R, ROLL_RATE_R, VY_R, Z_R, VZ_R = 18, 19, 20, 21, 22
+OMEGA = slice(23, 27)  # wheel spin rates LF, RF, LR, RR, rad/s
+
+
+@dataclass(frozen=True, slots=True)
+class PlantConfig:
+    """Which vehicle and which trap fixes (see `rollcan.sim.traps`).
+
+    vehicle: CommonRoad parameter set 1, 2 or 3. friction_scale: tyre peak friction factor.
+    steering_rate_limit: road-wheel rate limit, rad/s, replacing the library's 0.4.
+    """
+
+    vehicle: int = 3
+    friction_scale: float = 1.0
+    steering_rate_limit: float = 10.0
+    continuous_camber: bool = True
+    clamp_fz: bool = True
+    resistance: traps.Resistance = field(default_factory=traps.Resistance)
+
+    def __post_init__(self) -> None:
+        if self.vehicle not in VEHICLES:
+            raise ValueError(f"vehicle {self.vehicle}: must be one of {sorted(VEHICLES)}")
+
+
+class Plant:
+    """Right-hand side of the fixed multi-body model, in CommonRoad's (SAE) axes."""
+
+    def __init__(self, config: PlantConfig | None = None) -> None:
+        self.config = config or PlantConfig()
+        p = VEHICLES[self.config.vehicle]()
+        p = traps.raise_steering_rate_limit(p, self.config.steering_rate_limit)
+        if self.config.friction_scale != 1.0:
+            p = traps.scale_friction(p, self.config.friction_scale)
+        self.p: Any = p
+        self._dynamics = traps.patched_vehicle_dynamics_mb(
+            clamp_fz=self.config.clamp_fz, continuous_camber=self.config.continuous_camber
+        )
+
+    def initial_state(self, vx: float) -> np.ndarray:
+        """CommonRoad's `init_mb` state driving straight at `vx` m/s (not an equilibrium)."""
+        return np.array(init_mb([0.0, 0.0, 0.0, vx, 0.0, 0.0, 0.0], self.p), dtype=float)
+
+    def derivatives(
+        self, x: np.ndarray, steer: float, steer_rate: float, accel: float
+    ) -> np.ndarray:
+        """dx/dt at state `x` with the road-wheel angle prescribed to `steer` rad (rate
+        `steer_rate` rad/s) and the acceleration input `accel` m/s^2 (model axes).
+
+        The library is given a copy (it writes into its state argument, trap 5), and drag and
+        rolling resistance are subtracted from dv_x/dt (trap 7).
+        """
+        xs = x.tolist()
+        xs[STEER] = steer
+        f = np.array(self._dynamics(xs, [steer_rate, accel], self.p))
+        f[VX] -= self.config.resistance.deceleration(x[VX], self.p.m)
+        return f
+
+    def normal_forces(self, x: np.ndarray) -> np.ndarray:
+        """Tyre normal forces LF, RF, LR, RR, N, as the library computes them (unclamped).
+
+        Repeats four lines of `vehicle_dynamics_mb` (the library does not return them); a
+        test checks they carry the vehicle's weight at rest.
+        """
+        p = self.p
+        cf, sf = math.cos(x[ROLL_F]), math.sin(x[ROLL_F])
+        cr, sr = math.cos(x[ROLL_R]), math.sin(x[ROLL_R])
+        zf = x[Z_F] + p.R_w * (cf - 1)
+        zr = x[Z_R] + p.R_w * (cr - 1)
+        return p.K_zt * np.array(
+            [
+                zf - 0.5 * p.T_f * sf,
+                zf + 0.5 * p.T_f * sf,
+                zr - 0.5 * p.T_r * sr,
+                zr + 0.5 * p.T_r * sr,
+            ]
+        )

@@ -1,0 +1,173 @@
+"""The named scenarios and `generate`, which writes a scenario's log, truth and sidecar.
+
+    generate("fishhook", out_dir, seed=0, fmt="log") -> ScenarioFiles(log, truth, sidecar)
+
+Other test folders may call `generate` and cache its output (tests/sim/conftest.py does).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from rollcan.sim import manoeuvres as m
+from rollcan.sim import traps
+from rollcan.sim.canlog import FORMATS, encode_frames, write_log
+from rollcan.sim.plant import VEHICLE_NAMES, Plant, PlantConfig
+from rollcan.sim.run import DT, LIFT_OFF_FORCE, SETTLE_TIME, simulate
+from rollcan.sim.sensors import SensorModel, sample
+from rollcan.sim.truth import Truth, truth_from_trajectory, write_truth_csv
+
+ManoeuvreFactory = Callable[[float, float], m.Manoeuvre]
+"""(wheelbase m, steering ratio) -> Manoeuvre."""
+
+SCENARIOS: dict[str, tuple[str, ManoeuvreFactory]] = {
+    "linear": (
+        "paper's linear range: 100 s, v_x 5-25 m/s, |a_y| < 0.5 g",
+        lambda wb, _sr: m.linear(wb),
+    ),
+    "fishhook": (
+        "NHTSA fishhook at 50 mph, friction x0.65: spin-out, no lift-off",
+        lambda wb, sr: m.fishhook(wb, sr),
+    ),
+    "rollover": (
+        "fishhook (3.5 A) on stock friction: lifts wheels on the counter-steer, ends there",
+        lambda wb, sr: m.fishhook(
+            wb, sr, scale=3.5, friction_scale=1.0, name="rollover", end_at_lift_off=True
+        ),
+    ),
+    "dlc": ("ISO 3888-1 double lane change at 60 km/h", lambda wb, _sr: m.double_lane_change(wb)),
+    "sine-dwell": (
+        "FMVSS 126 sine with dwell at 80 km/h, friction x0.55: spin-out",
+        lambda wb, _sr: m.sine_with_dwell(wb, friction_scale=0.55),
+    ),
+    "j-turn": (
+        "NHTSA J-turn at 50 mph, friction x0.65: limit cornering, no lift-off",
+        lambda wb, sr: m.j_turn(wb, sr),
+    ),
+    "straight": (
+        "straight ahead at 25 m/s for 20 s (no-warning case)",
+        lambda _wb, _sr: m.straight(),
+    ),
+}
+"""Scenario name -> (one-line description, manoeuvre factory)."""
+
+
+@dataclass(frozen=True)
+class ScenarioFiles:
+    """Paths `generate` wrote, and how long it took (s)."""
+
+    log: Path
+    truth: Path
+    sidecar: Path
+    seconds: float = 0.0
+
+
+@dataclass
+class ScenarioRun:
+    """Everything one scenario run produced, in memory."""
+
+    name: str
+    manoeuvre: m.Manoeuvre
+    plant: Plant
+    truth: Truth
+    ended: str
+    lift_off_t: float | None
+    extra: dict[str, object] = field(default_factory=dict)
+
+
+def manoeuvre_for(name: str, vehicle: int = 3, steering_ratio: float = 16.0) -> m.Manoeuvre:
+    """The named scenario's manoeuvre for a CommonRoad vehicle."""
+    if name not in SCENARIOS:
+        raise KeyError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
+    p = Plant(PlantConfig(vehicle=vehicle)).p
+    return SCENARIOS[name][1](p.a + p.b, steering_ratio)
+
+
+def run_scenario(name: str, vehicle: int = 3, sensors: SensorModel | None = None) -> ScenarioRun:
+    """Simulate a named scenario (no files)."""
+    sensors = sensors or SensorModel()
+    man = manoeuvre_for(name, vehicle, sensors.steering_ratio)
+    plant = Plant(PlantConfig(vehicle=vehicle, friction_scale=man.friction_scale))
+    traj = simulate(plant, man)
+    truth = truth_from_trajectory(traj, plant.p.R_w)
+    return ScenarioRun(name, man, plant, truth, traj.ended, traj.lift_off_t)
+
+
+def generate(
+    name: str,
+    out_dir: str | Path,
+    seed: int = 0,
+    fmt: str = "log",
+    vehicle: int = 3,
+    sensors: SensorModel | None = None,
+) -> ScenarioFiles:
+    """Write DIR/NAME.<fmt> (CAN log), DIR/NAME.truth.csv and DIR/NAME.json."""
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: must be one of {FORMATS}")
+    sensors = sensors or SensorModel()
+    start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    run = run_scenario(name, vehicle, sensors)
+    files = ScenarioFiles(out / f"{name}.{fmt}", out / f"{name}.truth.csv", out / f"{name}.json")
+    write_log(files.log, encode_frames(sample(run.truth, sensors, seed)))
+    write_truth_csv(files.truth, run.truth)
+    seconds = time.perf_counter() - start
+    files.sidecar.write_text(json.dumps(sidecar(run, sensors, seed, fmt, seconds), indent=2))
+    return replace(files, seconds=seconds)
+
+
+def sidecar(
+    run: ScenarioRun, sensors: SensorModel, seed: int, fmt: str, seconds: float
+) -> dict[str, object]:
+    """The JSON sidecar: vehicle, manoeuvre, sensor model, seed, how the run ended."""
+    p, cfg, tr = run.plant.p, run.plant.config, run.truth
+    params = {k: v for k, v in vars(p).items() if isinstance(v, int | float)}
+    return {
+        "scenario": run.name,
+        "description": SCENARIOS[run.name][0],
+        "seed": seed,
+        "format": fmt,
+        "vehicle": {
+            "commonroad_parameter_set": cfg.vehicle,
+            "name": VEHICLE_NAMES[cfg.vehicle],
+            "library": f"commonroad-vehicle-models {traps.LIBRARY_VERSION}",
+            "parameters": params,
+            "tire": dict(vars(p.tire)),
+        },
+        "plant": {
+            "friction_scale": cfg.friction_scale,
+            "steering_rate_limit_rad_s": cfg.steering_rate_limit,
+            "continuous_camber": cfg.continuous_camber,
+            "clamp_fz": cfg.clamp_fz,
+            "resistance": asdict(cfg.resistance),
+            "settle_time_s": SETTLE_TIME,
+            "integrator": f"RK4, {DT * 1e3:g} ms",
+        },
+        "manoeuvre": run.manoeuvre.summary(),
+        "sensors": sensors.summary(),
+        "ended": run.ended,
+        "ended_at_lift_off": run.ended == "lift-off",
+        "lift_off_t_s": run.lift_off_t,
+        "lift_off_force_N": LIFT_OFF_FORCE,
+        "note_after_lift_off": (
+            "the plant clamps tyre-formula normal forces but not the unsprung masses' "
+            "vertical springs: after lift-off it is not physical, so runs end "
+            f"{run.manoeuvre.lift_off_margin} s after it"
+        ),
+        "duration_s": float(tr.t[-1]),
+        "peaks": {
+            "abs_ay_mps2": float(np.max(np.abs(tr.ay))),
+            "abs_phi_deg": math.degrees(float(np.max(np.abs(tr.phi)))),
+            "abs_vy_mps": float(np.max(np.abs(tr.vy))),
+            "min_fz_N": float(np.min(tr.fz)),
+        },
+        "generation_s": round(seconds, 2),
+    }

@@ -1,0 +1,126 @@
+"""The production-car sensor model: what the vehicle's ECUs would put on the bus.
+
+Values are physical, in the DBC's units (deg, km/h, deg/s, m/s^2); `rollcan.sim.canlog`
+quantises and encodes them. Each message is sampled at its own period and phase on the
+1 kHz truth grid; its timestamp is that sample time plus a uniform jitter. Noise is white
+Gaussian from one seeded numpy Generator, drawn in a fixed order, so the same seed gives
+the same frames.
+
+  handwheel  = steering_ratio * delta_f (+ left), noise steer_noise
+  wheels     = R_w omega per wheel, km/h, noise wheel_noise each
+  yaw rate   = body z rate, r cos(phi) (pitch neglected), + bias + noise
+  lat accel  = ay_m (truth) + bias + noise;  long accel = ax_m + bias + noise
+  roll rate  = p + bias + noise (+ right side down); optional
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from rollcan.sim.run import DT
+from rollcan.sim.truth import Truth
+
+KMH_PER_MPS = 3.6
+
+
+@dataclass(frozen=True, slots=True)
+class SensorModel:
+    """Sensor rates, noise (rms) and biases. Defaults are the ones the accuracy targets are
+    judged with (issue 3). Angles in deg, rates deg/s, accelerations m/s^2, speeds km/h,
+    periods and phases s, jitter s (half-width of a uniform distribution)."""
+
+    steering_ratio: float = 16.0
+    steer_noise: float = 0.0
+    steer_period: float = 0.010
+    wheel_noise: float = 0.05
+    wheel_period: float = 0.020
+    yaw_bias: float = 0.3
+    yaw_noise: float = 0.2
+    lat_bias: float = 0.05
+    lat_noise: float = 0.08
+    long_bias: float = 0.0
+    long_noise: float = 0.08
+    imu_period: float = 0.010
+    roll_rate: bool = True
+    roll_bias: float = 0.2
+    roll_noise: float = 0.2
+    jitter: float = 0.0003
+    # phases within the period, s: spread so frames do not share a timestamp
+    steer_phase: float = 0.0
+    imu_phase: float = 0.002
+    roll_phase: float = 0.003
+    wheel_phase: float = 0.005
+
+    def summary(self) -> dict[str, object]:
+        """The parameters, for the JSON sidecar."""
+        return asdict(self)
+
+
+@dataclass
+class Samples:
+    """One message's samples: nominal times t (s), timestamps (s) and signal arrays."""
+
+    t: np.ndarray
+    timestamp: np.ndarray
+    signals: dict[str, np.ndarray]
+
+
+def _grid(truth: Truth, period: float, phase: float) -> np.ndarray:
+    """Indices into the 1 kHz truth of the sample times phase, phase + period, ..."""
+    step, offset = round(period / DT), round(phase / DT)
+    return np.arange(offset, len(truth.t), step)
+
+
+def sample(truth: Truth, model: SensorModel, seed: int) -> dict[str, Samples]:
+    """Sensor samples per DBC message name (STEERING, WHEEL_SPEEDS, IMU_YAW_ACCEL, IMU_ROLL)."""
+    rng = np.random.default_rng(seed)
+    out: dict[str, Samples] = {}
+
+    def stamps(idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        t = truth.t[idx]
+        ts = t + rng.uniform(-model.jitter, model.jitter, size=len(t))
+        # the log's clock starts at 0 with the first frame (ASC and BLF writers store time
+        # relative to their first frame, so this keeps every format on the truth's clock)
+        if t[0] == 0.0:
+            ts[0] = 0.0
+        return t, np.maximum(ts, 0.0)
+
+    def noise(n: int, rms: float) -> np.ndarray:
+        return rng.normal(0.0, rms, size=n) if rms > 0 else np.zeros(n)
+
+    idx = _grid(truth, model.steer_period, model.steer_phase)
+    t, ts = stamps(idx)
+    hw = np.degrees(truth.delta_f[idx]) * model.steering_ratio + noise(len(idx), model.steer_noise)
+    out["STEERING"] = Samples(t, ts, {"SteeringWheelAngle": hw})
+
+    idx = _grid(truth, model.imu_period, model.imu_phase)
+    t, ts = stamps(idx)
+    n = len(idx)
+    yaw = np.degrees(truth.r[idx] * np.cos(truth.phi[idx]))
+    out["IMU_YAW_ACCEL"] = Samples(
+        t,
+        ts,
+        {
+            "YawRate": yaw + model.yaw_bias + noise(n, model.yaw_noise),
+            "LatAccel": truth.ay_m[idx] + model.lat_bias + noise(n, model.lat_noise),
+            "LongAccel": truth.ax_m[idx] + model.long_bias + noise(n, model.long_noise),
+        },
+    )
+
+    if model.roll_rate:
+        idx = _grid(truth, model.imu_period, model.roll_phase)
+        t, ts = stamps(idx)
+        roll = np.degrees(truth.p[idx]) + model.roll_bias + noise(len(idx), model.roll_noise)
+        out["IMU_ROLL"] = Samples(t, ts, {"RollRate": roll})
+
+    idx = _grid(truth, model.wheel_period, model.wheel_phase)
+    t, ts = stamps(idx)
+    names = ("WheelSpeedFL", "WheelSpeedFR", "WheelSpeedRL", "WheelSpeedRR")
+    wheels = {
+        name: truth.wheel_speed[idx, k] * KMH_PER_MPS + noise(len(idx), model.wheel_noise)
+        for k, name in enumerate(names)
+    }
+    out["WHEEL_SPEEDS"] = Samples(t, ts, wheels)
+    return out
