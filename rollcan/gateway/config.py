@@ -15,6 +15,8 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
     [output]     dbc, state_message, warning_message
     [inputs.<name>]  one table per estimator input (see `InputMapping`); a file that has an
                      [inputs] table maps exactly the inputs it lists.
+    [messages.<name>]  period, timeout, counter_signal, crc_signal, crc_algorithm, data_id
+                     shared by every input read from that message (an input may override).
 """
 
 from __future__ import annotations
@@ -156,6 +158,15 @@ _TOP_KEYS = {
     "estimator",
     "output",
     "inputs",
+    "messages",
+}
+_MESSAGE_KEYS = {
+    "period",
+    "timeout",
+    "counter_signal",
+    "crc_signal",
+    "crc_algorithm",
+    "data_id",
 }
 _BUS_KEYS = {
     "interface",
@@ -238,8 +249,17 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         tables = project_mapping_tables()
     else:
         raise ConfigError(f"{source}: inputs: required when dbc is not the project DBC")
+    shared = data.get("messages", {})
+    if not isinstance(shared, dict) or not all(isinstance(t, dict) for t in shared.values()):
+        raise ConfigError(f"{source}: messages: must be a table of tables")
+    for name, table in shared.items():
+        _message(db, name, source, f"messages.{name}")
+        _check_keys(table, _MESSAGE_KEYS, source, f"messages.{name}")
     inputs = tuple(
-        _input(name, table, db, vehicle, source) for name, table in sorted(tables.items())
+        _input(name, {**shared.get(table.get("message"), {}), **table}, db, vehicle, source)
+        if isinstance(table, dict)
+        else _input(name, table, db, vehicle, source)
+        for name, table in sorted(tables.items())
     )
     _check_shared_checks(inputs, source)
     return GatewayConfig(

@@ -1,0 +1,118 @@
+"""Input checks: every frame counted once, bad frames rejected by reason and not used."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from rollcan.estimation.signals import Input
+from rollcan.gateway.config import load_database
+from rollcan.gateway.counts import Reject
+from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.input_frames import InputFrameEncoder
+from tests.gateway.scenario import left_turn
+
+
+@pytest.fixture
+def gw(project_config) -> Gateway:
+    return Gateway(project_config)
+
+
+@pytest.fixture
+def encoder(project_config) -> InputFrameEncoder:
+    return InputFrameEncoder(load_database(project_config.dbc), project_config.inputs)
+
+
+def test_good_frames_are_decoded_to_si(gw, encoder) -> None:
+    for frame in encoder.encode_all(left_turn(2.0), 0.0):
+        gw.on_frame(frame, 0.0)
+    result = gw.step(0.001)
+    assert gw.counts.received == 4 and gw.counts.decoded == 4 and gw.counts.total_rejected() == 0
+    assert result.inputs.valid == Input(511)
+    assert result.faults == 0
+    assert result.inputs.yaw_rate == pytest.approx(0.2, abs=1e-4)
+    assert result.inputs.wheel_fr == pytest.approx(15.15, abs=0.01)
+    assert result.inputs.delta_f == pytest.approx(0.05, abs=1e-4)
+
+
+def test_bad_crc_is_counted_and_ignored(gw, encoder) -> None:
+    for frame in encoder.encode_all(left_turn(2.0), 0.0):
+        gw.on_frame(frame, 0.0)
+    turn = left_turn(2.0)
+    turn.roll_rate = 0.5
+    bad = bytearray(encoder.encode(turn, 0.01, "IMU_ROLL").data)
+    bad[0] ^= 0x01  # a corrupted CRC byte
+    gw.on_frame(can.Message(arbitration_id=305, is_extended_id=False, data=bad), 0.01)
+    assert gw.counts.rejected == {Reject.CRC: 1}
+    assert gw.counts.decoded == 4
+    result = gw.step(0.015)
+    assert result.inputs.roll_rate == pytest.approx(0.0)  # still the last good value
+    assert result.faults == Input.ROLL_RATE  # flagged for the step that saw the bad frame
+    # The next frame's counter skips the corrupt one's: a counter error too (strict E2E).
+    gw.on_frame(encoder.encode(turn, 0.02, "IMU_ROLL"), 0.02)
+    assert gw.counts.rejected == {Reject.CRC: 1, Reject.COUNTER: 1}
+    assert gw.step(0.025).faults == Input.ROLL_RATE
+    for frame in encoder.encode_all(turn, 0.03):
+        gw.on_frame(frame, 0.03)
+    result = gw.step(0.035)
+    assert result.faults == 0
+    assert result.inputs.roll_rate == pytest.approx(0.5, abs=1e-3)
+
+
+def test_bad_dlc_is_counted_and_ignored(gw, encoder) -> None:
+    frame = encoder.encode(left_turn(2.0), 0.0, "IMU_YAW_ACCEL")
+    short = can.Message(arbitration_id=frame.arbitration_id, data=frame.data[:7])
+    gw.on_frame(short, 0.0)
+    assert gw.counts.rejected == {Reject.DLC: 1}
+    assert gw.counts.decoded == 0
+    result = gw.step(0.01)
+    assert not result.inputs.valid & (Input.YAW_RATE | Input.LAT_ACCEL | Input.LONG_ACCEL)
+    assert result.faults & Input.YAW_RATE
+
+
+def test_counter_skip_and_repeat_rejected_then_resynchronised(gw, encoder) -> None:
+    frames = [encoder.encode(left_turn(2.0), k * 0.01, "STEERING") for k in range(6)]
+    gw.on_frame(frames[0], 0.00)
+    gw.on_frame(frames[2], 0.01)  # skipped one: rejected
+    gw.on_frame(frames[3], 0.02)  # follows the one seen: accepted
+    gw.on_frame(frames[3], 0.03)  # repeated: rejected
+    assert gw.counts.rejected == {Reject.COUNTER: 2}
+    assert gw.counts.decoded == 2
+    # After a silence longer than the timeout, any counter value restarts the sequence.
+    gw.on_frame(frames[0], 1.0)
+    assert gw.counts.rejected == {Reject.COUNTER: 2}
+    assert gw.counts.decoded == 3
+
+
+def test_unmapped_and_error_frames_are_counted(gw) -> None:
+    gw.on_frame(can.Message(arbitration_id=0x7FF, data=bytes(8), is_extended_id=False), 0.0)
+    gw.on_frame(can.Message(arbitration_id=194, data=bytes(8), is_extended_id=True), 0.0)
+    gw.on_frame(can.Message(is_error_frame=True), 0.0)
+    c = gw.counts
+    assert (c.received, c.ignored, c.error_frames, c.decoded) == (3, 2, 1, 0)
+
+
+def test_sensor_invalid_bit_and_range(gw, encoder) -> None:
+    motion = left_turn(2.0)
+    motion.valid &= ~Input.ROLL_RATE
+    gw.on_frame(encoder.encode(motion, 0.0, "IMU_ROLL"), 0.0)
+    assert gw.counts.signal_rejected == {("roll_rate", Reject.SENSOR_INVALID): 1}
+    result = gw.step(0.005)
+    assert not result.inputs.valid & Input.ROLL_RATE
+    assert result.faults & Input.ROLL_RATE
+
+
+def test_counts_add_up(gw, encoder) -> None:
+    """received = decoded + ignored + error frames + rejected, whatever arrives."""
+    frames = [f for k in range(20) for f in encoder.encode_all(left_turn(k * 0.01), k * 0.01)]
+    for i, f in enumerate(frames):
+        data = bytearray(f.data)
+        if i % 7 == 3:
+            data[1] ^= 0x80
+        if i % 11 == 5:
+            data = data[:3]
+        gw.on_frame(can.Message(arbitration_id=f.arbitration_id, data=data), 0.0)
+    c = gw.counts
+    assert c.received == len(frames)
+    assert c.received == c.decoded + c.ignored + c.error_frames + c.total_rejected()
+    assert c.rejected[Reject.DLC] > 0 and c.rejected[Reject.CRC] > 0
