@@ -13,6 +13,11 @@ from rollcan.gateway.input_frames import InputFrameEncoder
 from tests.gateway.scenario import left_turn
 
 
+def _std(arbitration_id: int, data: bytes | bytearray) -> can.Message:
+    """An 11-bit data frame (python-can's Message defaults to a 29-bit ID)."""
+    return can.Message(arbitration_id=arbitration_id, is_extended_id=False, data=data)
+
+
 @pytest.fixture
 def gw(project_config) -> Gateway:
     return Gateway(project_config)
@@ -42,7 +47,7 @@ def test_bad_crc_is_counted_and_ignored(gw, encoder) -> None:
     turn.roll_rate = 0.5
     bad = bytearray(encoder.encode(turn, 0.01, "IMU_ROLL").data)
     bad[0] ^= 0x01  # a corrupted CRC byte
-    gw.on_frame(can.Message(arbitration_id=305, is_extended_id=False, data=bad), 0.01)
+    gw.on_frame(_std(305, bad), 0.01)
     assert gw.counts.rejected == {Reject.CRC: 1}
     assert gw.counts.decoded == 4
     result = gw.step(0.015)
@@ -61,7 +66,7 @@ def test_bad_crc_is_counted_and_ignored(gw, encoder) -> None:
 
 def test_bad_dlc_is_counted_and_ignored(gw, encoder) -> None:
     frame = encoder.encode(left_turn(2.0), 0.0, "IMU_YAW_ACCEL")
-    short = can.Message(arbitration_id=frame.arbitration_id, data=frame.data[:7])
+    short = _std(frame.arbitration_id, frame.data[:7])
     gw.on_frame(short, 0.0)
     assert gw.counts.rejected == {Reject.DLC: 1}
     assert gw.counts.decoded == 0
@@ -111,7 +116,7 @@ def test_counts_add_up(gw, encoder) -> None:
             data[1] ^= 0x80
         if i % 11 == 5:
             data = data[:3]
-        gw.on_frame(can.Message(arbitration_id=f.arbitration_id, data=data), 0.0)
+        gw.on_frame(_std(f.arbitration_id, data), 0)
     c = gw.counts
     assert c.received == len(frames)
     assert c.received == c.decoded + c.ignored + c.error_frames + c.total_rejected()
