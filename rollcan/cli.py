@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from rollcan import __version__
 
@@ -87,6 +88,109 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 
 
 _SUBCOMMANDS += [_add_run, _add_check_config]
+
+
+# --- simulator: simulate (issue 3) ------------------------------------------------------
+
+
+def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "simulate", help="write a reference scenario: CAN log, truth CSV, JSON sidecar"
+    )
+    p.add_argument("scenario", nargs="?", help="scenario name (see --list)")
+    p.add_argument("-o", "--output", metavar="DIR", default=".", help="output directory")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--vehicle", type=int, choices=(1, 2, 3), default=3, help="CommonRoad set")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p.add_argument("--format", choices=("log", "asc", "blf"), default="log", help="log format")
+    p.add_argument(
+        "--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)"
+    )
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from rollcan.sim.scenarios import SCENARIOS, generate
+    from rollcan.sim.sensors import SensorModel
+
+    if args.list:
+        for name, (description, _factory) in SCENARIOS.items():
+            print(f"{name:12s} {description}")
+        return 0
+    if args.scenario not in SCENARIOS:
+        print(f"error: scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}", file=sys.stderr)
+        return 2
+    files = generate(
+        args.scenario,
+        args.output,
+        seed=args.seed,
+        fmt=args.format,
+        vehicle=args.vehicle,
+        sensors=SensorModel(roll_rate=not args.no_roll_rate),
+    )
+    print(f"{files.log}\n{files.truth}\n{files.sidecar}\n({files.seconds:.1f} s)")
+    return 0
+
+
+_SUBCOMMANDS.append(_add_simulate)
+
+
+# --- offline: replay, evaluate (issue 5) ------------------------------------------------
+
+
+def _add_replay(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "replay", help="run a recorded CAN log through the gateway's step on log time"
+    )
+    p.add_argument("log", help="any log python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
+    p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
+    p.add_argument("-o", "--output", metavar="DIR", required=True, help="output directory")
+    p.set_defaults(func=_cmd_replay)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from rollcan.gateway.config import load_config
+    from rollcan.offline.replay import replay
+    from rollcan.vehicle import ConfigError
+
+    try:
+        summary = replay(args.log, args.output, load_config(args.config))
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    d = summary.as_dict()
+    print(
+        f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
+        f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
+        f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
+        f"wrote {args.output}/estimates.csv, output{Path(args.log).suffix}, summary.json"
+    )
+    return 0
+
+
+def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "evaluate", help="compare a replay's estimates with the simulator's truth"
+    )
+    p.add_argument("replay_dir", metavar="DIR", help="output directory of `rollcan replay`")
+    p.add_argument("truth", metavar="TRUTH.csv", help="truth CSV of `rollcan simulate`")
+    p.add_argument("--skip", type=float, default=1.0, help="seconds left out at the start")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from rollcan.offline.evaluate import evaluate, format_table
+
+    try:
+        result = evaluate(Path(args.replay_dir) / "estimates.csv", args.truth, skip=args.skip)
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table(result, Path(args.truth).name.removesuffix(".truth.csv")))
+    return 0
+
+
+_SUBCOMMANDS += [_add_replay, _add_evaluate]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,1 @@
+"""Offline tools on top of the gateway's step: replay, evaluation, calibration, plots, demo."""

@@ -1,0 +1,261 @@
+"""`rollcan replay`: a recorded CAN log through the gateway's own step, on log time.
+
+The step is `rollcan.gateway.gateway.run_frames` over python-can's `LogReader`, the very
+code the daemon runs (DESIGN.md, "one path for live and replay"). Writes, into DIR:
+- estimates.csv: one row per loop step (ESTIMATE_COLUMNS; SI units, ISO 8855 axes);
+- output.<format of the input>: the frames rollcan would have sent, stamped at their step;
+- summary.json: frames read, decoded, ignored and rejected by reason, steps, the
+  intervals during which each input was faulty, and each warning level change with its time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import time
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import can
+
+from rollcan.estimation.signals import Input, States, WarningLevel
+from rollcan.gateway.config import GatewayConfig, load_config
+from rollcan.gateway.gateway import Gateway, StepResult, run_frames
+
+ESTIMATE_COLUMNS = (
+    "t",
+    "E1_vy",
+    "E1_r",
+    "E1_phi",
+    "E1_p",
+    "E2_phi",
+    "E2_p",
+    "E3_vy",
+    "E3_r",
+    "E3_phi",
+    "E3_p",
+    "E4_phi",
+    "E4_p",
+    "vy_old",
+    "vy_new",
+    "vx",
+    "phi",
+    "p",
+    "vy",
+    "rollover_index",
+    "warning_level",
+    "phi_source",
+    "vy_source",
+    "faults",
+)
+"""Columns of estimates.csv: t in s (log time), angles rad, rates rad/s, speeds m/s."""
+
+_STATE_FIELDS = (
+    "e1_vy",
+    "e1_r",
+    "e1_phi",
+    "e1_p",
+    "e2_phi",
+    "e2_p",
+    "e3_vy",
+    "e3_r",
+    "e3_phi",
+    "e3_p",
+    "e4_phi",
+    "e4_p",
+    "vy_old",
+    "vy_new",
+    "vx",
+    "phi",
+    "p",
+    "vy",
+    "rollover_index",
+)
+
+
+def estimate_row(result: StepResult) -> list[Any]:
+    """One estimates.csv row for a step."""
+    s: States = result.states
+    return [
+        repr(result.now),
+        *(repr(float(getattr(s, name))) for name in _STATE_FIELDS),
+        int(s.warning_level),
+        s.phi_source.name,
+        s.vy_source.name,
+        int(result.faults),
+    ]
+
+
+@dataclass
+class ReplaySummary:
+    """What a replay saw; `as_dict()` is summary.json."""
+
+    log: str
+    frames_read: int = 0
+    frames_written: int = 0
+    steps: int = 0
+    first_t: float | None = None
+    last_t: float | None = None
+    counts: dict[str, Any] = field(default_factory=dict)
+    fault_intervals: dict[str, list[list[float]]] = field(default_factory=dict)
+    warnings: list[dict[str, Any]] = field(default_factory=list)
+    wall_seconds: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        log_seconds = (self.last_t - self.first_t) if self.first_t is not None else 0.0
+        return {
+            "log": self.log,
+            "frames_read": self.frames_read,
+            "frames_written": self.frames_written,
+            "steps": self.steps,
+            "log_seconds": log_seconds,
+            "wall_seconds": self.wall_seconds,
+            "times_real_time": log_seconds / self.wall_seconds if self.wall_seconds else None,
+            **self.counts,
+            "fault_intervals": self.fault_intervals,
+            "warnings": self.warnings,
+        }
+
+
+class _FaultTracker:
+    """Turns per-step fault bits into [start, end] intervals per input, s of log time."""
+
+    def __init__(self) -> None:
+        self.open: dict[str, float] = {}
+        self.intervals: dict[str, list[list[float]]] = {}
+
+    def update(self, faults: Input, now: float) -> None:
+        for flag in Input:
+            name = flag.name.lower()
+            if faults & flag and name not in self.open:
+                self.open[name] = now
+            elif not faults & flag and name in self.open:
+                self.intervals.setdefault(name, []).append([self.open.pop(name), now])
+
+    def close(self, now: float) -> dict[str, list[list[float]]]:
+        for name, start in self.open.items():
+            self.intervals.setdefault(name, []).append([start, now])
+        self.open.clear()
+        return self.intervals
+
+
+def _counted(frames: Iterable[can.Message], summary: ReplaySummary) -> Iterator[can.Message]:
+    for msg in frames:
+        summary.frames_read += 1
+        if summary.first_t is None:
+            summary.first_t = msg.timestamp
+        summary.last_t = msg.timestamp
+        yield msg
+
+
+class _Progress:
+    """A one-line progress report on stderr, only when stderr is a terminal."""
+
+    def __init__(self, stream: TextIO, interval: float = 0.5) -> None:
+        self.stream = stream
+        self.enabled = stream.isatty()
+        self.interval = interval
+        self.start = self.last = time.monotonic()
+
+    def update(self, summary: ReplaySummary) -> None:
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        if now - self.last < self.interval:
+            return
+        self.last = now
+        log_s = (summary.last_t or 0.0) - (summary.first_t or 0.0)
+        wall = now - self.start
+        self.stream.write(
+            f"\rreplay: {log_s:9.1f} s of log, {summary.frames_read:>10,d} frames, "
+            f"{summary.frames_read / wall:>9,.0f} frames/s, {log_s / wall:6.0f}x real time"
+        )
+        self.stream.flush()
+
+    def done(self) -> None:
+        if self.enabled:
+            self.stream.write("\n")
+
+
+def log_suffix(path: Path) -> str:
+    """The log format's suffix, with .gz if compressed: 'drive.asc.gz' -> '.asc.gz'."""
+    return "".join(path.suffixes[-2:]) if path.suffix == ".gz" else path.suffix
+
+
+def steps(log: str | Path, config: GatewayConfig | None = None) -> Iterator[StepResult]:
+    """The gateway's steps over a log file, on log time (no files written)."""
+    gateway = Gateway(config or load_config(None))
+    with can.LogReader(Path(log)) as reader:
+        yield from run_frames(gateway, reader)
+
+
+def replay(
+    log: str | Path,
+    out_dir: str | Path,
+    config: GatewayConfig | None = None,
+    progress: TextIO | None = sys.stderr,
+    on_step: Callable[[StepResult], None] | None = None,
+) -> ReplaySummary:
+    """Replay `log` (any format python-can's LogReader reads, .gz too) into `out_dir`."""
+    log, out_dir = Path(log), Path(out_dir)
+    if not log.is_file():
+        raise FileNotFoundError(f"no such log file: {log}")
+    config = config or load_config(None)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    gateway = Gateway(config)
+    summary = ReplaySummary(log=str(log))
+    faults = _FaultTracker()
+    level = WarningLevel.NONE
+    bar = _Progress(progress) if progress is not None else None
+    started = time.perf_counter()
+    output_path = out_dir / ("output" + log_suffix(log))
+    with (
+        can.LogReader(log) as reader,
+        can.Logger(output_path) as writer,
+        (out_dir / "estimates.csv").open("w", newline="") as csv_file,
+    ):
+        rows = csv.writer(csv_file)
+        rows.writerow(ESTIMATE_COLUMNS)
+        last_now = 0.0
+        for result in run_frames(gateway, _counted(reader, summary)):
+            summary.steps += 1
+            rows.writerow(estimate_row(result))
+            for frame in result.frames:
+                writer.on_message_received(frame)
+            summary.frames_written += len(result.frames)
+            faults.update(result.faults, result.now)
+            if result.states.warning_level != level:
+                level = result.states.warning_level
+                summary.warnings.append({"t": result.now, "level": level.name})
+            last_now = result.now
+            if on_step is not None:
+                on_step(result)
+            if bar is not None and summary.steps % 100 == 0:
+                bar.update(summary)
+    if bar is not None:
+        bar.done()
+    summary.wall_seconds = time.perf_counter() - started
+    summary.fault_intervals = faults.close(last_now)
+    summary.counts = _counts_dict(gateway)
+    (out_dir / "summary.json").write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
+    return summary
+
+
+def _counts_dict(gateway: Gateway) -> dict[str, Any]:
+    c = gateway.counts_snapshot()
+    return {
+        "frames_received": c.received,
+        "frames_decoded": c.decoded,
+        "frames_ignored": c.ignored,
+        "error_frames": c.error_frames,
+        "frames_rejected": {str(reason): n for reason, n in sorted(c.rejected.items())},
+        "signals_rejected": {
+            f"{name}:{reason}": n for (name, reason), n in sorted(c.signal_rejected.items())
+        },
+        "decoded_by_message": dict(sorted(c.decoded_by_message.items())),
+        "went_stale": dict(sorted(c.went_stale.items())),
+        "output_clipped": dict(sorted(c.clipped.items())),
+    }

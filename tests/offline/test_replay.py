@@ -1,0 +1,125 @@
+"""`rollcan replay` and `rollcan evaluate` on a simulated fishhook, in several log formats."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import can
+import cantools
+import numpy as np
+import pytest
+
+from rollcan.cli import main
+from rollcan.gateway.config import default_config, project_dbc_path
+from rollcan.gateway.e2e import compute_crc, crc_function
+from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.offline.evaluate import evaluate, format_table
+from rollcan.offline.replay import ESTIMATE_COLUMNS, replay
+from rollcan.sim.scenarios import generate
+
+CRC = crc_function("crc8_sae_j1850")
+
+
+@pytest.fixture(scope="module")
+def fishhook(tmp_path_factory):
+    return generate("fishhook", tmp_path_factory.mktemp("fishhook"), seed=3, fmt="log")
+
+
+def read_estimates(path):
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_replay_writes_estimates_output_and_summary(fishhook, tmp_path):
+    summary = replay(fishhook.log, tmp_path, progress=None).as_dict()
+    rows = read_estimates(tmp_path / "estimates.csv")
+    assert list(rows[0]) == list(ESTIMATE_COLUMNS)
+    assert len(rows) == summary["steps"]
+    dt = np.diff([float(r["t"]) for r in rows])
+    assert np.allclose(dt, 0.01, atol=1e-9)
+    # Every frame is accounted for exactly once.
+    rejected = sum(summary["frames_rejected"].values())
+    assert summary["frames_read"] == (
+        summary["frames_decoded"] + summary["frames_ignored"] + rejected + summary["error_frames"]
+    )
+    assert summary["frames_read"] > 1000 and rejected == 0
+    # The output log holds two CRC-protected frames per step that decode with cantools.
+    db = cantools.database.load_file(project_dbc_path())
+    out = list(can.LogReader(tmp_path / "output.log"))
+    assert len(out) == 2 * summary["steps"] == summary["frames_written"]
+    for msg in out:
+        assert msg.data[0] == compute_crc(msg.data, 0, CRC, msg.arbitration_id & 0xFF)
+    states = [db.decode_message(m.arbitration_id, m.data) for m in out if m.arbitration_id == 0x3A0]
+    peak = max(abs(s["RollAngle"]) for s in states)
+    est_peak = max(abs(float(r["phi"])) for r in rows) * 180 / math.pi
+    assert peak == pytest.approx(est_peak, abs=0.01)  # within the DBC's 0.01 deg quantum
+
+
+def test_replay_is_the_gateway_step_on_log_time(fishhook, tmp_path):
+    # The offline driver and `replay` must give the same frames: one path for both.
+    replay(fishhook.log, tmp_path, progress=None)
+    with can.LogReader(fishhook.log) as reader:
+        direct = [f for r in run_frames(Gateway(default_config()), reader) for f in r.frames]
+    written = list(can.LogReader(tmp_path / "output.log"))
+    assert [bytes(m.data) for m in written] == [bytes(m.data) for m in direct]
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".log.gz"])
+def test_replay_reads_other_formats_to_the_same_estimates(fishhook, tmp_path, suffix):
+    converted = tmp_path / f"fishhook{suffix}"
+    with can.LogReader(fishhook.log) as reader, can.Logger(converted) as writer:
+        for msg in reader:
+            writer.on_message_received(msg)
+    replay(fishhook.log, tmp_path / "ref", progress=None)
+    replay(converted, tmp_path / "conv", progress=None)
+    ref = read_estimates(tmp_path / "ref" / "estimates.csv")
+    conv = read_estimates(tmp_path / "conv" / "estimates.csv")
+    assert len(ref) == len(conv)
+    # Formats store timestamps with different resolutions (asc: 1 us, blf: 10 us).
+    phi_ref = np.array([float(r["phi"]) for r in ref])
+    phi_conv = np.array([float(r["phi"]) for r in conv])
+    assert np.max(np.abs(phi_ref - phi_conv)) < 1e-3
+    assert (tmp_path / "conv" / f"output{suffix}").is_file()
+
+
+def test_corrupted_frames_are_counted_by_reason(fishhook, tmp_path):
+    bad_log = tmp_path / "bad.log"
+    with can.LogReader(fishhook.log) as reader, can.Logger(bad_log) as writer:
+        for i, msg in enumerate(reader):
+            if i == 200:
+                msg.data[0] ^= 0xFF  # a bad CRC
+            if i == 300:
+                msg.data = msg.data[:3]  # a short frame
+                msg.dlc = 3
+            writer.on_message_received(msg)
+        writer.on_message_received(can.Message(timestamp=msg.timestamp, arbitration_id=0x7FF))
+    summary = replay(bad_log, tmp_path / "out", progress=None).as_dict()
+    assert summary["frames_rejected"].get("crc") == 1
+    assert summary["frames_rejected"].get("dlc") == 1
+    assert summary["frames_ignored"] == 1
+
+
+def test_evaluate_compares_with_truth_and_cli_prints_the_table(fishhook, tmp_path, capsys):
+    assert main(["replay", str(fishhook.log), "-o", str(tmp_path)]) == 0
+    result = evaluate(tmp_path / "estimates.csv", fishhook.truth, skip=1.0)
+    e2 = result.figure("E2_phi")
+    assert 0 < e2.rms < e2.truth_peak  # a real comparison: errors below the signal
+    assert result.figure("vy_new").rms < result.figure("vy_old").rms  # paper finding 5
+    assert main(["evaluate", str(tmp_path), str(fishhook.truth)]) == 0
+    out = capsys.readouterr().out
+    assert "| roll (deg) | E2_phi |" in out
+    assert "first wheel lift" in out
+    assert format_table(result).count("\n") > 15
+
+
+def test_replay_refuses_a_missing_log(tmp_path, capsys):
+    assert main(["replay", str(tmp_path / "nope.log"), "-o", str(tmp_path)]) == 2
+    assert "no such log file" in capsys.readouterr().err
+
+
+def test_summary_json_is_valid(fishhook, tmp_path):
+    replay(fishhook.log, tmp_path, progress=None)
+    data = json.loads((tmp_path / "summary.json").read_text())
+    assert data["steps"] > 0 and "warnings" in data and "fault_intervals" in data
