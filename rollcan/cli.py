@@ -193,6 +193,33 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _SUBCOMMANDS += [_add_replay, _add_evaluate]
 
 
+# --- demo: the main job on the embedded default (issue 5) --------------------------------
+
+
+def _add_demo(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "demo",
+        help="simulate a fishhook, play it onto a virtual bus in real time, run the daemon",
+    )
+    p.add_argument("-o", "--output", metavar="DIR", default="rollcan-demo", help="output dir")
+    p.add_argument("--scenario", default="fishhook", help="scenario (rollcan simulate --list)")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    try:
+        from rollcan.offline.demo import run_demo
+    except ImportError as exc:  # pragma: no cover - only without the sim extra
+        print(f"error: {exc}; install with scripts/install (the sim extra)", file=sys.stderr)
+        return 2
+    run_demo(args.output, args.scenario, args.speed)
+    return 0
+
+
+_SUBCOMMANDS.append(_add_demo)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rollcan` console script; returns the exit status."""
     args = build_parser().parse_args(argv)

@@ -1,0 +1,206 @@
+"""`rollcan demo`: the whole product on one machine, no CAN hardware and no config.
+
+1. The reference simulator writes a fishhook: a CAN log and its truth.
+2. The daemon (`rollcan run`'s own Daemon) runs on python-can's virtual bus.
+3. A player sends the log onto that bus in real time; a listener decodes rollcan's frames
+   and shows the roll angle and the warning level live.
+4. At the end: the live outputs against truth, the offline replay of the same log
+   (every estimator) against truth, and the path of the plot.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+import can
+import cantools
+import numpy as np
+
+from rollcan.gateway.config import GatewayConfig, default_config, with_bus
+from rollcan.gateway.daemon import Daemon
+from rollcan.gateway.notify import SystemdNotifier
+from rollcan.offline.evaluate import evaluate, format_table, read_columns
+from rollcan.offline.replay import replay
+
+_LEVEL_NAMES = ("NONE", "CAUTION", "WARNING", "CRITICAL")
+
+
+@dataclass
+class LiveSample:
+    """One ROLLCAN_STATE/WARNING pair as the listener decoded it; t in s of log time."""
+
+    t: float
+    roll_deg: float
+    roll_rate_dps: float
+    vy: float
+    level: int
+
+
+def play(bus: can.BusABC, log: Path, speed: float, start: float, stop: threading.Event) -> None:
+    """Send the frames of `log` onto `bus` at their own timing / speed from `start`.
+
+    `start` is a time.monotonic() value; the first frame goes out then.
+    """
+    frames = list(can.LogReader(log))
+    first = frames[0].timestamp
+    for msg in frames:
+        delay = start + (msg.timestamp - first) / speed - time.monotonic()
+        if delay > 0 and stop.wait(delay):
+            break
+        bus.send(msg)
+
+
+def _live_line(sample: LiveSample, width: int = 30) -> str:
+    filled = min(width, int(abs(sample.roll_deg) / 10.0 * width))
+    bar = "#" * filled + "." * (width - filled)
+    return (
+        f"t {sample.t:5.2f} s  roll {sample.roll_deg:+6.2f} deg [{bar}]  "
+        f"warning {_LEVEL_NAMES[sample.level]:<8s}"
+    )
+
+
+def run_demo(
+    out_dir: str | Path = "rollcan-demo",
+    scenario: str = "fishhook",
+    speed: float = 1.0,
+    stream: TextIO | None = None,
+    seed: int = 1,
+) -> dict[str, object]:
+    """Run the demo; returns the figures it printed (for tests)."""
+    from rollcan.sim.scenarios import generate  # the `sim` extra
+
+    stream = stream or sys.stdout
+    out = Path(out_dir)
+    print(f"simulating {scenario} (CommonRoad multi-body VW Vanagon) ...", file=stream)
+    files = generate(scenario, out, seed=seed, fmt="log")
+    channel = f"rollcan-demo-{os.getpid()}"
+    config: GatewayConfig = with_bus(default_config(), interface="virtual", channel=channel)
+    daemon = Daemon(config, notifier=SystemdNotifier({}))
+    daemon_thread = threading.Thread(target=daemon.run, name="rollcan-daemon", daemon=True)
+    daemon_thread.start()
+    if not daemon.running.wait(5.0):
+        raise RuntimeError("the daemon did not start within 5 s")
+    db = cantools.database.load_file(config.output.dbc)
+    state_id = db.get_message_by_name(config.output.state_message).frame_id
+    warning_id = db.get_message_by_name(config.output.warning_message).frame_id
+    listener = can.Bus(
+        interface="virtual",
+        channel=channel,
+        can_filters=[{"can_id": i, "can_mask": 0x7FF} for i in (state_id, warning_id)],
+    )
+    player = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+    print(
+        f"playing {files.log} onto virtual bus {channel!r}, rollcan running at "
+        f"{config.rate_hz:g} Hz:",
+        file=stream,
+    )
+    t_play = time.monotonic() + 0.1
+    player_thread = threading.Thread(
+        target=play, args=(player, files.log, speed, t_play, stop), daemon=True
+    )
+    player_thread.start()
+    samples: list[LiveSample] = []
+    last_state: dict[str, float] | None = None
+    tty = stream.isatty()
+    last_print = 0.0
+    tail_until: float | None = None
+    try:
+        while tail_until is None or time.monotonic() < tail_until:
+            if tail_until is None and not player_thread.is_alive():
+                tail_until = time.monotonic() + 0.2  # the steps after the last input frame
+            msg = listener.recv(0.05)
+            if msg is None:
+                continue
+            decoded = db.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
+            if msg.arbitration_id == state_id:
+                last_state = decoded
+                continue
+            if last_state is None:
+                continue
+            sample = LiveSample(
+                t=(time.monotonic() - t_play) * speed,
+                roll_deg=float(last_state["RollAngle"]),
+                roll_rate_dps=float(last_state["RollRate"]),
+                vy=float(last_state["LatVelocity"]),
+                level=int(decoded["WarningLevel"]),
+            )
+            samples.append(sample)
+            now = time.monotonic()
+            if now - last_print >= (0.05 if tty else 0.5):
+                last_print = now
+                print(
+                    ("\r" if tty else "") + _live_line(sample),
+                    end="" if tty else "\n",
+                    file=stream,
+                    flush=True,
+                )
+    finally:
+        stop.set()
+        daemon.stop()
+        daemon_thread.join(5.0)
+        listener.shutdown()
+        player.shutdown()
+    if tty:
+        print(file=stream)
+    counts = daemon.gateway.counts_snapshot() if daemon.gateway else None
+
+    figures = _live_accuracy(samples, files.truth)
+    print(
+        f"\nlive, {len(samples)} output steps received: RMS error against truth "
+        f"roll {figures['roll_rms_deg']:.3f} deg, roll rate {figures['p_rms_dps']:.3f} deg/s, "
+        f"v_y {figures['vy_rms']:.3f} m/s; highest warning {figures['max_level']}",
+        file=stream,
+    )
+    if counts is not None:
+        print(
+            f"daemon: {counts.received} frames received, {counts.decoded} decoded, "
+            f"{counts.total_rejected()} rejected, {counts.steps} steps, "
+            f"{counts.overruns} overruns",
+            file=stream,
+        )
+    replay_dir = out / "replay"
+    replay(files.log, replay_dir, config, progress=None)
+    result = evaluate(replay_dir / "estimates.csv", files.truth, skip=0.5)
+    print("\noffline replay of the same log, every estimator against truth:\n", file=stream)
+    print(format_table(result, scenario), file=stream)
+    try:
+        from rollcan.offline.plots import plot_run
+
+        png = plot_run(replay_dir / "estimates.csv", files.truth, out / f"{scenario}.png", scenario)
+        print(f"\nplot: {png}", file=stream)
+        figures["plot"] = str(png)
+    except ImportError:
+        print(
+            "\n(install the `plots` extra for the plot: pip install 'rollcan[plots]')", file=stream
+        )
+    figures["samples"] = len(samples)
+    figures["evaluation"] = result
+    return figures
+
+
+def _live_accuracy(samples: list[LiveSample], truth_csv: Path) -> dict[str, object]:
+    if not samples:
+        raise RuntimeError("no rollcan frames were received on the virtual bus")
+    truth = read_columns(truth_csv)
+    t = np.array([s.t for s in samples])
+    keep = (t >= truth["t"][0] + 0.5) & (t <= truth["t"][-1])
+
+    def rms(values: list[float], column: str, scale: float) -> float:
+        ref = np.interp(t[keep], truth["t"], truth[column]) * scale
+        return float(np.sqrt(np.mean((np.array(values)[keep] - ref) ** 2)))
+
+    deg = 180.0 / math.pi
+    return {
+        "roll_rms_deg": rms([s.roll_deg for s in samples], "phi", deg),
+        "p_rms_dps": rms([s.roll_rate_dps for s in samples], "p", deg),
+        "vy_rms": rms([s.vy for s in samples], "vy", 1.0),
+        "max_level": _LEVEL_NAMES[max(s.level for s in samples)],
+    }
