@@ -103,9 +103,7 @@ def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle", type=int, choices=(1, 2, 3), default=3, help="CommonRoad set")
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--format", choices=("log", "asc", "blf"), default="log", help="log format")
-    p.add_argument(
-        "--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)"
-    )
+    p.add_argument("--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)")
     p.set_defaults(func=_cmd_simulate)
 
 

@@ -9,7 +9,9 @@ neutral steer (see tests/sim/test_steady_state.py), so A = ratio L 0.3 g / v^2.
 
 from __future__ import annotations
 
+import bisect
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,6 +31,8 @@ class Manoeuvre:
     end_at_lift_off: the manoeuvre is meant to lift a wheel. Every run stops
     `lift_off_margin` s after a wheel lifts, meant or not: the plant is not valid after it
     (see `rollcan.sim.traps`). friction_scale: tyre friction this manoeuvre is driven on.
+    steer_fn, speed_fn: smooth (value, rate) functions of t that replace the breakpoints
+    (breakpoints every few ms would make the adaptive solver reject a step at every kink).
     """
 
     name: str
@@ -39,6 +43,8 @@ class Manoeuvre:
     speed_t: tuple[float, ...]
     speed: tuple[float, ...]
     coast_from: float = math.inf
+    steer_fn: Callable[[float], tuple[float, float]] | None = None
+    speed_fn: Callable[[float], tuple[float, float]] | None = None
     friction_scale: float = 1.0
     end_at_lift_off: bool = False
     lift_off_margin: float = 0.1
@@ -50,12 +56,16 @@ class Manoeuvre:
 
     def steer_at(self, t: float) -> tuple[float, float]:
         """Road-wheel angle, rad, and its rate, rad/s, at `t` s."""
+        if self.steer_fn is not None:
+            return self.steer_fn(t)
         return _interp_with_slope(t, self.steer_t, self.steer)
 
     def speed_at(self, t: float) -> tuple[float, float] | None:
         """Speed demand, m/s, and its rate, m/s^2, at `t` s; None while coasting."""
         if t >= self.coast_from:
             return None
+        if self.speed_fn is not None:
+            return self.speed_fn(t)
         return _interp_with_slope(t, self.speed_t, self.speed)
 
     def summary(self) -> dict[str, object]:
@@ -79,7 +89,7 @@ def _interp_with_slope(
         return ys[0], 0.0
     if t >= xs[-1]:
         return ys[-1], 0.0
-    i = int(np.searchsorted(xs, t, side="right")) - 1
+    i = bisect.bisect_right(xs, t) - 1  # on the tuple: no array conversion per call
     slope = (ys[i + 1] - ys[i]) / (xs[i + 1] - xs[i])
     return ys[i] + slope * (t - xs[i]), slope
 
@@ -110,27 +120,60 @@ def straight(v: float = 25.0, duration: float = 20.0) -> Manoeuvre:
     )
 
 
+class _LinearDrive:
+    """Smooth steering and speed of the linear-range drive (value, rate) at t s."""
+
+    FREQS = (0.11, 0.23, 0.37, 0.53, 0.71, 0.89)  # Hz, incommensurate: looks random
+    PHASES = (0.3, 1.9, 4.1, 2.6, 5.3, 0.8)
+    SPEED_PERIOD = 50.0  # s, one 5 -> 25 -> 5 m/s sweep
+    AY_TARGET = 0.5 * G  # m/s^2, the steering amplitude's design lateral acceleration
+    MAX_STEER = 0.08  # rad, caps the amplitude at low speed
+    FADE = 2.0  # s, steering fades in from straight
+
+    def __init__(self, wheelbase: float, duration: float) -> None:
+        self.wheelbase = wheelbase
+        t = np.arange(0.0, duration, 0.01)
+        self.norm = float(np.max(np.abs(self._shape(t)[0])))
+
+    def _shape(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        w = [2 * math.pi * f for f in self.FREQS]
+        val = sum(np.sin(wk * t + ph) for wk, ph in zip(w, self.PHASES, strict=True))
+        rate = sum(wk * np.cos(wk * t + ph) for wk, ph in zip(w, self.PHASES, strict=True))
+        return val, rate
+
+    def speed(self, t: float) -> tuple[float, float]:
+        w = 2 * math.pi / self.SPEED_PERIOD
+        return 15.0 - 10.0 * math.cos(w * t), 10.0 * w * math.sin(w * t)
+
+    def steer(self, t: float) -> tuple[float, float]:
+        v, dv = self.speed(t)
+        amp = self.wheelbase * self.AY_TARGET / v**2
+        damp = -2 * amp / v * dv
+        if amp > self.MAX_STEER:
+            amp, damp = self.MAX_STEER, 0.0
+        u = min(max(t / self.FADE, 0.0), 1.0)
+        fade, dfade = 3 * u**2 - 2 * u**3, (6 * u - 6 * u**2) / self.FADE
+        shape, dshape = (float(x) / self.norm for x in self._shape(t))
+        value = amp * shape * fade
+        rate = damp * shape * fade + amp * dshape * fade + amp * shape * dfade
+        return value, rate
+
+
 def linear(wheelbase: float, duration: float = 100.0) -> Manoeuvre:
-    """The paper's linear-range drive: v_x sweeping 5..25 m/s, random-looking steering
-    scaled so |a_y| stays near or below 0.4 g."""
-    t = np.arange(0.0, duration + 0.005, 0.01)
-    v = 15.0 - 10.0 * np.cos(2 * math.pi * t / 50.0)
-    # incommensurate frequencies, 0.1-0.9 Hz: a deterministic "random" steering signal
-    freqs = (0.11, 0.23, 0.37, 0.53, 0.71, 0.89)
-    phases = (0.3, 1.9, 4.1, 2.6, 5.3, 0.8)
-    shape = sum(np.sin(2 * math.pi * f * t + ph) for f, ph in zip(freqs, phases, strict=True))
-    shape = shape / np.max(np.abs(shape))
-    amp = np.minimum(wheelbase * 0.4 * G / v**2, 0.08)
-    fade = np.clip(t / 2.0, 0.0, 1.0)  # start straight, as the settle phase left it
-    steer = amp * shape * fade
+    """The paper's linear-range drive: v_x sweeping 5..25 m/s, sum-of-sines steering whose
+    amplitude is scaled with speed for a neutral-steer 0.5 g peak (|a_y| stays below it)."""
+    drive = _LinearDrive(wheelbase, duration)
+    t = np.arange(0.0, duration + 0.05, 0.1)  # coarse breakpoints: for summaries only
     return Manoeuvre(
         "linear",
         "paper's linear range: v_x 5-25 m/s, sum-of-sines steering, |a_y| < 0.5 g",
         duration,
         tuple(t.tolist()),
-        tuple(steer.tolist()),
+        tuple(drive.steer(x)[0] for x in t),
         tuple(t.tolist()),
-        tuple(v.tolist()),
+        tuple(drive.speed(x)[0] for x in t),
+        steer_fn=drive.steer,
+        speed_fn=drive.speed,
     )
 
 

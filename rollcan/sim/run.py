@@ -1,10 +1,10 @@
-"""Running a manoeuvre on the plant: settle, then integrate and record at 1 kHz.
+"""Running a manoeuvre on the plant: settle, then integrate and record at 500 Hz.
 
-Fixed-step classical Runge-Kutta at 1 ms. Measured against scipy's `solve_ivp` (RK45,
-rtol 1e-6) on the fishhook, it agrees to well under the sensor noise and is faster here:
-the model is mildly stiff (wheel spin, tyre lateral compliance near 5 m/s), so adaptive
-steps do not grow much beyond 1 ms, and each call of the pure-Python model costs ~50 us.
-The k1 stage of every step is kept: it is dx/dt at the recorded state, for free.
+scipy's `solve_ivp` (RK45, rtol 1e-6, atol 1e-8, steps up to 10 ms), sampled every 2 ms
+from its dense output, with events ending a run. Measured on the fishhook (4.7 s):
+RK45 used 4 250 model calls in 0.6 s; fixed-step RK4 at 1 kHz (`rk4_step`, kept as the
+reference) used 18 800 calls in 1.7 s; they differ by at most 1.5e-5 m/s in v_y and
+2e-6 rad in roll. dx/dt is evaluated again at each recorded point (one more call per 2 ms).
 """
 
 from __future__ import annotations
@@ -14,13 +14,20 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 from rollcan.sim import traps
 from rollcan.sim.manoeuvres import Manoeuvre
 from rollcan.sim.plant import ROLL, VX, Plant
 
-DT = 1e-3
-"""Integration and recording step, s."""
+DT = 2e-3
+"""Recording step, s (500 Hz: sensor phases fall on even milliseconds)."""
+
+RK4_DT = 1e-3
+"""Step of the reference fixed-step integrator `rk4_step`, s."""
+
+RTOL, ATOL, MAX_STEP = 1e-6, 1e-8, 0.01
+"""solve_ivp tolerances and largest step, s."""
 
 SETTLE_TIME = 3.0
 """Straight driving before the recorded part, s (trap 4: init_mb is not an equilibrium)."""
@@ -65,10 +72,15 @@ def _accel_demand(plant: Plant, man: Manoeuvre, t: float, vx: float) -> float:
 
 def settle(plant: Plant, v: float, duration: float = SETTLE_TIME) -> np.ndarray:
     """The state after driving straight at `v` m/s for `duration` s from `init_mb`."""
-    x = plant.initial_state(v)
-    for n in range(round(duration / DT)):
-        x = rk4_step(plant, x, n * DT, _straight, lambda _t, vx: _hold(plant, v, vx))
-    return x
+    x0 = plant.initial_state(v)
+
+    def f(_t: float, x: np.ndarray) -> np.ndarray:
+        return plant.derivatives(x, 0.0, 0.0, _hold(plant, v, x[VX]))
+
+    sol = solve_ivp(f, (0.0, duration), x0, rtol=RTOL, atol=ATOL, max_step=MAX_STEP)
+    if sol.status != 0:
+        raise RuntimeError(f"settling failed: {sol.message}")
+    return sol.y[:, -1]
 
 
 def _straight(_t: float) -> tuple[float, float]:
@@ -87,7 +99,7 @@ def rk4_step(
     accel_fn: Callable[[float, float], float],
     k1: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The state one DT after `x` at `t` s; steer_fn(t) -> (angle, rate) in model axes,
+    """The state one RK4_DT after `x` at `t` s; steer_fn(t) -> (angle, rate) in model axes,
     accel_fn(t, vx) -> acceleration input; `k1` is dx/dt at (t, x) if already known."""
 
     def f(tt: float, xx: np.ndarray) -> np.ndarray:
@@ -96,62 +108,80 @@ def rk4_step(
 
     if k1 is None:
         k1 = f(t, x)
-    k2 = f(t + DT / 2, x + DT / 2 * k1)
-    k3 = f(t + DT / 2, x + DT / 2 * k2)
-    k4 = f(t + DT, x + DT * k3)
-    return x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    k2 = f(t + RK4_DT / 2, x + RK4_DT / 2 * k1)
+    k3 = f(t + RK4_DT / 2, x + RK4_DT / 2 * k2)
+    k4 = f(t + RK4_DT, x + RK4_DT * k3)
+    return x + RK4_DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _event(fn: Callable[[float, np.ndarray], float]) -> Callable[[float, np.ndarray], float]:
+    fn.terminal = True  # type: ignore[attr-defined]
+    return fn
 
 
 def simulate(plant: Plant, man: Manoeuvre, settle_time: float = SETTLE_TIME) -> Trajectory:
-    """Settle at the manoeuvre's initial speed, then drive it and record every DT."""
-    x = settle(plant, man.v0, settle_time)
+    """Settle at the manoeuvre's initial speed, then drive it and record every DT.
+
+    A run ends at the manoeuvre's duration, or `man.lift_off_margin` s after a tyre first
+    drops under LIFT_OFF_FORCE (the plant is not valid after lift-off, trap 2), or when
+    v_x < V_MIN (trap 5), |roll| > MAX_ROLL, or the solver fails.
+    """
+    x0 = settle(plant, man.v0, settle_time)
 
     def steer_fn(t: float) -> tuple[float, float]:
         s, sr = man.steer_at(t)
         return -s, -sr  # ISO (+ left) to the model's SAE axes (+ right)
 
-    def accel_fn(t: float, vx: float) -> float:
-        return _accel_demand(plant, man, t, vx)
-
-    n_steps = round(man.duration / DT)
-    ts, xs, dxs, steers, fzs = [], [], [], [], []
-    ended, lift_off_t = "duration", None
-    for n in range(n_steps + 1):
-        t = n * DT
+    def f(t: float, x: np.ndarray) -> np.ndarray:
         s, sr = steer_fn(t)
-        k1 = plant.derivatives(x, s, sr, accel_fn(t, x[VX]))
-        fz = plant.normal_forces(x)
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(k1))):
+        return plant.derivatives(x, s, sr, _accel_demand(plant, man, t, x[VX]))
+
+    stops = {
+        "standstill": _event(lambda _t, x: x[VX] - traps.V_MIN),
+        "roll limit": _event(lambda _t, x: MAX_ROLL - abs(x[ROLL])),
+    }
+    lift = _event(lambda _t, x: plant.normal_forces(x).min() - LIFT_OFF_FORCE)
+    names = [*stops, "lift-off"]
+    pieces, ended, t0, x, end = [], "duration", 0.0, x0, man.duration
+    while True:
+        events = [*stops.values()] + ([lift] if end == man.duration else [])
+        sol = solve_ivp(
+            f, (t0, end), x, rtol=RTOL, atol=ATOL, max_step=MAX_STEP,
+            dense_output=True, events=events,
+        )  # fmt: skip
+        pieces.append(sol)
+        if sol.status == -1:
             ended = "non-finite"
             break
-        rec = x.copy()
-        rec[2] = s
-        ts.append(t)
-        xs.append(rec)
-        dxs.append(k1)
-        steers.append(s)
-        fzs.append(fz)
-        if lift_off_t is None and fz.min() < LIFT_OFF_FORCE:
-            lift_off_t = t
-        # the plant is not valid after lift-off (traps 2): every run ends shortly after it
-        if lift_off_t is not None and t >= lift_off_t + man.lift_off_margin:
-            ended = "lift-off"
+        hit = [k for k, te in enumerate(sol.t_events) if len(te)]
+        if not hit:
+            ended = "duration" if end == man.duration else "lift-off"
             break
-        if x[VX] < traps.V_MIN:
-            ended = "standstill"
+        ended = names[hit[0]]
+        if ended != "lift-off":
             break
-        if abs(x[ROLL]) > MAX_ROLL:
-            ended = "roll limit"
+        # keep going for the margin after lift-off, then stop
+        t0, x = float(sol.t[-1]), sol.y[:, -1]
+        end = min(t0 + man.lift_off_margin, man.duration)
+        if end <= t0:
             break
-        if n == n_steps:
-            break
-        x = rk4_step(plant, x, t, steer_fn, accel_fn, k1)
+    t_end = float(pieces[-1].t[-1])
+    ts = np.arange(0, math.floor(t_end / DT + 1e-9) + 1) * DT
+    xs = np.empty((len(ts), len(x0)))
+    for sol in pieces:
+        sel = (ts >= sol.t[0] - 1e-9) & (ts <= sol.t[-1] + 1e-9)  # float grid vs ends
+        xs[sel] = sol.sol(ts[sel]).T
+    steer = np.array([steer_fn(t)[0] for t in ts])
+    xs[:, 2] = steer
+    dxs = np.array([f(t, xx) for t, xx in zip(ts, xs, strict=True)])
+    fz = np.array([plant.normal_forces(xx) for xx in xs])
+    lifted = np.flatnonzero(fz.min(axis=1) < LIFT_OFF_FORCE)
     return Trajectory(
-        t=np.array(ts),
-        x=np.array(xs),
-        dx=np.array(dxs),
-        steer=np.array(steers),
-        fz=np.array(fzs),
+        t=ts,
+        x=xs,
+        dx=dxs,
+        steer=steer,
+        fz=fz,
         ended=ended,
-        lift_off_t=lift_off_t,
+        lift_off_t=float(ts[lifted[0]]) if len(lifted) else None,
     )

@@ -2,7 +2,7 @@
 
 Values are physical, in the DBC's units (deg, km/h, deg/s, m/s^2); `rollcan.sim.canlog`
 quantises and encodes them. Each message is sampled at its own period and phase on the
-1 kHz truth grid; its timestamp is that sample time plus a uniform jitter. Noise is white
+500 Hz truth grid; its timestamp is that sample time plus a uniform jitter. Noise is white
 Gaussian from one seeded numpy Generator, drawn in a fixed order, so the same seed gives
 the same frames.
 
@@ -50,8 +50,8 @@ class SensorModel:
     # phases within the period, s: spread so frames do not share a timestamp
     steer_phase: float = 0.0
     imu_phase: float = 0.002
-    roll_phase: float = 0.003
-    wheel_phase: float = 0.005
+    roll_phase: float = 0.004
+    wheel_phase: float = 0.006
 
     def summary(self) -> dict[str, object]:
         """The parameters, for the JSON sidecar."""
@@ -68,8 +68,10 @@ class Samples:
 
 
 def _grid(truth: Truth, period: float, phase: float) -> np.ndarray:
-    """Indices into the 1 kHz truth of the sample times phase, phase + period, ..."""
+    """Indices into the 500 Hz truth of the sample times phase, phase + period, ..."""
     step, offset = round(period / DT), round(phase / DT)
+    if abs(step * DT - period) > 1e-9 or abs(offset * DT - phase) > 1e-9:
+        raise ValueError(f"period {period} s and phase {phase} s must be multiples of {DT} s")
     return np.arange(offset, len(truth.t), step)
 
 

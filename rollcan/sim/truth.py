@@ -21,7 +21,7 @@ Definitions (columns of SCENARIO.truth.csv, one row per 10 ms, t on the CAN log'
            pitch is neglected (it changes body y only to second order).
   fz_fl, fz_fr, fz_rl, fz_rr  N, tyre normal forces (unclamped model values; < 0 = lifted)
   wheel_lift 1 if any tyre is under 50 N, else 0
-The extra columns ax, ax_m, theta, omega_* are in `Truth` (1 kHz) for the sensor model.
+The extra columns ax, ax_m, theta, omega_* are in `Truth` (500 Hz) for the sensor model.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ TRUTH_PERIOD = 0.01
 
 @dataclass
 class Truth:
-    """True states at every integration step (1 kHz), ISO axes, SI units (module docs).
+    """True states at every recorded step (500 Hz, DT), ISO axes, SI units (module docs).
 
     ax: m/s^2, dvx/dt - r vy. ax_m: body-fixed longitudinal specific force,
     ax cos(theta) - (g + az) sin(theta). theta: rad, pitch, + nose down (ISO).
