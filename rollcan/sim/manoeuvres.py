@@ -284,3 +284,17 @@ def double_lane_change(wheelbase: float, v: float = 60 * KMH, offset: float = 3.
         (0.0,),
         (v,),
     )
+
+
+def steady_turn(v: float, steer: float, ramp: float = 1.0, hold: float = 5.0) -> Manoeuvre:
+    """Constant speed `v` m/s, road-wheel angle ramped to `steer` rad over `ramp` s and held
+    `hold` s: a steady turn (for the steady-state checks)."""
+    return Manoeuvre(
+        "steady-turn",
+        f"steady turn at {v} m/s, {math.degrees(steer):.2f} deg road-wheel angle",
+        0.5 + ramp + hold,
+        (0.0, 0.5, 0.5 + ramp),
+        (0.0, 0.0, steer),
+        (0.0,),
+        (v,),
+    )
