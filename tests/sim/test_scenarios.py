@@ -1,0 +1,100 @@
+"""Each named scenario does what its name promises; the CLI writes them."""
+
+from __future__ import annotations
+
+import json
+
+import can
+import numpy as np
+import pytest
+
+from rollcan.cli import main
+from rollcan.sim.scenarios import SCENARIOS
+from rollcan.sim.truth import read_truth_csv
+
+G = 9.81
+
+
+def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
+    files = scenario_files(name)
+    return read_truth_csv(files.truth), json.loads(files.sidecar.read_text())
+
+
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "rollover"])
+def test_no_lift_off_except_in_rollover(scenario_files, name: str) -> None:
+    truth, side = _load(scenario_files, name)
+    assert side["ended"] == "duration" and not side["ended_at_lift_off"]
+    assert side["lift_off_t_s"] is None
+    assert not truth["wheel_lift"].any()
+    assert min(truth[k].min() for k in ("fz_fl", "fz_fr", "fz_rl", "fz_rr")) > 50.0
+
+
+def test_rollover_ends_at_lift_off_and_says_so(scenario_files) -> None:
+    truth, side = _load(scenario_files, "rollover")
+    assert side["ended"] == "lift-off" and side["ended_at_lift_off"]
+    lift = side["lift_off_t_s"]
+    assert truth["t"][-1] == pytest.approx(lift + 0.1, abs=0.011)
+    first = truth["t"][np.argmax(truth["wheel_lift"] > 0)]
+    assert first == pytest.approx(lift, abs=0.011)
+    # it lifts on the counter-steer, the inner (left, in a right turn) wheels
+    at_lift = truth["t"] >= lift
+    assert np.all(truth["delta_f"][at_lift] < 0)
+    assert truth["phi"][at_lift][0] < 0
+
+
+def test_fishhook_spins_out(scenario_files) -> None:
+    truth, side = _load(scenario_files, "fishhook")
+    assert truth["ay"].max() > 5.0 and truth["ay"].min() < -5.0
+    assert np.max(np.abs(truth["vy"])) > 4.0  # m/s: the rear lets go
+    assert truth["vx"][-1] < 0.8 * truth["vx"][0]
+    assert side["plant"]["friction_scale"] == pytest.approx(0.65)
+
+
+def test_sine_dwell_holds_the_second_peak(scenario_files) -> None:
+    truth, _side = _load(scenario_files, "sine-dwell")
+    d = truth["delta_f"]
+    low = np.isclose(d, d.min(), atol=1e-6)
+    assert np.sum(low) * 0.01 == pytest.approx(0.5, abs=0.03)  # 500 ms dwell
+    assert d.max() == pytest.approx(-d.min(), rel=1e-3)
+
+
+def test_dlc_goes_both_ways_and_returns_straight(scenario_files) -> None:
+    truth, _side = _load(scenario_files, "dlc")
+    assert truth["ay"].max() > 3.0 and truth["ay"].min() < -3.0
+    assert abs(truth["r"][-1]) < 0.01 and abs(truth["phi"][-1]) < 1e-3
+
+
+def test_j_turn_reaches_the_friction_limit(scenario_files) -> None:
+    truth, side = _load(scenario_files, "j-turn")
+    assert 0.55 * G < truth["ay"].max() < 0.8 * G
+    assert side["manoeuvre"]["friction_scale"] == pytest.approx(0.65)
+
+
+def test_straight_is_quiet(scenario_files) -> None:
+    truth, _side = _load(scenario_files, "straight")
+    assert np.max(np.abs(truth["phi"])) < np.radians(0.05)
+    assert np.max(np.abs(truth["ay"])) < 0.05
+
+
+def test_cli_list(capsys) -> None:
+    assert main(["simulate", "--list"]) == 0
+    out = capsys.readouterr().out
+    assert [line.split()[0] for line in out.splitlines()] == list(SCENARIOS)
+
+
+def test_cli_writes_log_truth_and_sidecar(tmp_path, capsys) -> None:
+    args = ["simulate", "rollover", "-o", str(tmp_path), "--format", "blf", "--seed", "3"]
+    assert main([*args, "--no-roll-rate", "--vehicle", "3"]) == 0
+    side = json.loads((tmp_path / "rollover.json").read_text())
+    assert side["seed"] == 3 and side["format"] == "blf" and side["ended_at_lift_off"]
+    assert side["sensors"]["roll_rate"] is False
+    assert side["vehicle"]["commonroad_parameter_set"] == 3
+    frames = list(can.LogReader(str(tmp_path / "rollover.blf")))
+    assert len(frames) > 100 and 0x131 not in {f.arbitration_id for f in frames}
+    assert (tmp_path / "rollover.truth.csv").stat().st_size > 0
+    assert "rollover.blf" in capsys.readouterr().out
+
+
+def test_cli_unknown_scenario(tmp_path, capsys) -> None:
+    assert main(["simulate", "nope", "-o", str(tmp_path)]) == 2
+    assert "known:" in capsys.readouterr().err
