@@ -18,8 +18,14 @@ from __future__ import annotations
 import math
 
 from rollcan.estimation.config import EstimatorConfig
-from rollcan.estimation.lateral_velocity import LeakyIntegrator, vy_rate_new, vy_rate_old
+from rollcan.estimation.lateral_velocity import (
+    AnchoredIntegrator,
+    LeakyIntegrator,
+    vy_rate_new,
+    vy_rate_old,
+)
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
+from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.rollover import RolloverMonitor
 from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States
 from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
@@ -48,6 +54,11 @@ class EstimatorBank:
         self.speed = SpeedFilter(c.speed_filter_hz, c.speed_filter_zeta, c.speed_filter_dv1)
         self.vy_old = LeakyIntegrator(c.tau_vy_old)
         self.vy_new = LeakyIntegrator(c.tau_vy_new)
+        self.e5 = RollBiasKF(roll, c)
+        self.e6 = AnchoredIntegrator(
+            c.e6_tau_anchor, c.e6_tau_free, c.e6_linear_limit, c.e6_release_hold
+        )
+        self._rollcan_primary = c.primary == "rollcan"
         self.rollover = RolloverMonitor(vehicle, c)
         self._last = States()
         self._vx_wheels = 0.0  # last usable un-driven wheel speed, m/s (old method, eq. 7)
@@ -80,9 +91,13 @@ class EstimatorBank:
         # 1-DOF roll: E2 (roll-rate KF) and E4 (open loop); without a_y,m they coast.
         self.e2.step(ay if ay is not None else 0.0, dt, p_m)
         self.e4.step(ay if ay is not None else 0.0, dt)
+        self.e5.step(ay if ay is not None else 0.0, dt, p_m, self._straight(delta, r_m, ay, out))
         self._guard_1dof()
         out.e2_phi, out.e2_p = float(self.e2.state[0]), float(self.e2.state[1])
         out.e4_phi, out.e4_p = float(self.e4.x[0]), float(self.e4.x[1])
+        out.e5_phi, out.e5_p, out.e5_gyro_bias, out.e5_accel_bias = (
+            float(v) for v in self.e5.state
+        )
 
         # 3-DOF yaw-roll: E1 and E3 above the minimum speed, held below it.
         out.low_speed = not (out.vx_valid and out.vx >= self.config.min_speed)
@@ -100,7 +115,7 @@ class EstimatorBank:
         out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = (float(v) for v in self.e3.state)
 
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
-        self._lateral_velocity(out, ay, r_m, self._vx_wheels, dt)
+        self._lateral_velocity(out, ay, r_m, self._vx_wheels, dt, three_dof)
         self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
 
         # Rollover index from the primary roll and the measured (or modelled) a_y,m.
@@ -116,10 +131,28 @@ class EstimatorBank:
         self._last = out
         return out
 
+    def _straight(
+        self, delta: float | None, r_m: float | None, ay: float | None, out: States
+    ) -> bool:
+        """Driving straight on the evidence of steering, yaw rate, a_y,m and speed."""
+        c = self.config
+        return (
+            delta is not None
+            and r_m is not None
+            and ay is not None
+            and out.vx_valid
+            and abs(delta) < c.straight_max_steer
+            and abs(r_m) < c.straight_max_yaw_rate
+            and abs(ay) < c.straight_max_ay
+            and out.vx > c.straight_min_speed
+        )
+
     def _choose_roll(
         self, out: States, has_ay: bool, has_p: bool, three_dof: bool, last: States
     ) -> None:
-        if has_ay and has_p:
+        if has_ay and self._rollcan_primary:
+            out.phi, out.p, out.phi_source = out.e5_phi, out.e5_p, Estimator.E5
+        elif has_ay and has_p:
             out.phi, out.p, out.phi_source = out.e2_phi, out.e2_p, Estimator.E2
         elif has_ay:
             out.phi, out.p, out.phi_source = out.e4_phi, out.e4_p, Estimator.E4
@@ -132,7 +165,13 @@ class EstimatorBank:
         out.phi_valid = out.p_valid = out.phi_source is not Estimator.NONE
 
     def _lateral_velocity(
-        self, out: States, ay: float | None, r_m: float | None, vx_wheels: float, dt: float
+        self,
+        out: States,
+        ay: float | None,
+        r_m: float | None,
+        vx_wheels: float,
+        dt: float,
+        three_dof: bool,
     ) -> None:
         if ay is not None and r_m is not None:
             rate_old = vy_rate_old(ay, r_m, vx_wheels)
@@ -141,9 +180,13 @@ class EstimatorBank:
             rate_old = rate_new = 0.0  # no kinematics: let the leak pull towards zero
         out.vy_old = self.vy_old.step(rate_old, dt)
         out.vy_new = self.vy_new.step(rate_new, dt)
+        anchor = out.e1_vy if three_dof and r_m is not None else None
+        out.e6_vy = self.e6.step(rate_new, ay, anchor, dt)
 
     def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:
-        if has_kinematics and out.vx_valid:
+        if has_kinematics and out.vx_valid and self._rollcan_primary:
+            out.vy, out.vy_source = out.e6_vy, Estimator.E6
+        elif has_kinematics and out.vx_valid:
             out.vy, out.vy_source = out.vy_new, Estimator.VY_NEW
         elif three_dof and int(out.used) & (_R | _P):
             out.vy, out.vy_source = out.e1_vy, Estimator.E1
@@ -159,6 +202,8 @@ class EstimatorBank:
             self.e2.reset()
         if not all(math.isfinite(v) for v in self.e4.x):
             self.e4.reset()
+        if not all(math.isfinite(v) for v in self.e5.state):
+            self.e5.reset()
 
     def _guard_3dof(self, r_m: float | None, out: States) -> None:
         for kf in (self.e1, self.e3):

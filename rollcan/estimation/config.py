@@ -15,6 +15,7 @@ from typing import Any
 from rollcan.vehicle import ConfigError
 
 _DEG = math.pi / 180.0
+PRIMARY_POLICIES = ("paper", "rollcan")
 
 
 @dataclass(frozen=True, slots=True)
@@ -45,6 +46,22 @@ class EstimatorConfig:
     # Lateral velocity integrators (leaky: 1 / (s + 1/tau)).
     tau_vy_old: float = 2.0  # s
     tau_vy_new: float = 2.0  # s
+    # E5, the roll KF with sensor-bias states (rollcan's own).
+    e5_sigma_roll_accel: float = 0.3  # rad/s^2
+    initial_sigma_gyro_bias: float = 0.5 * _DEG  # rad/s
+    gyro_bias_walk: float = 0.01 * _DEG  # rad/s per sqrt(s), random walk of the bias
+    initial_sigma_accel_bias: float = 0.2  # m/s^2
+    accel_bias_walk: float = 0.002  # m/s^2 per sqrt(s)
+    straight_ay_sigma: float = 0.05  # m/s^2, lateral specific force allowed when straight
+    straight_max_steer: float = 0.3 * _DEG  # rad road-wheel angle: "driving straight" below
+    straight_max_yaw_rate: float = 1.0 * _DEG  # rad/s
+    straight_max_ay: float = 0.3  # m/s^2
+    straight_min_speed: float = 5.0  # m/s
+    # E6, lateral velocity anchored to E1 in the linear range (rollcan's own).
+    e6_tau_anchor: float = 0.5  # s
+    e6_tau_free: float = 10.0  # s, leak beyond the linear range
+    e6_linear_limit: float = 4.0  # m/s^2 of |a_y,m| (the 3-DOF model holds to ~0.4 g)
+    e6_release_hold: float = 1.0  # s the anchor stays off after a non-linear episode
     # Rollover warning.
     ltr_caution: float = 0.6
     ltr_warning: float = 0.8
@@ -54,10 +71,17 @@ class EstimatorConfig:
     lookahead: float = 0.3  # s, roll extrapolation horizon of the predicted index
     ttr_critical: float = 0.25  # s, time to rollover that raises the level to critical
 
+    # Which estimators give the primary values: "paper" (E2 or E4 for roll, the new method
+    # for v_y, as the paper concludes) or "rollcan" (E5 for roll with a roll-rate sensor,
+    # E6 for v_y).
+    primary: str = "paper"
+
     def __post_init__(self) -> None:
+        if self.primary not in PRIMARY_POLICIES:
+            raise ConfigError(f"primary = {self.primary!r}: must be one of {PRIMARY_POLICIES}")
         for f in fields(self):
             value = getattr(self, f.name)
-            if value is None:
+            if value is None or f.name == "primary":
                 continue
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{f.name} = {value!r}: must be a finite number >= 0")

@@ -91,6 +91,8 @@ class Estimator(IntEnum):
     E4 = 4  # 1-DOF open loop, eq. (6)
     VY_NEW = 5  # lateral velocity by eq. (8)-(10)
     VY_OLD = 6  # lateral velocity by eq. (7)
+    E5 = 7  # rollcan: 1-DOF KF with sensor-bias states
+    E6 = 8  # rollcan: eq. (10) integrated, anchored to E1 in the linear range
 
 
 class WarningLevel(IntEnum):
@@ -123,6 +125,11 @@ class States:
     e4_p: float = 0.0
     vy_old: float = 0.0
     vy_new: float = 0.0
+    e5_phi: float = 0.0
+    e5_p: float = 0.0
+    e5_gyro_bias: float = 0.0
+    e5_accel_bias: float = 0.0
+    e6_vy: float = 0.0
     vx: float = 0.0
     phi: float = 0.0
     p: float = 0.0

@@ -20,9 +20,9 @@ _DEG = 180.0 / math.pi
 
 STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
     # state: (truth column, display scale, unit, estimate columns)
-    "roll": ("phi", _DEG, "deg", ("E1_phi", "E2_phi", "E3_phi", "E4_phi", "phi")),
-    "roll rate": ("p", _DEG, "deg/s", ("E1_p", "E2_p", "E3_p", "E4_p", "p")),
-    "v_y": ("vy", 1.0, "m/s", ("E1_vy", "E3_vy", "vy_old", "vy_new", "vy")),
+    "roll": ("phi", _DEG, "deg", ("E1_phi", "E2_phi", "E3_phi", "E4_phi", "E5_phi", "phi")),
+    "roll rate": ("p", _DEG, "deg/s", ("E1_p", "E2_p", "E3_p", "E4_p", "E5_p", "p")),
+    "v_y": ("vy", 1.0, "m/s", ("E1_vy", "E3_vy", "vy_old", "vy_new", "E6_vy", "vy")),
     "yaw rate": ("r", _DEG, "deg/s", ("E1_r", "E3_r")),
 }
 """What is compared. The column `phi` (`p`, `vy`) is the primary estimate."""

@@ -1,0 +1,96 @@
+"""E5 (rollcan's own, beyond the paper): the 1-DOF roll KF with sensor-bias states.
+
+    x = [phi, p, b_g, b_a]
+    dphi/dt = p,  dp/dt = -c_r2 phi - c_r1 p + d_r1 (a_y,m - b_a),  db_g/dt = w_g,  db_a/dt = w_a
+    z = p_m = p + b_g + v                 (when the car has a roll-rate gyro)
+    z = a_y,m = b_a + v'                  (pseudo-measurement while driving straight)
+
+E2 takes the gyro's output as the roll rate, so a gyro bias (0.2 deg/s on the reference
+car) is read as a slow roll; E4 takes the accelerometer's bias (0.05 m/s^2) as lateral
+acceleration, which is a roll offset of d_r1 / c_r2 * b_a. With both biases as states the
+filter removes them: the gyro bias shows against the model's low-frequency anchor, the
+accelerometer bias while the car drives straight, when the true lateral specific force is
+zero on a level road. A banked or crowned road reads as accelerometer bias there; its
+allowance is `straight_ay_sigma`. Without a roll-rate gyro E5 is E4 with the accelerometer
+bias removed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.discretize import zoh
+from rollcan.estimation.kalman import LinearKalmanFilter
+from rollcan.vehicle import RollCoefficients
+
+_H_P = np.array([[0.0, 1.0, 1.0, 0.0]])
+_H_STRAIGHT = np.array([[0.0, 0.0, 0.0, 1.0]])
+
+
+class RollBiasKF:
+    """E5: x = [phi rad, p rad/s, gyro bias rad/s, accelerometer bias m/s^2], input a_y,m."""
+
+    def __init__(self, coefficients: RollCoefficients, config: EstimatorConfig) -> None:
+        c = coefficients
+        self._A = np.array(
+            [
+                [0.0, 1.0, 0.0, 0.0],
+                [-c.c_r2, -c.c_r1, 0.0, -c.d_r1],
+                [0.0, 0.0, 0.0, 0.0],
+                [0.0, 0.0, 0.0, 0.0],
+            ]
+        )
+        self._B = np.array([[0.0], [c.d_r1], [0.0], [0.0]])
+        self.config = config
+        k = config
+        self._P0 = (
+            np.diag(
+                [
+                    k.initial_sigma_phi,
+                    k.initial_sigma_p,
+                    k.initial_sigma_gyro_bias,
+                    k.initial_sigma_accel_bias,
+                ]
+            )
+            ** 2
+        )
+        self.kf = LinearKalmanFilter(np.zeros(4), self._P0)
+        self._R_p = np.array([[k.sigma_roll_rate**2]])
+        self._R_straight = np.array([[k.sigma_ay**2 + k.straight_ay_sigma**2]])
+        self._dt = -1.0
+
+    def _discretised(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if dt != self._dt:
+            Ad, Bd = zoh(self._A, self._B, dt)
+            k = self.config
+            Bd = Bd[:, 0].copy()
+            disturbance = np.array(
+                [
+                    0.0,
+                    k.e5_sigma_roll_accel * dt,
+                    k.gyro_bias_walk * dt**0.5,
+                    k.accel_bias_walk * dt**0.5,
+                ]
+            )
+            self._Q = np.outer(Bd, Bd) * k.sigma_ay**2 + np.diag(disturbance**2)
+            self._Ad, self._Bd, self._dt = Ad, Bd, dt
+        return self._Ad, self._Bd, self._Q
+
+    def step(self, ay_m: float, dt: float, roll_rate: float | None, straight: bool) -> None:
+        """Predict with a_y,m (m/s^2); update with p_m (rad/s) if given, and, while
+        `straight`, with the pseudo-measurement that a_y,m is the accelerometer's bias."""
+        Ad, Bd, Q = self._discretised(dt)
+        self.kf.predict(Ad, Q, Bd * ay_m)
+        if roll_rate is not None:
+            self.kf.update(np.array([roll_rate]), _H_P, self._R_p)
+        if straight:
+            self.kf.update(np.array([ay_m]), _H_STRAIGHT, self._R_straight)
+
+    def reset(self) -> None:
+        self.kf.reset(np.zeros(4), self._P0)
+
+    @property
+    def state(self) -> np.ndarray:
+        """[phi rad, p rad/s, gyro bias rad/s, accelerometer bias m/s^2]."""
+        return self.kf.x
