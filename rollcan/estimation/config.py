@@ -68,8 +68,9 @@ class EstimatorConfig:
     ltr_critical: float = 0.95
     warning_hysteresis: float = 0.1  # the index must fall this far below a level to leave it
     warning_hold: float = 0.5  # s a level is held at least
-    lookahead: float = 0.3  # s, roll extrapolation horizon of the predicted index
+    lookahead: float = 0.1  # s, roll extrapolation horizon of the predicted index
     ttr_critical: float = 0.25  # s, time to rollover that raises the level to critical
+    # (only while |LTR| >= ltr_caution)
 
     # Which estimators give the primary values: "paper" (E2 or E4 for roll, the new method
     # for v_y, as the paper concludes) or "rollcan" (E5 for roll with a roll-rate sensor,

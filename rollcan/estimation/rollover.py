@@ -88,11 +88,14 @@ class RolloverMonitor:
         ltr_ahead = ltr_now + p * self.config.lookahead / self.phi_lift
         magnitude = max(abs(ltr_now), abs(ltr_ahead))
         sign = 1.0 if (phi if abs(phi) > 1e-6 else ltr_now) >= 0 else -1.0
+        # A short time to rollover counts only once the load transfer is substantial: at
+        # turn-in the roll rate is high while the roll itself is still far from lift.
         ttr = self.time_to_rollover(phi, p)
-        self.level = self._update_level(magnitude, ttr)
+        urgent = ttr <= self.config.ttr_critical and abs(ltr_now) >= self.config.ltr_caution
+        self.level = self._update_level(magnitude, urgent)
         return RolloverAssessment(ltr_now, ttr, sign * magnitude, self.level)
 
-    def _raw_level(self, magnitude: float, ttr: float, margin: float) -> WarningLevel:
+    def _raw_level(self, magnitude: float, urgent: bool, margin: float) -> WarningLevel:
         level = WarningLevel.NONE
         for candidate, threshold in zip(
             (WarningLevel.CAUTION, WarningLevel.WARNING, WarningLevel.CRITICAL),
@@ -101,18 +104,18 @@ class RolloverMonitor:
         ):
             if magnitude >= threshold - margin:
                 level = candidate
-        if ttr <= self.config.ttr_critical:
+        if urgent:
             level = WarningLevel.CRITICAL
         return level
 
-    def _update_level(self, magnitude: float, ttr: float) -> WarningLevel:
-        entered = self._raw_level(magnitude, ttr, 0.0)
+    def _update_level(self, magnitude: float, urgent: bool) -> WarningLevel:
+        entered = self._raw_level(magnitude, urgent, 0.0)
         if entered >= self.level:
             self._below_since = None
             return entered
         # Below the current level: leave it only after the hold time, and only as far
         # down as the hysteresis band allows.
-        kept = self._raw_level(magnitude, ttr, self.config.warning_hysteresis)
+        kept = self._raw_level(magnitude, urgent, self.config.warning_hysteresis)
         if kept >= self.level:
             self._below_since = None
             return self.level
