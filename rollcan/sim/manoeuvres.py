@@ -113,11 +113,23 @@ def _ramp_sequence(
     return tuple(ts), tuple(ys)
 
 
+def _at_speed(
+    name: str,
+    description: str,
+    duration: float,
+    ts: list[float] | tuple[float, ...],
+    ys: list[float] | tuple[float, ...],
+    v: float,
+    **options: object,
+) -> Manoeuvre:
+    """A manoeuvre with steering breakpoints (ts, ys) and a constant speed demand v m/s."""
+    steer_t, steer = tuple(float(x) for x in ts), tuple(float(y) for y in ys)
+    return Manoeuvre(name, description, duration, steer_t, steer, (0.0,), (float(v),), **options)
+
+
 def straight(v: float = 25.0, duration: float = 20.0) -> Manoeuvre:
     """Straight driving at constant speed: the no-warning case."""
-    return Manoeuvre(
-        "straight", f"straight ahead at {v} m/s", duration, (0.0,), (0.0,), (0.0,), (v,)
-    )
+    return _at_speed("straight", f"straight ahead at {v} m/s", duration, (0.0,), (0.0,), v)
 
 
 class _LinearDrive:
@@ -191,14 +203,13 @@ def fishhook(
     a = scale * angle_for_03g(v, wheelbase)
     rate = math.radians(720.0) / steering_ratio
     ts, ys = _ramp_sequence(0.5, [(a, 0.25), (-a, 3.0), (0.0, 0.0)], rate)
-    return Manoeuvre(
+    return _at_speed(
         name,
         f"NHTSA fishhook 1a at {v / MPH:.0f} mph, {scale} A, friction x{friction_scale}",
         ts[-1] + 0.5,
         ts,
         ys,
-        (0.0,),
-        (v,),
+        v,
         coast_from=0.5,
         friction_scale=friction_scale,
         end_at_lift_off=end_at_lift_off,
@@ -221,14 +232,13 @@ def sine_with_dwell(
     t2 = np.linspace(0.75 * period, period, 20)
     ts = [0.0, *(t0 + t1), *(t0 + dwell + t2)]
     ys = [0.0, *(a * np.sin(2 * math.pi * freq * t1)), *(a * np.sin(2 * math.pi * freq * t2))]
-    return Manoeuvre(
+    return _at_speed(
         "sine-dwell",
         f"FMVSS 126 sine with dwell at {v / KMH:.0f} km/h, {scale} A, {freq} Hz",
         ts[-1] + 2.5,
-        tuple(float(x) for x in ts),
-        tuple(float(y) for y in ys),
-        (0.0,),
-        (v,),
+        ts,
+        ys,
+        v,
         coast_from=t0,
         friction_scale=friction_scale,
     )
@@ -245,14 +255,13 @@ def j_turn(
     a = scale * angle_for_03g(v, wheelbase)
     rate = math.radians(1000.0) / steering_ratio
     ts, ys = _ramp_sequence(0.5, [(a, 4.0), (0.0, 0.0)], rate)
-    return Manoeuvre(
+    return _at_speed(
         "j-turn",
         f"NHTSA J-turn at {v / MPH:.0f} mph, {scale} A, friction x{friction_scale}",
         ts[-1] + 0.5,
         ts,
         ys,
-        (0.0,),
-        (v,),
+        v,
         coast_from=0.5,
         friction_scale=friction_scale,
     )
@@ -275,26 +284,24 @@ def double_lane_change(wheelbase: float, v: float = 60 * KMH, offset: float = 3.
     t0 = 1.0 + 15.0 / v  # 15 m entry lane
     ts = [0.0, *(t0 + s / v)]
     ys = [0.0, *(wheelbase * kappa)]
-    return Manoeuvre(
+    return _at_speed(
         "dlc",
         f"ISO 3888-1 double lane change at {v / KMH:.0f} km/h, open-loop feed-forward",
         ts[-1] + 3.0,
-        tuple(float(x) for x in ts),
-        tuple(float(y) for y in ys),
-        (0.0,),
-        (v,),
+        ts,
+        ys,
+        v,
     )
 
 
 def steady_turn(v: float, steer: float, ramp: float = 1.0, hold: float = 5.0) -> Manoeuvre:
     """Constant speed `v` m/s, road-wheel angle ramped to `steer` rad over `ramp` s and held
     `hold` s: a steady turn (for the steady-state checks)."""
-    return Manoeuvre(
+    return _at_speed(
         "steady-turn",
         f"steady turn at {v} m/s, {math.degrees(steer):.2f} deg road-wheel angle",
         0.5 + ramp + hold,
         (0.0, 0.5, 0.5 + ramp),
         (0.0, 0.0, steer),
-        (0.0,),
-        (v,),
+        v,
     )
