@@ -116,7 +116,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             print(f"{name:12s} {description}")
         return 0
     if args.scenario not in SCENARIOS:
-        print(f"error: scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}", file=sys.stderr)
+        what = f"unknown scenario {args.scenario!r}" if args.scenario else "no scenario given"
+        print(f"error: {what}; known: {', '.join(SCENARIOS)}", file=sys.stderr)
         return 2
     files = generate(
         args.scenario,

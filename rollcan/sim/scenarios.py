@@ -162,7 +162,7 @@ def sidecar(
             "vertical springs: after lift-off it is not physical, so runs end "
             f"{run.manoeuvre.lift_off_margin} s after it"
         ),
-        "duration_s": float(tr.t[-1]),
+        "duration_s": round(float(tr.t[-1]), 6),
         "peaks": {
             "abs_ay_mps2": float(np.max(np.abs(tr.ay))),
             "abs_phi_deg": math.degrees(float(np.max(np.abs(tr.phi)))),
