@@ -26,6 +26,9 @@ One failed send is usually a full TX queue (ENOBUFS) that clears by itself; a ru
 them means the interface is gone.
 """
 
+STABLE_AFTER = 0.5
+"""s; a bus that stayed open this long (or delivered a frame) resets the back-off."""
+
 RECV_TIMEOUT = 0.05
 """s; how long one recv blocks, which bounds how fast the thread sees a stop request."""
 
@@ -64,6 +67,11 @@ class BusLink:
         """The error that ended the link when exit_on_error is set."""
         self.opened = threading.Event()
         """Set whenever the bus is open (tests and the daemon's status wait on it)."""
+
+    @property
+    def bus(self) -> can.BusABC | None:
+        """The open bus, or None while it is down."""
+        return self._bus
 
     @property
     def up(self) -> bool:
@@ -105,6 +113,7 @@ class BusLink:
 
     def _run(self) -> None:
         backoff = self.reopen_min
+        opened_at = -float("inf")
         first = True
         while not self._stop.is_set():
             bus = self._bus
@@ -119,11 +128,14 @@ class BusLink:
                     continue
                 with self._lock:
                     self._bus = bus
+                opened_at = self._clock()
                 self.opened.set()
                 if not first:
                     self.counts.bus_reopens += 1
                     log.warning("bus reopened")
                 first = False
+            if self._clock() - opened_at >= STABLE_AFTER:
+                backoff = self.reopen_min  # it stayed up: the next failure is a new one
             try:
                 msg = bus.recv(timeout=RECV_TIMEOUT)
             except Exception as exc:

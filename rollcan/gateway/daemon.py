@@ -54,6 +54,7 @@ class Daemon:
         open_bus: BusFactory = open_python_can_bus,
         notifier: SystemdNotifier | None = None,
         bank_factory: Callable[[GatewayConfig], Bank] | None = None,
+        gateway_factory: Callable[[GatewayConfig, Bank | None], Gateway] = Gateway,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.config = config
@@ -62,6 +63,7 @@ class Daemon:
         self._open_bus = open_bus
         self.notifier = notifier if notifier is not None else SystemdNotifier()
         self._bank_factory = bank_factory
+        self._gateway_factory = gateway_factory
         self._clock = clock
         self._stop = threading.Event()
         self._reload = threading.Event()
@@ -105,7 +107,7 @@ class Daemon:
 
     def _start(self, config: GatewayConfig) -> None:
         bank = self._bank_factory(config) if self._bank_factory else None
-        gateway = Gateway(config, bank)
+        gateway = self._gateway_factory(config, bank)
         filters = gateway.can_filters()
         self.link = BusLink(
             open_bus=lambda: self._open_bus(config, filters),

@@ -50,6 +50,9 @@ class SystemdNotifier:
         try:
             if self._sock is None:
                 self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+                # Never block the loop on a full queue (Linux queues only 10 datagrams
+                # per unix socket by default): a dropped ping is better than a stalled loop.
+                self._sock.setblocking(False)
             self._sock.sendto(message.encode(), self._address)
         except OSError as exc:
             # systemd gone or socket full: the watchdog will say so; do not die for it.

@@ -10,13 +10,23 @@ import can
 from rollcan.estimation.signals import ALL_INPUTS, Inputs
 from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.vehicle import VehicleParams
+
+_ROLL_GAIN = VehicleParams().roll_coefficients().roll_gain  # rad per m/s^2, quasi-static
 
 
 def left_turn(t: float) -> Inputs:
-    """A steady left turn at 15 m/s, steering ramped in over 1 s: a_y,m about 3.3 m/s^2."""
+    """A steady left turn at 15 m/s, steering ramped in over 1 s: a_y,m about 3.3 m/s^2.
+
+    The roll rate is the quasi-static one (roll gain x d a_y,m / dt), so the inputs agree
+    with each other and the estimators do not depend much on how often they are stepped.
+    """
     ramp = min(t, 1.0)
     r = 0.2 * ramp
     v = 15.0
+    phi = 0.027 * ramp
+    ay_m = v * r + 9.81 * math.sin(phi)
+    slope = (v * 0.2 + 9.81 * 0.027) if t < 1.0 else 0.0  # d a_y,m / dt, m/s^3
     return Inputs(
         delta_f=0.05 * ramp,
         wheel_fl=v - 0.15 * ramp,
@@ -24,9 +34,9 @@ def left_turn(t: float) -> Inputs:
         wheel_rl=v - 0.15 * ramp,
         wheel_rr=v + 0.15 * ramp,
         yaw_rate=r,
-        ay_m=v * r + 9.81 * math.sin(0.027 * ramp),
+        ay_m=ay_m,
         ax_m=0.0,
-        roll_rate=0.0,
+        roll_rate=_ROLL_GAIN * slope,
         valid=ALL_INPUTS,
     )
 

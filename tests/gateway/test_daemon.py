@@ -1,0 +1,298 @@
+"""The live daemon on python-can's virtual bus, in this process (the bus is in-process only).
+
+A player sends a log at its own timing (can.MessageSync), the daemon steps on
+time.monotonic(), a listener records everything; the offline run_frames over the frames
+the listener saw must give the same outputs within quantisation.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import itertools
+import math
+import os
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import can
+import pytest
+
+from rollcan.estimation.signals import Estimator
+from rollcan.gateway.config import GatewayConfig, with_bus
+from rollcan.gateway.daemon import Daemon, open_python_can_bus
+from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.notify import SystemdNotifier
+from tests.gateway.scenario import decode_outputs, left_turn, synthesise
+
+OUTPUT_IDS = {928, 929}
+
+
+@contextmanager
+def running(daemon: Daemon) -> Iterator[threading.Thread]:
+    thread = threading.Thread(target=lambda: setattr(daemon, "status", daemon.run()))
+    thread.start()
+    try:
+        assert daemon.running.wait(5.0), "daemon did not start"
+        assert daemon.link.opened.wait(5.0), "bus did not open"
+        yield thread
+    finally:
+        daemon.stop()
+        thread.join(5.0)
+        assert not thread.is_alive()
+
+
+@contextmanager
+def recorder(channel: str) -> Iterator[list[can.Message]]:
+    """Everything sent on `channel` while the block runs, as received there."""
+    frames: list[can.Message] = []
+    bus = can.Bus(interface="virtual", channel=channel)
+
+    class _Listener(can.Listener):
+        def on_message_received(self, msg: can.Message) -> None:
+            frames.append(msg)
+
+    notifier = can.Notifier(bus, [_Listener()], timeout=0.01)
+    try:
+        yield frames
+    finally:
+        notifier.stop()
+        bus.shutdown()
+
+
+def play(channel: str, frames: list[can.Message]) -> None:
+    """Send `frames` at their own timing (python-can's MessageSync)."""
+    with can.Bus(interface="virtual", channel=channel) as bus:
+        for msg in can.MessageSync(frames, timestamps=True):
+            bus.send(msg)
+
+
+def _config(project_config: GatewayConfig, channel: str, **changes) -> GatewayConfig:
+    return dataclasses.replace(with_bus(project_config, channel=channel), **changes)
+
+
+class JournalGateway(Gateway):
+    """The real Gateway, journaling every on_frame and step call in the order they ran."""
+
+    def __init__(self, config: GatewayConfig, bank=None) -> None:
+        super().__init__(config, bank)
+        self.journal: list[tuple] = []
+        self._journal_lock = threading.Lock()
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        with self._journal_lock:
+            self.journal.append(("frame", msg, now))
+            super().on_frame(msg, now)
+
+    def step(self, now: float, dt: float | None = None):
+        with self._journal_lock:
+            result = super().step(now, dt)
+            self.journal.append(("step", now, dt, result))
+            return result
+
+
+def _state_frames(config, frames):
+    return [d for d in decode_outputs(config, frames) if d["_name"] == "ROLLCAN_STATE"]
+
+
+def test_end_to_end_matches_offline_step(project_config, channel) -> None:
+    # Timeouts of 0.3 s: a loaded test machine stalls threads for 50 ms and more, which
+    # would make inputs stale at slightly different steps live and offline.
+    inputs = tuple(dataclasses.replace(m, timeout=0.3) for m in project_config.inputs)
+    config = _config(project_config, channel, health_interval=0.5, inputs=inputs)
+    log = synthesise(config, left_turn, 3.0)
+    daemon = Daemon(config, gateway_factory=JournalGateway)
+    wall = time.time() - time.monotonic()
+    with recorder(channel) as seen, running(daemon):
+        play(channel, log)
+        time.sleep(0.05)
+    assert daemon.status == 0
+    gateway = daemon.gateway
+    inputs = [m for m in seen if m.arbitration_id not in OUTPUT_IDS]
+    outputs = [m for m in seen if m.arbitration_id in OUTPUT_IDS]
+    counts = gateway.counts
+    assert len(inputs) == len(log)
+    assert counts.received == len(log) == counts.decoded  # the filters pass only the inputs
+    assert counts.total_rejected() == 0 and counts.ignored == 0
+
+    # 1. What went onto the bus is exactly what the steps computed, in order.
+    steps = [e for e in gateway.journal if e[0] == "step"]
+    computed = [bytes(f.data) for e in steps for f in e[3].frames]
+    # (The loop steps before the receive thread has opened the bus; those are counted.)
+    skipped = counts.send_skipped
+    assert skipped <= 4 and counts.send_errors == 0
+    assert [bytes(m.data) for m in outputs] == computed[skipped:]
+    # 2. The same calls on a fresh Gateway (the offline path) give the same frames, bit
+    #    for bit: the receive thread, the lock and the loop add and lose nothing.
+    offline = Gateway(config)
+    replayed = []
+    for entry in gateway.journal:
+        if entry[0] == "frame":
+            offline.on_frame(entry[1], entry[2])
+        else:
+            replayed += [bytes(f.data) for f in offline.step(entry[1], entry[2]).frames]
+    assert replayed == computed
+    # 3. The loop ran on absolute 10 ms deadlines: every deadline was stepped or counted
+    #    as an overrun (a loaded machine overruns; it must not drift or catch up).
+    times = [e[1] for e in steps]
+    assert all(
+        b - a == pytest.approx(0.01 * round((b - a) / 0.01), abs=1e-6)
+        for a, b in itertools.pairwise(times)
+    )
+    assert counts.steps + counts.overruns == round((times[-1] - times[0]) / 0.01) + 1
+    assert counts.overruns < 0.2 * counts.steps
+    # 4. run_frames over the recorded log on its own clock (what `rollcan replay` does)
+    #    gives the live roll angle within a few steps of timing (the live loop's phase
+    #    against the log, the player's send jitter, the receive thread's latency: tens of
+    #    ms on a loaded machine) and 0.02 deg: one LSB of quantisation plus what an
+    #    overrun's longer dt changes (stepping these frames at 50 Hz instead of 100 Hz
+    #    moves the roll by 0.01 deg). Live steps are on time.monotonic(), the log on
+    #    time.time(): `wall` maps one to the other.
+    off_results = list(run_frames(Gateway(config), inputs))
+    off_state = [_state_frames(config, r.frames)[0] for r in off_results]
+    t_in0 = inputs[0].timestamp
+    checked = close = 0
+    for entry in steps:
+        k = math.floor((entry[1] + wall - t_in0) / 0.01)
+        if 3 <= k < len(off_state) - 3:
+            live = _state_frames(config, entry[3].frames)[0]["RollAngle"]
+            near = [off["RollAngle"] for off in off_state[k : k + 2]]
+            window = [off["RollAngle"] for off in off_state[k - 3 : k + 4]]
+            assert min(window) - 0.02 - 1e-9 <= live <= max(window) + 0.02 + 1e-9, k
+            close += min(near) - 0.01 - 1e-9 <= live <= max(near) + 0.01 + 1e-9
+            checked += 1
+    assert close > 0.7 * checked  # most steps saw the same frames as the offline step
+    assert checked > 0.8 * len(off_state)
+    assert off_state[-1]["RollAngle"] > 1.4  # deg: a real left-turn roll, not an idle zero
+    warnings = [d for d in decode_outputs(config, outputs) if d["_name"] == "ROLLCAN_WARNING"]
+    steady = [d for d in warnings if 1.0 < d["_t"] - t_in0 < 2.9]
+    assert steady and all(d["PrimaryRollSource"] == Estimator.E2 for d in steady)
+    assert all(d["FaultRollRate"] == 0 and d["FaultBus"] == 0 for d in steady)
+
+
+class FlakyBus(can.BusABC):
+    """A real virtual bus whose send or receive raise can.CanOperationError on demand."""
+
+    def __init__(self, inner: can.BusABC, fail_send: threading.Event, fail_recv: threading.Event):
+        self.inner, self.fail_send, self.fail_recv = inner, fail_send, fail_recv
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self.fail_send.is_set():
+            raise can.CanOperationError("injected send failure")
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None):
+        if self.fail_recv.is_set():
+            raise can.CanOperationError("injected receive failure")
+        return self.inner.recv(timeout), True
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def test_bus_errors_do_not_end_the_daemon(project_config, channel) -> None:
+    config = _config(project_config, channel)
+    config = dataclasses.replace(config, bus=dataclasses.replace(config.bus, reopen_min=0.02))
+    fail_send, fail_recv = threading.Event(), threading.Event()
+    opened = []
+
+    def open_bus(cfg, filters):
+        opened.append(time.monotonic())
+        if fail_recv.is_set() and len(opened) % 2 == 0:
+            raise can.CanInitializationError("injected open failure")
+        return FlakyBus(open_python_can_bus(cfg, filters), fail_send, fail_recv)
+
+    daemon = Daemon(config, open_bus=open_bus)
+    with recorder(channel) as seen, running(daemon) as thread:
+        time.sleep(0.2)
+        fail_send.set()
+        time.sleep(0.5)  # > 50 failed sends: the link reopens the bus, still failing
+        fail_send.clear()
+        time.sleep(0.2)
+        fail_recv.set()
+        time.sleep(0.3)  # receive and every other open fail: back-off, no exit
+        fail_recv.clear()
+        assert daemon.link.opened.wait(2.0)  # after at most one back-off (0.32 s)
+        time.sleep(0.7)  # up for longer than STABLE_AFTER: the back-off starts anew
+        bus = daemon.link.bus
+        bus.shutdown()  # somebody closes the bus under the daemon
+        deadline = time.monotonic() + 1.0
+        while daemon.link.bus in (None, bus) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        assert daemon.link.bus not in (None, bus)  # reopened within reopen_min and a recv
+        time.sleep(0.2)
+        assert thread.is_alive()
+        t_end = time.monotonic()
+    assert daemon.status == 0
+    counts = daemon.gateway.counts
+    assert counts.send_errors >= 50
+    assert counts.bus_errors >= 3
+    assert counts.bus_reopens >= 3
+    warnings = [d for d in decode_outputs(config, seen) if d["_name"] == "ROLLCAN_WARNING"]
+    flags = [d["FaultBus"] for d in warnings]
+    # Frames went out before, between and after the failures; the first ones after a
+    # failure say so, and the flag clears once said.
+    assert flags[0] == 0 and flags[-1] == 0 and 1 in flags
+    times = [d["_t"] for d in warnings]
+    assert max(b - a for a, b in itertools.pairwise(times)) < 1.0
+    assert time.time() - times[-1] < 0.2 + (time.monotonic() - t_end)
+
+
+def test_notify_ready_and_watchdog_on_a_real_socket(project_config, channel, tmp_path) -> None:
+    path = str(tmp_path / "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    sock.settimeout(0.2)
+    messages: list[str] = []
+
+    def drain() -> None:  # like systemd: read as they come
+        with contextlib.suppress(TimeoutError):
+            while True:
+                messages.append(sock.recv(4096).decode())
+
+    reader = threading.Thread(target=drain)
+    reader.start()
+    env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"}
+    notifier = SystemdNotifier(env)
+    assert notifier.watchdog_interval == pytest.approx(0.05)
+    daemon = Daemon(_config(project_config, channel, health_interval=0.2), notifier=notifier)
+    with running(daemon):
+        time.sleep(0.5)
+    reader.join(2.0)
+    sock.close()
+    assert messages[0].startswith("READY=1")
+    assert messages[-1] == "STOPPING=1"
+    assert 6 <= messages.count("WATCHDOG=1") <= 12  # every 50 ms for 0.5 s
+    assert any(m.startswith("STATUS=bus up") for m in messages)
+
+
+def test_notify_never_blocks_the_loop(tmp_path) -> None:
+    path = str(tmp_path / "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)  # and never read: the queue fills after a few datagrams
+    notifier = SystemdNotifier({"NOTIFY_SOCKET": path})
+    start = time.monotonic()
+    sent = [notifier.watchdog() for _ in range(100)]
+    assert time.monotonic() - start < 1.0
+    assert sent[0] and not sent[-1]
+    sock.close()
+
+
+def test_notify_abstract_socket() -> None:
+    name = f"rollcan-test-{os.getpid()}"
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind("\0" + name)
+    sock.settimeout(1.0)
+    notifier = SystemdNotifier({"NOTIFY_SOCKET": "@" + name, "WATCHDOG_USEC": "2000000"})
+    assert notifier.watchdog_interval == pytest.approx(1.0)
+    assert notifier.ready()
+    assert sock.recv(100) == b"READY=1"
+    sock.close()
+    assert not SystemdNotifier({}).ready()  # not under systemd: a silent no-op
+    other_pid = SystemdNotifier({"WATCHDOG_USEC": "1000", "WATCHDOG_PID": "1"})
+    assert other_pid.watchdog_interval is None  # the watchdog is meant for another process
