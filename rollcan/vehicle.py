@@ -7,7 +7,7 @@ plant. They are *nominal*: PAPER.md explains why a real car's effective 1-DOF ro
 coefficients differ from them by tens of percent, so `roll` (d_r1, c_r1, c_r2) can be
 set directly from calibration and then overrides the physical derivation.
 
-    M_s, M_u   sprung mass 1316.6 kg; unsupported mass 4 x 81.1 kg (m_uf, m_ur)
+    M_s, M_u   sprung mass 1316.6 kg; unsprung mass 2 x 81.1 kg (m_uf, m_ur, per axle)
     I_x        479.9 kg m^2 (I_Phi_s, sprung mass about its CG)
     I_z        2473.1 kg m^2; I_xz 0 (I_xz_s)
     a, b       1.151 m, 1.321 m
@@ -73,7 +73,7 @@ class VehicleParams:
 
     name: str = "CommonRoad vehicle 3 (VW Vanagon), nominal"
     M_s: float = 1316.6  # kg
-    M_u: float = 324.6  # kg, all four unsprung masses
+    M_u: float = 162.3  # kg, both axles' unsprung masses
     I_x: float = 479.9  # kg m^2, sprung mass roll inertia about its CG
     I_z: float = 2473.1  # kg m^2
     I_xz: float = 0.0  # kg m^2

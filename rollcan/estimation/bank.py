@@ -56,7 +56,13 @@ class EstimatorBank:
         self.vy_new = LeakyIntegrator(c.tau_vy_new)
         self.e5 = RollBiasKF(roll, c)
         self.e6 = AnchoredIntegrator(
-            c.e6_tau_anchor, c.e6_tau_free, c.e6_linear_limit, c.e6_release_hold
+            c.e6_tau_free,
+            c.e6_linear_limit,
+            c.e6_release_hold,
+            c.e6_sigma_anchor,
+            c.e6_sigma_rate,
+            c.e6_bias_walk,
+            c.e6_initial_sigma_bias,
         )
         self._rollcan_primary = c.primary == "rollcan"
         self.rollover = RolloverMonitor(vehicle, c)

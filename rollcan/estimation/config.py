@@ -58,8 +58,11 @@ class EstimatorConfig:
     straight_max_ay: float = 0.3  # m/s^2
     straight_min_speed: float = 5.0  # m/s
     # E6, lateral velocity anchored to E1 in the linear range (rollcan's own).
-    e6_tau_anchor: float = 0.5  # s
-    e6_tau_free: float = 10.0  # s, leak beyond the linear range
+    e6_sigma_anchor: float = 0.05  # m/s, E1's v_y error in the linear range
+    e6_sigma_rate: float = 0.3  # m/s^2, white error of the kinematic rate (10)
+    e6_bias_walk: float = 0.005  # m/s^2 per sqrt(s), drift of the kinematic-rate bias
+    e6_initial_sigma_bias: float = 0.2  # m/s^2
+    e6_tau_free: float = 10.0  # s, leak of the integrator
     e6_linear_limit: float = 4.0  # m/s^2 of |a_y,m| (the 3-DOF model holds to ~0.4 g)
     e6_release_hold: float = 1.0  # s the anchor stays off after a non-linear episode
     # Rollover warning.

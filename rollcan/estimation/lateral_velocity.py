@@ -52,45 +52,75 @@ def vy_rate_new(ay_m: float, yaw_rate: float, vx_filtered: float, phi: float) ->
 class AnchoredIntegrator:
     """E6 (rollcan's own, beyond the paper): eq. (10) integrated, anchored to E1 when linear.
 
-    In the linear range (|a_y,m| below `linear_limit`) the 3-DOF model's v_y (E1) is
-    accurate and drift-free, so the integral is pulled towards it with time constant
-    `tau_anchor`; beyond the range the linear tyre model fails (paper finding 3) and the
-    integral runs free with the long leak `tau_free`. After a non-linear episode the
-    anchor stays released for `release_hold` seconds while E1 recovers.
+    A two-state Kalman filter, x = [v_y, b] with b the bias of the kinematic rate (yaw-gyro
+    bias times v_x plus accelerometer bias, slowly varying):
 
-        dv_y/dt = rate_new - (v_y - v_y,E1) / tau_anchor   (linear range)
-        dv_y/dt = rate_new - v_y / tau_free                (beyond)
+        dv_y/dt = rate_new - b,   db/dt = w_b,   z = v_y,E1 + v     (linear range)
+        dv_y/dt = rate_new - b - v_y / tau_free                     (beyond)
+
+    In the linear range (|a_y,m| below `linear_limit`) the 3-DOF model's v_y (E1) is
+    accurate and drift-free, so it is a measurement of v_y that also reveals b. Beyond the
+    range the linear tyre model fails (paper finding 3): the filter integrates the
+    bias-corrected kinematics alone, with the long leak `tau_free`. After a non-linear
+    episode the anchor stays released for `release_hold` seconds while E1 recovers.
     """
 
     def __init__(
-        self, tau_anchor: float, tau_free: float, linear_limit: float, release_hold: float
+        self,
+        tau_free: float,
+        linear_limit: float,
+        release_hold: float,
+        sigma_anchor: float,
+        sigma_rate: float,
+        bias_walk: float,
+        initial_sigma_bias: float,
     ) -> None:
-        if not (tau_anchor > 0 and tau_free > 0):
-            raise ValueError("tau_anchor and tau_free must be > 0")
-        self.tau_anchor = tau_anchor
+        if not tau_free > 0:
+            raise ValueError("tau_free must be > 0")
         self.tau_free = tau_free
         self.linear_limit = linear_limit
         self.release_hold = release_hold
-        self.y = 0.0
-        self.anchored = True
-        self._since_nonlinear = release_hold
+        self._r = sigma_anchor**2
+        self._q_rate = sigma_rate**2
+        self._q_bias = bias_walk**2
+        self._p0_bias = initial_sigma_bias**2
+        self.reset()
 
     def step(self, rate: float, ay_m: float | None, vy_linear: float | None, dt: float) -> float:
-        """Integrate `rate` (m/s^2) over `dt` s; `vy_linear` is E1's v_y or None if unusable."""
+        """Advance by `dt` s with the kinematic rate (m/s^2); `vy_linear` is E1's v_y or None."""
         if ay_m is None or abs(ay_m) > self.linear_limit:
             self._since_nonlinear = 0.0
         else:
             self._since_nonlinear += dt
         self.anchored = vy_linear is not None and self._since_nonlinear >= self.release_hold
+        # Predict: v <- a v + g (rate - b), b <- b, exact over the step. The leak guards the
+        # free integration only: anchored, it would bias b by v_y / tau_free.
         if self.anchored:
-            decay = math.exp(-dt / self.tau_anchor)
-            target = vy_linear + self.tau_anchor * rate  # equilibrium of the anchored ODE
+            a, g = 1.0, dt
         else:
-            decay = math.exp(-dt / self.tau_free)
-            target = self.tau_free * rate
-        self.y = decay * self.y + (1.0 - decay) * target
+            a = math.exp(-dt / self.tau_free)
+            g = self.tau_free * (1.0 - a)
+        v, b = self.y, self.bias
+        p11, p12, p22 = self._p
+        self.y = a * v + g * (rate - b)
+        # F = [[a, -g], [0, 1]]; P <- F P F' + Q (plain floats: 2x2 numpy costs more).
+        n11 = a * a * p11 - 2 * a * g * p12 + g * g * p22 + self._q_rate * dt * dt
+        n12 = a * p12 - g * p22
+        n22 = p22 + self._q_bias * dt
+        if self.anchored:
+            s = n11 + self._r
+            k1, k2 = n11 / s, n12 / s
+            innovation = vy_linear - self.y
+            self.y += k1 * innovation
+            b += k2 * innovation
+            n11, n12, n22 = (1 - k1) * n11, (1 - k1) * n12, n22 - k2 * n12
+        self.bias = b
+        self._p = (n11, n12, n22)
         return self.y
 
     def reset(self, y: float = 0.0) -> None:
         self.y = y
+        self.bias = 0.0
+        self._p = (self._r, 0.0, self._p0_bias)
+        self.anchored = True
         self._since_nonlinear = self.release_hold

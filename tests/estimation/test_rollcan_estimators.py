@@ -59,17 +59,33 @@ def test_e5_removes_sensor_biases_that_e2_and_e4_take_for_roll(with_gyro):
     assert rms["E5"] < 0.5 * rms["E4"], rms
 
 
-def test_e6_follows_e1_when_linear_and_integrates_beyond():
-    e6 = AnchoredIntegrator(tau_anchor=0.5, tau_free=10.0, linear_limit=4.0, release_hold=1.0)
-    for _ in range(500):  # linear range: pulled onto E1's v_y whatever the kinematics say
-        vy = e6.step(rate=0.1, ay_m=2.0, vy_linear=0.3, dt=DT)
+def test_e6_learns_the_kinematic_bias_from_e1_and_integrates_beyond_the_linear_range():
+    config = EstimatorConfig()
+    e6 = AnchoredIntegrator(
+        config.e6_tau_free,
+        config.e6_linear_limit,
+        config.e6_release_hold,
+        config.e6_sigma_anchor,
+        config.e6_sigma_rate,
+        config.e6_bias_walk,
+        config.e6_initial_sigma_bias,
+    )
+    rng = np.random.default_rng(4)
+    bias = 0.1  # m/s^2: 0.3 deg/s of yaw-gyro bias at 19 m/s
+    vy_true = 0.0
+    for _ in range(1000):  # 10 s in the linear range, the car holding v_y = 0.2 m/s
+        vy_true = 0.2
+        e1 = vy_true + rng.normal(0, config.e6_sigma_anchor)
+        e6.step(rate=0.0 + bias + rng.normal(0, 0.05), ay_m=2.0, vy_linear=e1, dt=DT)
     assert e6.anchored
-    assert vy == pytest.approx(0.3 + 0.5 * 0.1, rel=1e-3)
-    for _ in range(100):  # beyond the linear range: integrates the kinematics, 1 s
-        vy_free = e6.step(rate=2.0, ay_m=8.0, vy_linear=-5.0, dt=DT)
+    assert e6.bias == pytest.approx(bias, abs=0.02)
+    assert e6.y == pytest.approx(vy_true, abs=0.03)
+    for _ in range(200):  # 2 s of a spin-out beyond the linear range: E1 is wrong by 3 m/s
+        vy_true += 2.0 * DT
+        e6.step(rate=2.0 + bias, ay_m=8.0, vy_linear=vy_true - 3.0, dt=DT)
     assert not e6.anchored
-    expected = vy * math.exp(-1.0 / 10.0) + 10.0 * 2.0 * (1 - math.exp(-1.0 / 10.0))
-    assert vy_free == pytest.approx(expected, rel=1e-6)
+    leak = 1.0 - math.exp(-2.0 / config.e6_tau_free)  # what the leak takes over 2 s, roughly
+    assert abs(e6.y - vy_true) < leak * vy_true + 0.05
     e6.step(rate=0.0, ay_m=1.0, vy_linear=0.0, dt=DT)
     assert not e6.anchored  # still released: E1 recovers during release_hold
 
