@@ -1,0 +1,72 @@
+"""Section 2: frames/s through rollcan's codec and signal store vs cantools' decode_message.
+
+The same 60 s of the bench bus (about 2,000 frames/s, 17.5 % of them mapped) goes through
+`Gateway.on_frame` (ID lookup, DLC, CRC, counter, decode, range and valid checks, store)
+and through `Database.decode_message` of the bench DBC, which knows every ID.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import bench_log
+from bench_common import Figure
+
+from rollcan.gateway.config import load_config
+from rollcan.gateway.gateway import Gateway
+
+
+def _rate(fn, frames: list, repeats: int) -> list[float]:
+    runs = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn(frames)
+        runs.append(len(frames) / (time.perf_counter() - start))
+    return runs
+
+
+def run(cache_dir: Path, seconds: float = 60.0, repeats: int = 5) -> list[Figure]:
+    """Decode figures in frames/s: all traffic, and the mapped frames alone."""
+    _, db = bench_log.bench_database(cache_dir)
+    traffic = bench_log.make_traffic(db, seconds)
+    frames = bench_log.messages(traffic)
+    mapped = [m for m, is_mapped in zip(frames, traffic.mapped.tolist(), strict=True) if is_mapped]
+    config = load_config(None)
+
+    def rollcan(batch: list) -> None:
+        gw = Gateway(config)  # fresh counters each run: no counter or CRC rejects
+        on_frame = gw.on_frame
+        for msg in batch:
+            on_frame(msg, msg.timestamp)
+        if gw.counts.total_rejected() or gw.counts.decoded != len(mapped):
+            raise RuntimeError(f"bench traffic was rejected: {gw.counts}")
+
+    def rollcan_mapped(batch: list) -> None:
+        gw = Gateway(config)
+        on_frame = gw.on_frame
+        for msg in batch:
+            on_frame(msg, msg.timestamp)
+
+    def cantools_all(batch: list) -> None:
+        decode = db.decode_message
+        for msg in batch:
+            decode(msg.arbitration_id, msg.data)
+
+    out = [
+        Figure("2 decode", "rollcan Gateway.on_frame, all frames", "frames/s", []),
+        Figure("2 decode", "cantools decode_message, all frames", "frames/s", []),
+        Figure("2 decode", "rollcan Gateway.on_frame, mapped frames only", "frames/s", []),
+        Figure("2 decode", "cantools decode_message, mapped frames only", "frames/s", []),
+    ]
+    # Interleave the runs so that a change in machine load hits both sides alike.
+    for _ in range(repeats):
+        out[0].runs += _rate(rollcan, frames, 1)
+        out[1].runs += _rate(cantools_all, frames, 1)
+        out[2].runs += _rate(rollcan_mapped, mapped, 1)
+        out[3].runs += _rate(cantools_all, mapped, 1)
+    out[0].note = f"{len(frames):,} frames, {seconds:g} s of bus"
+    out[0].extra["peer"] = out[1].median
+    out[2].note = f"{len(mapped):,} frames (checks + decode + store)"
+    out[2].extra["peer"] = out[3].median
+    return out

@@ -1,0 +1,247 @@
+#!/usr/bin/env python3
+"""Sections 4 and 5: the live daemon at 100 Hz on python-can's virtual bus under input load.
+
+One process (the virtual bus is in-process only) holds three parties on one channel:
+- a player thread sending the bench bus's frames on their schedule (batches every 0.5 ms);
+- the daemon, `rollcan.gateway.daemon.Daemon` with the default config, in its own loop
+  thread plus its receive thread;
+- a listener thread receiving the ROLLCAN_STATE frames.
+CPU is read per thread from /proc/self/task/<tid>/stat, so the daemon's share (loop +
+receive thread) is reported apart from the player's and the listener's. The virtual bus
+deep-copies each frame for every receiver in the *sender's* thread, so that cost lands on
+the player (input) and on the daemon's loop (its two output frames a step). Unlike
+SocketCAN, the virtual bus filters in software: the daemon's receive thread takes every
+frame off its queue, mapped or not.
+
+Run alone: .venv/bin/python scripts/bench_live.py --seconds 15 --scale 1.0  (prints JSON)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_log
+
+from rollcan.gateway.config import load_config
+from rollcan.gateway.daemon import Daemon
+from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.notify import SystemdNotifier
+
+STATE_ID = 0x3A0
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu(native_id: int) -> float:
+    """CPU seconds (user + system) of one thread of this process, from /proc."""
+    with open(f"/proc/self/task/{native_id}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / TICK
+
+
+class TimedGateway(Gateway):
+    """The real Gateway, noting when mapped frames arrive and when steps start (time.time)."""
+
+    def __init__(self, config, bank=None) -> None:
+        super().__init__(config, bank)
+        self.mapped_ids = {key[0] for key in self.decoder._decoders}
+        self.arrivals: list[tuple[float, float]] = []  # (sent, handed to on_frame)
+        self.step_starts: list[float] = []
+
+    def on_frame(self, msg: can.Message, now: float) -> None:
+        if msg.arbitration_id in self.mapped_ids:
+            self.arrivals.append((msg.timestamp, time.time()))
+        super().on_frame(msg, now)
+
+    def step(self, now: float, dt: float | None = None):
+        self.step_starts.append(time.time())
+        return super().step(now, dt)
+
+
+def percentiles(values, scale: float = 1.0) -> dict[str, float]:
+    a = np.asarray(values, dtype=float) * scale
+    if a.size == 0:
+        return {"p50": float("nan"), "p99": float("nan"), "max": float("nan")}
+    return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
+
+
+def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> dict:
+    """Play `seconds` of bus (unrelated traffic x `scale`) into the daemon; the figures."""
+    cache = Path(__file__).resolve().parent.parent / "out" / "bench"
+    _, db = bench_log.bench_database(cache)
+    traffic = bench_log.make_traffic(db, seconds, rate_scale=scale, seed=11)
+    config = load_config(None)
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    def open_bus(_config, filters):
+        return can.Bus(interface="virtual", channel=channel, can_filters=filters)
+
+    gateways: list[TimedGateway] = []
+
+    def factory(cfg, bank):
+        gw = TimedGateway(cfg, bank)
+        gateways.append(gw)
+        return gw
+
+    daemon = Daemon(
+        config, open_bus=open_bus, notifier=SystemdNotifier(None), gateway_factory=factory
+    )
+    listener_bus = can.Bus(interface="virtual", channel=channel)
+    player_bus = can.Bus(interface="virtual", channel=channel)
+    received: list[float] = []
+    stop_listen = threading.Event()
+    ids: dict[str, int] = {}
+    cpu: dict[str, float] = {}
+
+    def listen() -> None:
+        ids["listener"] = threading.get_native_id()
+        while not stop_listen.is_set():
+            msg = listener_bus.recv(timeout=0.05)
+            if msg is not None and msg.arbitration_id == STATE_ID:
+                received.append(time.time())
+
+    def run_daemon() -> None:
+        ids["loop"] = threading.get_native_id()
+        daemon.run()
+
+    backlog = [0]
+    stats = {"player_late_max": 0.0}
+
+    def play() -> None:
+        ids["player"] = threading.get_native_id()
+        cpu_start = time.thread_time()
+        t = traffic.t - traffic.t[0]
+        n = len(traffic)
+        i = 0
+        start = time.perf_counter()
+        next_poll = 0.0
+        send = player_bus.send
+        while i < n:
+            now = time.perf_counter() - start
+            j = int(np.searchsorted(t, now, side="right"))
+            if j > i:
+                stats["player_late_max"] = max(stats["player_late_max"], now - float(t[i]))
+            for k in range(i, j):
+                dlc = int(traffic.dlc[k])
+                send(
+                    can.Message(
+                        arbitration_id=int(traffic.frame_id[k]),
+                        is_extended_id=bool(traffic.extended[k]),
+                        dlc=dlc,
+                        data=traffic.data[k, :dlc].tobytes(),
+                    )
+                )
+            i = j
+            if now >= next_poll and daemon.link is not None and daemon.link.bus is not None:
+                backlog[0] = max(backlog[0], daemon.link.bus.queue.qsize())
+                while player_bus.queue.qsize():  # the daemon's output reaches us too
+                    player_bus.queue.get_nowait()
+                next_poll = now + 0.1
+            time.sleep(0.0005)
+        player_cpu[0] = time.thread_time() - cpu_start
+
+    player_cpu = [0.0]
+    listener = threading.Thread(target=listen, name="listener", daemon=True)
+    loop = threading.Thread(target=run_daemon, name="daemon-loop", daemon=True)
+    listener.start()
+    loop.start()
+    if not daemon.running.wait(5.0) or not daemon.link.opened.wait(5.0):
+        raise RuntimeError("daemon did not start")
+    time.sleep(0.5)  # settle: discretisation caches, first steps
+    rx = next(t for t in threading.enumerate() if t.name == "rollcan-rx")
+    ids["rx"] = rx.native_id
+    player = threading.Thread(target=play, name="player", daemon=True)
+    player.start()
+    while "player" not in ids:
+        time.sleep(0.001)
+    ids.pop("player")  # gone before the end: it measures itself (time.thread_time)
+    cpu0 = {name: thread_cpu(tid) for name, tid in ids.items()}
+    proc0, wall0 = time.process_time(), time.perf_counter()
+    n_received0 = len(received)
+    player.join()
+    # Let the daemon drain its queue before counting what it decoded.
+    deadline = time.perf_counter() + 10.0
+    while daemon.link.bus.queue.qsize() and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    wall = time.perf_counter() - wall0
+    cpu = {name: thread_cpu(tid) - cpu0[name] for name, tid in ids.items()}
+    cpu["player"] = player_cpu[0]
+    proc = time.process_time() - proc0
+    time.sleep(0.2)
+    n_received1 = len(received)
+    daemon.stop()
+    loop.join(5.0)
+    stop_listen.set()
+    listener.join(2.0)
+    listener_bus.shutdown()
+    player_bus.shutdown()
+    gw = gateways[-1]
+    counts = gw.counts
+    rss_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+    # Output period from the listener's receive times while the player ran.
+    rx_times = np.asarray(received[n_received0:n_received1])
+    intervals_ms = np.diff(rx_times) * 1e3
+    jitter = percentiles(np.abs(intervals_ms - 1e3 * config.period))
+    # Step start -> output received, and mapped frame sent -> first output after it.
+    starts = np.asarray(gw.step_starts)
+    outs = np.asarray(received)
+    m = min(starts.size, outs.size)
+    out_lat = percentiles((outs[:m] - starts[:m]), 1e3)
+    arr = np.asarray(gw.arrivals)
+    rx_lat = percentiles(arr[:, 1] - arr[:, 0], 1e3)
+    nxt = np.searchsorted(starts[:m], arr[:, 1])
+    ok = nxt < m
+    in_out = percentiles(outs[nxt[ok]] - arr[ok, 0], 1e3)
+
+    sent_mapped = {}
+    for name in bench_log.MAPPED_RATES:
+        fid = db.get_message_by_name(name).frame_id
+        sent_mapped[name] = int(np.sum(traffic.frame_id == fid))
+    decoded = {k: int(v) for k, v in counts.decoded_by_message.items()}
+    return {
+        "seconds": seconds,
+        "wall": wall,
+        "frames_sent": len(traffic),
+        "input_rate": len(traffic) / wall,
+        "mapped_sent": sent_mapped,
+        "mapped_decoded": decoded,
+        "mapped_lost": sum(sent_mapped.values()) - sum(decoded.values()),
+        "rejected": {str(k): int(v) for k, v in counts.rejected.items()},
+        "received_by_daemon": counts.received,
+        "overruns": counts.overruns,
+        "backlog_max": backlog[0],
+        "player_late_max_ms": stats["player_late_max"] * 1e3,
+        "period_ms": percentiles(intervals_ms),
+        "jitter_ms": jitter,
+        "step_to_output_ms": out_lat,
+        "send_to_on_frame_ms": rx_lat,
+        "input_to_output_ms": in_out,
+        "cpu_share": {name: value / wall for name, value in cpu.items()},
+        "daemon_cpu_share": (cpu["loop"] + cpu["rx"]) / wall,
+        "process_cpu_share": proc / wall,
+        "rss_before_mb": rss_before / 1024,
+        "rss_peak_mb": rss_peak / 1024,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=15.0)
+    parser.add_argument("--scale", type=float, default=1.0, help="unrelated traffic x this")
+    args = parser.parse_args()
+    print(json.dumps(run_live(args.seconds, args.scale)))
+
+
+if __name__ == "__main__":
+    main()
