@@ -192,6 +192,49 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _SUBCOMMANDS += [_add_replay, _add_evaluate]
 
 
+# --- offline: calibrate (issue 5, calibration) ------------------------------------------
+
+
+def _add_calibrate(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "calibrate",
+        help="fit the 1-DOF roll coefficients and cornering stiffnesses to a linear-range log",
+    )
+    p.add_argument("log", help="a linear-range drive with roll-rate sensor, any python-can log")
+    p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
+    p.add_argument("-o", "--output", metavar="FILE", help="write the calibrated vehicle TOML")
+    p.set_defaults(func=_cmd_calibrate)
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from rollcan.gateway.config import load_config
+    from rollcan.offline.calibrate import (
+        CalibrationRefused,
+        calibrate,
+        format_report,
+        write_vehicle,
+    )
+    from rollcan.vehicle import ConfigError
+
+    try:
+        if not Path(args.log).is_file():
+            raise FileNotFoundError(f"no such log file: {args.log}")
+        result = calibrate(args.log, load_config(args.config))
+    except CalibrationRefused as exc:
+        print(f"error: calibration refused ({exc.reason}): {exc}", file=sys.stderr)
+        return 2
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(format_report(result))
+    if args.output:
+        print(f"wrote {write_vehicle(result, args.output)}")
+    return 0
+
+
+_SUBCOMMANDS.append(_add_calibrate)
+
+
 # --- demo: the main job on the embedded default (issue 5) --------------------------------
 
 
