@@ -14,12 +14,12 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import LinearKalmanFilter
+from rollcan.estimation.kalman import FloatKalmanFilter4, flat, packed
 from rollcan.estimation.yaw_roll_model import yaw_roll_matrices
 from rollcan.vehicle import VehicleParams
 
-_H_R = np.array([[0.0, 1.0, 0.0, 0.0]])
-_H_RP = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+_H_R = (0.0, 1.0, 0.0, 0.0)
+_H_P = (0.0, 0.0, 0.0, 1.0)
 
 
 class YawRollKF:
@@ -39,10 +39,17 @@ class YawRollKF:
             np.diag([c.initial_sigma_vy, c.initial_sigma_r, c.initial_sigma_phi, c.initial_sigma_p])
             ** 2
         )
-        self.kf = LinearKalmanFilter(np.zeros(4), self._P0)
-        self._R_r = np.array([[c.sigma_yaw_rate**2]])
-        self._R_rp = np.diag([c.sigma_yaw_rate**2, c.sigma_roll_rate**2])
+        self._P0_packed = packed(self._P0)
+        self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
+        self._r_r = c.sigma_yaw_rate**2
+        self._r_p = c.sigma_roll_rate**2
         self._cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # The same discretisations as plain floats (Ad row-major, Bd, Qd packed) for the step.
+        self._floats: dict[tuple[int, float], tuple[tuple[float, ...], ...]] = {}
+
+    def _key(self, vx: float, dt: float) -> tuple[int, float] | tuple[float, float]:
+        q = self.config.vx_quantum
+        return (round(vx / q), dt) if q > 0 else (vx, dt)
 
     def discretised(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum.
@@ -51,7 +58,7 @@ class YawRollKF:
         the three accelerations (config sigmas), each held over one step.
         """
         q = self.config.vx_quantum
-        key = (round(vx / q), dt) if q > 0 else (vx, dt)
+        key = self._key(vx, dt)
         hit = self._cache.get(key)
         if hit is not None:
             return hit
@@ -66,28 +73,42 @@ class YawRollKF:
         entry = (Ad, Bd[:, 0].copy(), Qd)
         if len(self._cache) > 4096:  # bound memory if dt keeps changing (jittery replay)
             self._cache.clear()
+            self._floats.clear()
         self._cache[key] = entry
         return entry
+
+    def _discretised_floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], ...]:
+        """discretised(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats."""
+        key = self._key(vx, dt)
+        hit = self._floats.get(key)
+        if hit is None:
+            Ad, Bd, Qd = self.discretised(vx, dt)
+            hit = self._floats[key] = (flat(Ad), flat(Bd), packed(Qd))
+        return hit
 
     def step(
         self, vx: float, delta_f: float, dt: float, yaw_rate: float | None, roll_rate: float | None
     ) -> None:
-        """One predict/update. Measurements that are None are not used this step."""
-        Ad, Bd, Qd = self.discretised(vx, dt)
-        self.kf.predict(Ad, Qd, Bd * delta_f)
-        use_p = self.uses_roll_rate and roll_rate is not None
-        if yaw_rate is not None and use_p:
-            self.kf.update(np.array([yaw_rate, roll_rate]), _H_RP, self._R_rp)
-        elif yaw_rate is not None:
-            self.kf.update(np.array([yaw_rate]), _H_R, self._R_r)
-        elif use_p:
-            self.kf.update(np.array([roll_rate]), _H_RP[1:], self._R_rp[1:, 1:])
+        """One predict/update. Measurements that are None are not used this step.
+
+        The two measurements' noises are independent, so r_m then p_m as scalar updates
+        is the joint update.
+        """
+        Ad, Bd, Qd = self._discretised_floats(vx, dt)
+        self.kf.predict(
+            Ad, Qd, (Bd[0] * delta_f, Bd[1] * delta_f, Bd[2] * delta_f, Bd[3] * delta_f)
+        )
+        if yaw_rate is not None:
+            self.kf.update(_H_R, yaw_rate, self._r_r)
+        if self.uses_roll_rate and roll_rate is not None:
+            self.kf.update(_H_P, roll_rate, self._r_p)
 
     def hold(self, r: float, phi: float, p: float) -> None:
         """Re-initialise for a later restart (low speed): v_y = 0 and the given r, phi, p."""
-        self.kf.reset(np.array([0.0, r, phi, p]), self._P0)
+        self.kf.x = (0.0, float(r), float(phi), float(p))
+        self.kf.P = self._P0_packed
 
     @property
     def state(self) -> np.ndarray:
-        """[v_y m/s, r rad/s, phi rad, p rad/s]."""
-        return self.kf.x
+        """[v_y m/s, r rad/s, phi rad, p rad/s] (a copy; `kf.x` holds the floats)."""
+        return np.array(self.kf.x)
