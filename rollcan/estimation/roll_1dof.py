@@ -14,10 +14,10 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import LinearKalmanFilter
+from rollcan.estimation.kalman import FloatKalmanFilter2, flat, packed
 from rollcan.vehicle import RollCoefficients
 
-_H_P = np.array([[0.0, 1.0]])
+_H_P = (0.0, 1.0)
 
 
 def roll_matrices(c: RollCoefficients) -> tuple[np.ndarray, np.ndarray]:
@@ -28,19 +28,30 @@ def roll_matrices(c: RollCoefficients) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Discretised:
-    """ZOH matrices of the roll model for one step size, recomputed if dt changes."""
+    """ZOH matrices of the roll model for one step size, recomputed if dt changes.
+
+    `floats` holds the same (Ad row-major, Bd) as Python floats for the plain-float step.
+    """
 
     def __init__(self, coefficients: RollCoefficients) -> None:
         self.A, self.B = roll_matrices(coefficients)
         self.dt = -1.0
         self.Ad = np.eye(2)
         self.Bd = np.zeros(2)
+        self.floats: tuple[tuple[float, ...], tuple[float, ...]] = (flat(self.Ad), flat(self.Bd))
 
     def at(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         if dt != self.dt:
             Ad, Bd = zoh(self.A, self.B, dt)
             self.Ad, self.Bd, self.dt = Ad, Bd[:, 0].copy(), dt
+            self.floats = (flat(self.Ad), flat(self.Bd))
         return self.Ad, self.Bd
+
+    def floats_at(self, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """at(dt) as (Ad row-major, Bd) Python floats."""
+        if dt != self.dt:
+            self.at(dt)
+        return self.floats
 
 
 class OpenLoopRoll:
@@ -48,15 +59,16 @@ class OpenLoopRoll:
 
     def __init__(self, coefficients: RollCoefficients) -> None:
         self._model = _Discretised(coefficients)
-        self.x = np.zeros(2)
+        self.x: tuple[float, float] = (0.0, 0.0)
 
     def step(self, ay_m: float, dt: float) -> None:
         """Advance one step with a_y,m (m/s^2) held over it."""
-        Ad, Bd = self._model.at(dt)
-        self.x = Ad @ self.x + Bd * ay_m
+        (a00, a01, a10, a11), (b0, b1) = self._model.floats_at(dt)
+        x0, x1 = self.x
+        self.x = (a00 * x0 + a01 * x1 + b0 * ay_m, a10 * x0 + a11 * x1 + b1 * ay_m)
 
     def reset(self) -> None:
-        self.x = np.zeros(2)
+        self.x = (0.0, 0.0)
 
 
 class RollRateKF:
@@ -70,30 +82,34 @@ class RollRateKF:
         self._model = _Discretised(coefficients)
         self.config = config
         self._P0 = np.diag([config.initial_sigma_phi, config.initial_sigma_p]) ** 2
-        self.kf = LinearKalmanFilter(np.zeros(2), self._P0)
-        self._R = np.array([[config.sigma_roll_rate**2]])
+        self.kf = FloatKalmanFilter2((0.0, 0.0), packed(self._P0))
+        self._r = config.sigma_roll_rate**2
         self._Q_dt = -1.0
         self._Q = np.zeros((2, 2))
+        self._Q_packed = packed(self._Q)
 
     def _process_noise(self, dt: float, Bd: np.ndarray) -> np.ndarray:
         if dt != self._Q_dt:
             c = self.config
             disturbance = np.array([0.0, c.sigma_roll_accel * dt])
             self._Q = np.outer(Bd, Bd) * c.sigma_ay**2 + np.diag(disturbance**2)
+            self._Q_packed = packed(self._Q)
             self._Q_dt = dt
         return self._Q
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None) -> None:
         """One predict with a_y,m (m/s^2) and, if given, an update with p_m (rad/s)."""
-        Ad, Bd = self._model.at(dt)
-        self.kf.predict(Ad, self._process_noise(dt, Bd), Bd * ay_m)
+        if dt != self._Q_dt:
+            self._process_noise(dt, self._model.at(dt)[1])
+        Ad, (b0, b1) = self._model.floats_at(dt)
+        self.kf.predict(Ad, self._Q_packed, (b0 * ay_m, b1 * ay_m))
         if roll_rate is not None:
-            self.kf.update(np.array([roll_rate]), _H_P, self._R)
+            self.kf.update(_H_P, roll_rate, self._r)
 
     def reset(self) -> None:
-        self.kf.reset(np.zeros(2), self._P0)
+        self.kf.x, self.kf.P = (0.0, 0.0), packed(self._P0)
 
     @property
     def state(self) -> np.ndarray:
-        """[phi rad, p rad/s]."""
-        return self.kf.x
+        """[phi rad, p rad/s] (a copy; `kf.x` holds the floats)."""
+        return np.array(self.kf.x)
