@@ -21,11 +21,11 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import LinearKalmanFilter
+from rollcan.estimation.kalman import FloatKalmanFilter4, flat, packed
 from rollcan.vehicle import RollCoefficients
 
-_H_P = np.array([[0.0, 1.0, 1.0, 0.0]])
-_H_STRAIGHT = np.array([[0.0, 0.0, 0.0, 1.0]])
+_H_P = (0.0, 1.0, 1.0, 0.0)
+_H_STRAIGHT = (0.0, 0.0, 0.0, 1.0)
 
 
 class RollBiasKF:
@@ -55,9 +55,10 @@ class RollBiasKF:
             )
             ** 2
         )
-        self.kf = LinearKalmanFilter(np.zeros(4), self._P0)
-        self._R_p = np.array([[k.sigma_roll_rate**2]])
-        self._R_straight = np.array([[k.sigma_ay**2 + k.straight_ay_sigma**2]])
+        self._P0_packed = packed(self._P0)
+        self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
+        self._r_p = k.sigma_roll_rate**2
+        self._r_straight = k.sigma_ay**2 + k.straight_ay_sigma**2
         self._dt = -1.0
 
     def _discretised(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,22 +76,25 @@ class RollBiasKF:
             )
             self._Q = np.outer(Bd, Bd) * k.sigma_ay**2 + np.diag(disturbance**2)
             self._Ad, self._Bd, self._dt = Ad, Bd, dt
+            self._floats = (flat(Ad), flat(Bd), packed(self._Q))
         return self._Ad, self._Bd, self._Q
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None, straight: bool) -> None:
         """Predict with a_y,m (m/s^2); update with p_m (rad/s) if given, and, while
         `straight`, with the pseudo-measurement that a_y,m is the accelerometer's bias."""
-        Ad, Bd, Q = self._discretised(dt)
-        self.kf.predict(Ad, Q, Bd * ay_m)
+        if dt != self._dt:
+            self._discretised(dt)
+        Ad, Bd, Q = self._floats
+        self.kf.predict(Ad, Q, (Bd[0] * ay_m, Bd[1] * ay_m, Bd[2] * ay_m, Bd[3] * ay_m))
         if roll_rate is not None:
-            self.kf.update(np.array([roll_rate]), _H_P, self._R_p)
+            self.kf.update(_H_P, roll_rate, self._r_p)
         if straight:
-            self.kf.update(np.array([ay_m]), _H_STRAIGHT, self._R_straight)
+            self.kf.update(_H_STRAIGHT, ay_m, self._r_straight)
 
     def reset(self) -> None:
-        self.kf.reset(np.zeros(4), self._P0)
+        self.kf.x, self.kf.P = (0.0, 0.0, 0.0, 0.0), self._P0_packed
 
     @property
     def state(self) -> np.ndarray:
-        """[phi rad, p rad/s, gyro bias rad/s, accelerometer bias m/s^2]."""
-        return self.kf.x
+        """[phi rad, p rad/s, gyro bias rad/s, accelerometer bias m/s^2] (a copy of `kf.x`)."""
+        return np.array(self.kf.x)
