@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from rollcan.estimation.discretize import zoh
+from rollcan.estimation.kalman import flat
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.vehicle import DrivenAxle
 
@@ -71,26 +72,30 @@ class SpeedFilter:
         self._B = np.array([[0.0], [1.0]])
         self._C = np.array([self.d_v2, self.d_v1])
         self._dt = -1.0
-        self.z = np.zeros(2)
+        self.z: tuple[float, float] = (0.0, 0.0)
         self.started = False
 
     def step(self, vx_m: float, dt: float) -> float:
         """Feed one sample of v_x,m (m/s); returns the filtered speed, m/s."""
         if not self.started:
             # Start at equilibrium on the first sample rather than ramping up from zero.
-            self.z = np.array([vx_m / self.c_v2, 0.0])
+            self.z = (vx_m / self.c_v2, 0.0)
             self.started = True
         if dt != self._dt:
             Ad, Bd = zoh(self._A, self._B, dt)
-            self._Ad, self._Bd, self._dt = Ad, Bd[:, 0].copy(), dt
-        self.z = self._Ad @ self.z + self._Bd * vx_m
-        return float(self._C @ self.z)
+            # Plain floats: numpy's per-call cost exceeds this 2x2 step's arithmetic.
+            self._Ad, self._Bd, self._dt = flat(Ad), flat(Bd), dt
+        a00, a01, a10, a11 = self._Ad
+        b0, b1 = self._Bd
+        z0, z1 = self.z
+        self.z = (a00 * z0 + a01 * z1 + b0 * vx_m, a10 * z0 + a11 * z1 + b1 * vx_m)
+        return self.output
 
     @property
     def output(self) -> float:
         """The last filtered speed, m/s."""
-        return float(self._C @ self.z)
+        return self.d_v2 * self.z[0] + self.d_v1 * self.z[1]
 
     def reset(self) -> None:
-        self.z = np.zeros(2)
+        self.z = (0.0, 0.0)
         self.started = False
