@@ -78,10 +78,12 @@ class EstimatorBank:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite number of seconds > 0, got {dt!r}")
         usable = int(inputs.usable_set()) & _USED_BY_BANK
-        ay = inputs.ay_m if usable & _AY else None
-        r_m = inputs.yaw_rate if usable & _R else None
-        p_m = inputs.roll_rate if usable & _P else None
-        delta = inputs.delta_f if usable & _STEER else None
+        # Python floats from here on: the filters run on plain floats (numpy scalars work
+        # but are slower, and the outputs are floats either way).
+        ay = float(inputs.ay_m) if usable & _AY else None
+        r_m = float(inputs.yaw_rate) if usable & _R else None
+        p_m = float(inputs.roll_rate) if usable & _P else None
+        delta = float(inputs.delta_f) if usable & _STEER else None
         last = self._last
         out = States(used=Input(usable))
 
@@ -99,11 +101,10 @@ class EstimatorBank:
         self.e4.step(ay if ay is not None else 0.0, dt)
         self.e5.step(ay if ay is not None else 0.0, dt, p_m, self._straight(delta, r_m, ay, out))
         self._guard_1dof()
-        out.e2_phi, out.e2_p = float(self.e2.state[0]), float(self.e2.state[1])
-        out.e4_phi, out.e4_p = float(self.e4.x[0]), float(self.e4.x[1])
-        out.e5_phi, out.e5_p, out.e5_gyro_bias, out.e5_accel_bias = (
-            float(v) for v in self.e5.state
-        )
+        # The filters' states are tuples of Python floats (the inputs are converted above).
+        out.e2_phi, out.e2_p = self.e2.kf.x
+        out.e4_phi, out.e4_p = self.e4.x
+        out.e5_phi, out.e5_p, out.e5_gyro_bias, out.e5_accel_bias = self.e5.kf.x
 
         # 3-DOF yaw-roll: E1 and E3 above the minimum speed, held below it.
         out.low_speed = not (out.vx_valid and out.vx >= self.config.min_speed)
@@ -117,8 +118,8 @@ class EstimatorBank:
             held_phi, held_p = (out.e2_phi, out.e2_p) if p_m is not None else (out.e4_phi, 0.0)
             self.e1.hold(held_r, held_phi, held_p)
             self.e3.hold(held_r, out.e4_phi, 0.0)
-        out.e1_vy, out.e1_r, out.e1_phi, out.e1_p = (float(v) for v in self.e1.state)
-        out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = (float(v) for v in self.e3.state)
+        out.e1_vy, out.e1_r, out.e1_phi, out.e1_p = self.e1.kf.x
+        out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = self.e3.kf.x
 
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
         self._lateral_velocity(out, ay, r_m, self._vx_wheels, dt, three_dof)
@@ -204,14 +205,14 @@ class EstimatorBank:
 
     def _guard_1dof(self) -> None:
         # Finite inputs keep these finite; a restart protects against anything else.
-        if not all(math.isfinite(v) for v in self.e2.state):
+        if not all(map(math.isfinite, self.e2.kf.x)):
             self.e2.reset()
-        if not all(math.isfinite(v) for v in self.e4.x):
+        if not all(map(math.isfinite, self.e4.x)):
             self.e4.reset()
-        if not all(math.isfinite(v) for v in self.e5.state):
+        if not all(map(math.isfinite, self.e5.kf.x)):
             self.e5.reset()
 
     def _guard_3dof(self, r_m: float | None, out: States) -> None:
         for kf in (self.e1, self.e3):
-            if not all(math.isfinite(v) for v in kf.state):
+            if not all(map(math.isfinite, kf.kf.x)):
                 kf.hold(r_m if r_m is not None else 0.0, out.e4_phi, 0.0)
