@@ -1,0 +1,115 @@
+"""Each plain-float estimator gives the numbers of filterpy (or numpy) run on its own matrices.
+
+The estimators keep their numpy discretisations (`discretised`, `_model.at`,
+`_process_noise`, `_discretised`); here filterpy's KalmanFilter is run on those same
+matrices and inputs, step by step, and the states must agree to 1e-9.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
+from rollcan.estimation.roll_bias_kf import RollBiasKF
+from rollcan.estimation.speed import SpeedFilter
+from rollcan.estimation.yaw_roll_kf import YawRollKF
+from rollcan.vehicle import VehicleParams
+
+VEHICLE, CONFIG, DT, STEPS = VehicleParams(), EstimatorConfig(), 0.01, 2000
+
+
+def _reference(x0: np.ndarray, P0: np.ndarray) -> KalmanFilter:
+    ref = KalmanFilter(dim_x=x0.size, dim_z=1, dim_u=1)
+    ref.x, ref.P = x0.reshape(-1, 1).copy(), P0.copy()
+    return ref
+
+
+def _predict(ref: KalmanFilter, F, B, Q, u: float) -> None:
+    ref.predict(u=np.array([[u]]), B=B.reshape(-1, 1), F=F, Q=Q)
+
+
+def _update(ref: KalmanFilter, z: float, h, r: float) -> None:
+    ref.update(np.array([[z]]), R=np.array([[r]]), H=np.array([h], dtype=float))
+
+
+def _close(state: np.ndarray, ref: KalmanFilter) -> None:
+    np.testing.assert_allclose(state, ref.x[:, 0], rtol=1e-9, atol=1e-12)
+
+
+def test_e1_and_e3_match_filterpy_through_speed_changes_and_missing_measurements():
+    rng = np.random.default_rng(1)
+    for uses_roll_rate in (True, False):
+        kf = YawRollKF(VEHICLE, CONFIG, uses_roll_rate=uses_roll_rate)
+        kf.hold(0.05, 0.01, 0.0)
+        ref = _reference(np.array([0.0, 0.05, 0.01, 0.0]), kf._P0)
+        for k in range(STEPS):
+            vx = 15.0 + 10.0 * math.sin(k / 300.0)  # crosses many v_x quanta
+            delta = 0.03 * math.sin(k / 40.0)
+            r_m = 0.2 * math.sin(k / 40.0) + rng.normal(0.0, 0.003) if k % 7 else None
+            p_m = 0.05 * math.sin(k / 40.0) + rng.normal(0.0, 0.003) if k % 5 else None
+            kf.step(vx, delta, DT, r_m, p_m)
+            Ad, Bd, Qd = kf.discretised(vx, DT)
+            _predict(ref, Ad, Bd, Qd, delta)
+            if r_m is not None:
+                _update(ref, r_m, [0, 1, 0, 0], CONFIG.sigma_yaw_rate**2)
+            if uses_roll_rate and p_m is not None:
+                _update(ref, p_m, [0, 0, 0, 1], CONFIG.sigma_roll_rate**2)
+            _close(kf.state, ref)
+
+
+def test_e2_and_e4_match_filterpy_and_numpy():
+    rng = np.random.default_rng(2)
+    coeffs = VEHICLE.roll_coefficients()
+    e2, e4 = RollRateKF(coeffs, CONFIG), OpenLoopRoll(coeffs)
+    ref = _reference(np.zeros(2), e2._P0)
+    x4 = np.zeros(2)
+    for k in range(STEPS):
+        dt = DT if k < STEPS // 2 else 0.02  # a change of step size re-discretises
+        ay = 4.0 * math.sin(k / 50.0) + rng.normal(0.0, 0.08)
+        p_m = 0.05 * math.cos(k / 50.0) + rng.normal(0.0, 0.003) if k % 3 else None
+        e2.step(ay, dt, p_m)
+        e4.step(ay, dt)
+        Ad, Bd = e2._model.at(dt)
+        _predict(ref, Ad, Bd, e2._process_noise(dt, Bd), ay)
+        if p_m is not None:
+            _update(ref, p_m, [0, 1], CONFIG.sigma_roll_rate**2)
+        _close(e2.state, ref)
+        x4 = Ad @ x4 + Bd * ay
+        np.testing.assert_allclose(np.array(e4.x), x4, rtol=1e-9, atol=1e-12)
+
+
+def test_e5_matches_filterpy_with_gyro_and_straight_updates():
+    rng = np.random.default_rng(3)
+    e5 = RollBiasKF(VEHICLE.roll_coefficients(), CONFIG)
+    ref = _reference(np.zeros(4), e5._P0)
+    r_straight = CONFIG.sigma_ay**2 + CONFIG.straight_ay_sigma**2
+    for k in range(STEPS):
+        ay = 0.05 + (3.0 * math.sin(k / 60.0) if k % 400 > 200 else 0.0) + rng.normal(0, 0.08)
+        p_m = 0.003 + rng.normal(0.0, 0.003) if k % 4 else None
+        straight = k % 400 <= 200
+        e5.step(ay, DT, p_m, straight)
+        Ad, Bd, Q = e5._discretised(DT)
+        _predict(ref, Ad, Bd, Q, ay)
+        if p_m is not None:
+            _update(ref, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
+        if straight:
+            _update(ref, ay, [0, 0, 0, 1], r_straight)
+        _close(e5.state, ref)
+
+
+def test_speed_filter_matches_the_numpy_recursion():
+    from rollcan.estimation.discretize import zoh
+
+    f = SpeedFilter(CONFIG.speed_filter_hz, CONFIG.speed_filter_zeta, CONFIG.speed_filter_dv1)
+    Ad, Bd = zoh(f._A, f._B, DT)
+    z = None
+    for k in range(STEPS):
+        vx = 20.0 + 3.0 * math.sin(k / 100.0) + (2.0 if k % 97 == 0 else 0.0)
+        out = f.step(vx, DT)
+        z = np.array([vx / f.c_v2, 0.0]) if z is None else z
+        z = Ad @ z + Bd[:, 0] * vx
+        assert math.isclose(out, float(f._C @ z), rel_tol=1e-12)
