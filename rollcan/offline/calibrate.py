@@ -47,6 +47,8 @@ MIN_VX = 4.0
 """m/s: the 3-DOF fit uses samples at or above this speed."""
 MIN_FITTED = 10.0
 """s: least amount of fitted log time."""
+MAX_NONLINEAR_SHARE = 0.5
+"""Largest share of the log with |a_y,m| > LINEAR_LIMIT (those samples are left out)."""
 MIN_USABLE_FRACTION = 0.5
 """Share of the steps in which each required input must be usable."""
 MIN_AY_STD = 0.5
@@ -209,11 +211,18 @@ def _masks(data: CalibrationData) -> tuple[np.ndarray, np.ndarray, float]:
     slow = ~u["vx"] | (data.vx < MIN_VX) | ~u["delta_f"] | ~u["yaw_rate"]
     corner_mask = roll_mask & ~_dilate(slow, guard)
     nonlinear_s = float(nonlinear.sum() * data.dt)
+    if nonlinear_s > MAX_NONLINEAR_SHARE * data.duration:
+        # not a linear-range drive at all (a wrong file, or a handling test): say so
+        raise CalibrationRefused(
+            "non-linear",
+            f"|a_y,m| exceeds {LINEAR_LIMIT:.1f} m/s^2 (0.5 g) for {nonlinear_s:.1f} s of "
+            f"{data.duration:.1f} s: this is not a linear-range drive; calibrate on one",
+        )
     for mask, what in ((roll_mask, "roll"), (corner_mask, "cornering-stiffness")):
         fitted = float(mask.sum() * data.dt)
         if fitted >= MIN_FITTED:
             continue
-        if nonlinear_s > 0.25 * data.duration:
+        if nonlinear_s > 0.25 * data.duration:  # the main cause of the shortfall
             raise CalibrationRefused(
                 "non-linear",
                 f"|a_y,m| exceeds {LINEAR_LIMIT:.1f} m/s^2 (0.5 g) for {nonlinear_s:.1f} s of "

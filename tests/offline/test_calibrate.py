@@ -1,0 +1,237 @@
+"""rollcan calibrate on the reference simulator: real logs, truth from the plant.
+
+The linear drive is simulated once (a few minutes on this machine) and kept in pytest's
+cache, keyed by the simulator's sources, so later runs only replay and fit. The sensor
+noise seed changes only the noise, so seed 1 (calibration) and seed 2 (evaluation) are the
+same drive measured with independent noise.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rollcan.sim
+from rollcan.cli import main
+from rollcan.gateway.config import GatewayConfig, load_config
+from rollcan.offline.calibrate import (
+    EDGE,
+    GUARD,
+    LINEAR_LIMIT,
+    CalibrationRefused,
+    CalibrationResult,
+    _masks,
+    calibrate,
+)
+from rollcan.offline.calibration_data import CalibrationData
+from rollcan.offline.replay import replay
+from rollcan.sim.canlog import encode_frames, write_log
+from rollcan.sim.scenarios import run_scenario
+from rollcan.sim.sensors import SensorModel, sample
+from rollcan.sim.truth import write_truth_csv
+from rollcan.vehicle import load_vehicle
+
+
+def _sim_key() -> str:
+    """Hash of the simulator's sources: a changed plant or sensor model regenerates."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(rollcan.sim.__file__).parent.glob("*.py")):
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _write(run, sensors: SensorModel, seed: int, out: Path) -> Path:
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / f"{run.name}.log"
+    write_log(log, encode_frames(sample(run.truth, sensors, seed)))
+    write_truth_csv(out / f"{run.name}.truth.csv", run.truth)
+    return log
+
+
+@pytest.fixture(scope="session")
+def logs(request: pytest.FixtureRequest) -> dict[str, Path]:
+    """linear seed 1 and 2, linear without roll gyro, straight: log paths (truth beside)."""
+    root = request.config.cache.mkdir(f"rollcan-calibrate-{_sim_key()}")
+    paths = {
+        "linear1": root / "linear1" / "linear.log",
+        "linear2": root / "linear2" / "linear.log",
+        "no_roll_rate": root / "no_roll_rate" / "linear.log",
+        "straight": root / "straight" / "straight.log",
+    }
+    if not all(p.is_file() for p in paths.values()):
+        linear = run_scenario("linear")  # one plant run; only the sensor samples differ
+        _write(linear, SensorModel(), 1, paths["linear1"].parent)
+        _write(linear, SensorModel(), 2, paths["linear2"].parent)
+        _write(linear, SensorModel(roll_rate=False), 1, paths["no_roll_rate"].parent)
+        _write(run_scenario("straight"), SensorModel(), 1, paths["straight"].parent)
+    return paths
+
+
+@pytest.fixture(scope="session")
+def calibrated(logs: dict[str, Path]) -> CalibrationResult:
+    return calibrate(logs["linear1"])
+
+
+def _truth(log: Path) -> np.ndarray:
+    return np.genfromtxt(log.with_suffix(".truth.csv"), delimiter=",", names=True)
+
+
+def _rms_errors(log: Path, config: GatewayConfig, out: Path) -> dict[str, float]:
+    """RMS error vs truth of E4, E2 roll (deg) and E1 yaw rate (deg/s), after 2 s."""
+    replay(log, out, config, progress=None)
+    est = np.genfromtxt(out / "estimates.csv", delimiter=",", names=True)
+    truth = _truth(log)
+    keep = est["t"] >= 2.0
+
+    def rms(column: str, truth_column: str) -> float:
+        ref = np.interp(est["t"][keep], truth["t"], truth[truth_column])
+        return math.degrees(float(np.sqrt(np.mean((est[column][keep] - ref) ** 2))))
+
+    return {
+        "E4_phi": rms("E4_phi", "phi"),
+        "E2_phi": rms("E2_phi", "phi"),
+        "E1_r": rms("E1_r", "r"),
+    }
+
+
+@pytest.fixture(scope="session")
+def errors(
+    logs: dict[str, Path], calibrated: CalibrationResult, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, dict[str, float]]:
+    """Errors on the separate log (seed 2) with the nominal and the calibrated vehicle."""
+    base = load_config(None)
+    out = tmp_path_factory.mktemp("replays")
+    return {
+        "nominal": _rms_errors(logs["linear2"], base, out / "nominal"),
+        "calibrated": _rms_errors(
+            logs["linear2"], dataclasses.replace(base, vehicle=calibrated.vehicle), out / "cal"
+        ),
+    }
+
+
+def test_roll_gain_matches_the_plants_effective_gain(
+    logs: dict[str, Path], calibrated: CalibrationResult
+) -> None:
+    truth = _truth(logs["linear1"])
+    # the plant's effective gain: least-squares phi = g a_y,m over the noise-free truth
+    gain = float(np.linalg.lstsq(truth["ay_m"][:, None], truth["phi"], rcond=None)[0][0])
+    nominal = load_config(None).vehicle.roll_coefficients().roll_gain
+    assert calibrated.coefficients.roll_gain == pytest.approx(gain, rel=0.10)
+    # and the nominal gain is not (else this test would prove nothing)
+    assert abs(nominal / gain - 1.0) > 0.15
+
+
+def test_fit_quality_and_sensor_biases(calibrated: CalibrationResult) -> None:
+    roll, corner = calibrated.roll.report, calibrated.cornering.report
+    assert roll.r2["roll_rate"] > 0.99
+    assert min(corner.r2.values()) > 0.95
+    assert max(roll.rel_std_err.values()) < 0.05
+    assert max(corner.rel_std_err.values()) < 0.05
+    # the nuisance parameters find the simulated sensor biases (SensorModel defaults)
+    sensors = SensorModel()
+    roll_bias = math.degrees(calibrated.roll.roll_rate_bias)
+    assert roll_bias == pytest.approx(sensors.roll_bias, abs=0.03)
+    assert math.degrees(calibrated.cornering.yaw_rate_bias) == pytest.approx(
+        sensors.yaw_bias, abs=0.1
+    )
+    # the derived physical values are consistent with the coefficients
+    c = calibrated.coefficients
+    assert calibrated.k_phi / calibrated.I_eq == pytest.approx(c.c_r2)
+    assert calibrated.c_phi / calibrated.I_eq == pytest.approx(c.c_r1)
+
+
+def test_calibrated_roll_model_is_several_times_better_on_a_separate_log(
+    errors: dict[str, dict[str, float]],
+) -> None:
+    nominal, cal = errors["nominal"], errors["calibrated"]
+    # observed on this simulator: E4 0.172 -> 0.036 deg (4.8x); E2 0.152 -> 0.122 deg
+    assert cal["E4_phi"] < nominal["E4_phi"] / 3.0
+    assert cal["E2_phi"] < nominal["E2_phi"] * 0.9
+
+
+def test_calibrated_cornering_stiffness_does_not_worsen_e1_yaw_rate(
+    errors: dict[str, dict[str, float]],
+) -> None:
+    assert errors["calibrated"]["E1_r"] <= errors["nominal"]["E1_r"]
+
+
+def test_straight_driving_is_refused(logs: dict[str, Path]) -> None:
+    with pytest.raises(CalibrationRefused, match="too little lateral excitation") as info:
+        calibrate(logs["straight"])
+    assert info.value.reason == "low-excitation"
+
+
+def test_a_log_without_roll_rate_is_refused(logs: dict[str, Path]) -> None:
+    with pytest.raises(CalibrationRefused, match="roll rate") as info:
+        calibrate(logs["no_roll_rate"])
+    assert info.value.reason == "no-roll-rate"
+
+
+def _sine_drive(nonlinear_share: float) -> CalibrationData:
+    """60 s of 0.3 Hz lateral sine at 3 m/s^2, three times that over the first share."""
+    n, dt = 6000, 0.01
+    t = np.arange(n) * dt
+    ay = 3.0 * np.sin(2 * np.pi * 0.3 * t)
+    ay[: int(nonlinear_share * n)] *= 3.0
+    ones = np.ones(n, dtype=bool)
+    return CalibrationData(
+        t=t,
+        dt=dt,
+        delta_f=ay / 200.0,
+        yaw_rate=ay / 15.0,
+        ay_m=ay,
+        roll_rate=np.zeros(n),
+        vx=np.full(n, 15.0),
+        usable={name: ones for name in ("delta_f", "yaw_rate", "ay_m", "roll_rate", "vx")},
+    )
+
+
+def test_mostly_non_linear_driving_is_refused() -> None:
+    data = _sine_drive(0.9)
+    assert np.mean(np.abs(data.ay_m) > LINEAR_LIMIT) > 0.5
+    with pytest.raises(CalibrationRefused, match=r"0\.5 g") as info:
+        _masks(data)
+    assert info.value.reason == "non-linear"
+
+
+def test_samples_beyond_the_linear_range_are_left_out() -> None:
+    data = _sine_drive(0.2)
+    roll_mask, corner_mask, nonlinear_s = _masks(data)
+    beyond = np.abs(data.ay_m) > LINEAR_LIMIT
+    assert nonlinear_s == pytest.approx(beyond.sum() * data.dt)
+    assert not (roll_mask & beyond).any() and not (corner_mask & beyond).any()
+    # the guard interval: nothing within GUARD s of a left-out sample
+    last_beyond = data.t[beyond].max()
+    assert data.t[roll_mask].min() >= last_beyond + GUARD - 1e-9
+    assert roll_mask[data.t > last_beyond + GUARD + EDGE].sum() > 0.5 * data.n
+
+
+def test_cli_writes_a_vehicle_that_loads_back(
+    logs: dict[str, Path],
+    calibrated: CalibrationResult,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    out = tmp_path / "vehicle.toml"
+    assert main(["calibrate", str(logs["linear1"]), "-o", str(out)]) == 0
+    assert "d_r1" in capsys.readouterr().out
+    loaded = load_vehicle(out)
+    assert loaded == calibrated.vehicle
+    assert loaded.roll == calibrated.coefficients
+    assert (loaded.C_f, loaded.C_r) == (calibrated.cornering.C_f, calibrated.cornering.C_r)
+    assert loaded.roll != load_config(None).vehicle.roll_coefficients()
+
+
+def test_cli_refusal_exits_2_with_the_reason_on_stderr(
+    logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "vehicle.toml"
+    assert main(["calibrate", str(logs["straight"]), "-o", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "calibration refused" in err and "excitation" in err
+    assert not out.exists()
