@@ -55,20 +55,24 @@ def _write(run, sensors: SensorModel, seed: int, out: Path) -> Path:
 
 @pytest.fixture(scope="session")
 def logs(request: pytest.FixtureRequest) -> dict[str, Path]:
-    """linear seed 1 and 2, linear without roll gyro, straight: log paths (truth beside)."""
+    """Log paths (truth CSV beside): linear seed 1 and 2, linear without roll gyro, and the
+    straight, dlc and fishhook scenarios."""
     root = request.config.cache.mkdir(f"rollcan-calibrate-{_sim_key()}")
     paths = {
         "linear1": root / "linear1" / "linear.log",
         "linear2": root / "linear2" / "linear.log",
         "no_roll_rate": root / "no_roll_rate" / "linear.log",
         "straight": root / "straight" / "straight.log",
+        "dlc": root / "dlc" / "dlc.log",
+        "fishhook": root / "fishhook" / "fishhook.log",
     }
     if not all(p.is_file() for p in paths.values()):
         linear = run_scenario("linear")  # one plant run; only the sensor samples differ
         _write(linear, SensorModel(), 1, paths["linear1"].parent)
         _write(linear, SensorModel(), 2, paths["linear2"].parent)
         _write(linear, SensorModel(roll_rate=False), 1, paths["no_roll_rate"].parent)
-        _write(run_scenario("straight"), SensorModel(), 1, paths["straight"].parent)
+        for name in ("straight", "dlc", "fishhook"):
+            _write(run_scenario(name), SensorModel(), 1, paths[name].parent)
     return paths
 
 
@@ -81,12 +85,12 @@ def _truth(log: Path) -> np.ndarray:
     return np.genfromtxt(log.with_suffix(".truth.csv"), delimiter=",", names=True)
 
 
-def _rms_errors(log: Path, config: GatewayConfig, out: Path) -> dict[str, float]:
-    """RMS error vs truth of E4, E2 roll (deg) and E1 yaw rate (deg/s), after 2 s."""
+def _rms_errors(log: Path, config: GatewayConfig, out: Path, skip: float = 2.0) -> dict[str, float]:
+    """RMS error vs truth of E4, E2 roll (deg) and E1 yaw rate (deg/s), after `skip` s."""
     replay(log, out, config, progress=None)
     est = np.genfromtxt(out / "estimates.csv", delimiter=",", names=True)
     truth = _truth(log)
-    keep = est["t"] >= 2.0
+    keep = est["t"] >= skip
 
     def rms(column: str, truth_column: str) -> float:
         ref = np.interp(est["t"][keep], truth["t"], truth[truth_column])
@@ -152,6 +156,23 @@ def test_calibrated_roll_model_is_several_times_better_on_a_separate_log(
     # observed on this simulator: E4 0.172 -> 0.036 deg (4.8x); E2 0.152 -> 0.122 deg
     assert cal["E4_phi"] < nominal["E4_phi"] / 3.0
     assert cal["E2_phi"] < nominal["E2_phi"] * 0.9
+
+
+@pytest.mark.parametrize("scenario", ["dlc", "fishhook"])
+def test_calibrated_roll_model_is_better_on_other_manoeuvres(
+    scenario: str,
+    logs: dict[str, Path],
+    calibrated: CalibrationResult,
+    tmp_path: Path,
+) -> None:
+    """A different drive, the fishhook well beyond the linear range the fit saw."""
+    base = load_config(None)
+    nominal = _rms_errors(logs[scenario], base, tmp_path / "nominal", skip=1.0)
+    cal = _rms_errors(
+        logs[scenario], dataclasses.replace(base, vehicle=calibrated.vehicle), tmp_path / "cal", 1.0
+    )
+    # observed: dlc 0.49 -> 0.05 deg, fishhook 0.98 -> 0.08 deg
+    assert cal["E4_phi"] < nominal["E4_phi"] / 4.0
 
 
 def test_calibrated_cornering_stiffness_does_not_worsen_e1_yaw_rate(
