@@ -121,6 +121,10 @@ class CalibrationResult:
         """N m s/rad: effective roll damping, c_r1 I_eq."""
         return self.coefficients.c_r1 * self.I_eq
 
+    def report(self) -> str:
+        """The short human-readable report (`format_report`)."""
+        return format_report(self)
+
 
 def calibrate(
     log: str | Path,

@@ -240,7 +240,7 @@ def test_cli_writes_a_vehicle_that_loads_back(
 ) -> None:
     out = tmp_path / "vehicle.toml"
     assert main(["calibrate", str(logs["linear1"]), "-o", str(out)]) == 0
-    assert "d_r1" in capsys.readouterr().out
+    assert calibrated.report() in capsys.readouterr().out
     loaded = load_vehicle(out)
     assert loaded == calibrated.vehicle
     assert loaded.roll == calibrated.coefficients
