@@ -91,6 +91,10 @@ class Gateway:
     def on_frame(self, msg: can.Message, now: float) -> None:
         """Decode and store one received frame; `now` is its arrival time, s."""
         with self._lock:
+            if msg.is_error_frame:
+                # An error frame (SocketCAN reports bus-off, error-passive, lost
+                # arbitration this way) means the bus is in trouble: tell the receivers.
+                self._bus_fault_seq += 1
             for value in self.decoder.decode(msg, now):
                 self.store.update(value.name, value.value, value.sensor_valid, now)
 

@@ -95,6 +95,7 @@ def test_unmapped_and_error_frames_are_counted(gw) -> None:
     gw.on_frame(can.Message(is_error_frame=True), 0.0)
     c = gw.counts
     assert (c.received, c.ignored, c.error_frames, c.decoded) == (3, 2, 1, 0)
+    assert gw.step(0.0).bus_fault  # an error frame sets FaultBus
 
 
 def test_sensor_invalid_bit_and_range(gw, encoder) -> None:

@@ -1,0 +1,112 @@
+"""`python -m rollcan run` as a process: notify, SIGTERM, SIGINT and SIGHUP."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).parents[2]
+
+
+def _start(tmp_path: Path, *args: str, watchdog_usec: int = 200_000):
+    path = str(tmp_path / "notify")
+    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    sock.bind(path)
+    env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(watchdog_usec)}
+    env.pop("WATCHDOG_PID", None)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "rollcan", "run", "--channel", f"cli-{os.getpid()}", *args],
+        cwd=ROOT,
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    return proc, sock
+
+
+def _wait_for(sock: socket.socket, prefix: str, timeout: float = 30.0) -> list[str]:
+    seen = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        sock.settimeout(max(deadline - time.monotonic(), 0.01))
+        try:
+            message = sock.recv(4096).decode()
+        except TimeoutError:
+            break
+        seen.append(message)
+        if message.startswith(prefix):
+            return seen
+    raise AssertionError(f"no {prefix!r} within {timeout} s; got {seen}")
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
+def test_signal_ends_the_daemon_within_one_step(tmp_path, signum) -> None:
+    proc, sock = _start(tmp_path)
+    try:
+        _wait_for(sock, "READY=1")
+        seen = _wait_for(sock, "WATCHDOG=1", timeout=2.0)
+        assert "WATCHDOG=1" in seen
+        start = time.monotonic()
+        proc.send_signal(signum)
+        _wait_for(sock, "STOPPING=1", timeout=5.0)
+        stopping = time.monotonic() - start
+        status = proc.wait(10)
+        exited = time.monotonic() - start
+    finally:
+        proc.kill()
+        sock.close()
+    stderr = proc.stderr.read()
+    assert status == 0, stderr
+    # The loop ends at the next step (10 ms); the receive thread needs one recv timeout
+    # (50 ms) to stop. The process then still has to unload numpy and scipy.
+    assert stopping < 0.5, stopping
+    assert exited < 3.0, exited
+    assert "rollcan running: virtual" in stderr
+
+
+def test_sighup_reloads_or_keeps_the_config(tmp_path) -> None:
+    config = tmp_path / "gw.toml"
+    config.write_text("rate_hz = 50.0\nhealth_interval = 0.2\n")
+    proc, sock = _start(tmp_path, "--config", str(config))
+    try:
+        _wait_for(sock, "READY=1")
+        config.write_text("rate_hz = 20.0\nhealth_interval = 0.2\n")
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.0)
+        config.write_text("rate_hz = 'fast'\n")
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.0)
+        assert proc.poll() is None  # a bad file does not end the daemon
+        proc.send_signal(signal.SIGTERM)
+        status = proc.wait(10)
+    finally:
+        proc.kill()
+        sock.close()
+    stderr = proc.stderr.read()
+    assert status == 0, stderr
+    assert "SIGHUP: config reloaded" in stderr
+    assert "20 Hz" in stderr  # the new rate was started
+    assert "SIGHUP: config not reloaded, keeping the running one" in stderr
+    assert "rate_hz = 'fast'" in stderr
+    assert "health: " in stderr  # the periodic one-line summary
+
+
+def test_bad_config_exits_with_status_2(tmp_path) -> None:
+    config = tmp_path / "gw.toml"
+    config.write_text("[bus]\ninterface = 3\n")
+    proc = subprocess.run(
+        [sys.executable, "-m", "rollcan", "run", "--config", str(config)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 2
+    assert f"{config}: bus.interface = 3: must be a non-empty string" in proc.stderr
