@@ -10,7 +10,12 @@ to 1e-9, reduced measurement sets included.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Generic, TypeVar
+
 import numpy as np
+
+T = TypeVar("T")
 
 
 class LinearKalmanFilter:
@@ -224,3 +229,36 @@ class FloatKalmanFilter4:
             p23 - k2 * ph3 - w2 * k3 + r * k2 * k3,
             p33 - k3 * ph3 - w3 * k3 + r * k3 * k3,
         )
+
+
+class StepSizeCache(Generic[T]):
+    """Discretisations per step size, keyed on dt in whole nanoseconds.
+
+    The live loop's dt (deadline k minus deadline k-1 of a monotonic clock) differs from
+    the period in its last bits from one step to the next; keyed on the exact float,
+    every step missed its cache and redid scipy's expm, some 50-100 us a filter. Steps
+    within one nanosecond of each other share the discretisation made for the first of
+    them; a replay's constant dt gives exactly the numbers it gave before.
+    """
+
+    __slots__ = ("_entries", "_last", "_last_dt", "_limit", "_make")
+
+    def __init__(self, make: Callable[[float], T], limit: int = 64) -> None:
+        self._make = make
+        self._entries: dict[int, T] = {}
+        self._limit = limit  # bounds memory if dt keeps changing (a jittery log)
+        self._last_dt = -1.0
+        self._last: T | None = None
+
+    def get(self, dt: float) -> T:
+        """The discretisation for a step of `dt` s (made on first use)."""
+        if dt == self._last_dt:
+            return self._last  # type: ignore[return-value]
+        key = round(dt * 1e9)
+        hit = self._entries.get(key)
+        if hit is None:
+            if len(self._entries) >= self._limit:
+                self._entries.clear()
+            hit = self._entries[key] = self._make(dt)
+        self._last_dt, self._last = dt, hit
+        return hit
