@@ -14,7 +14,7 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import FloatKalmanFilter2, flat, packed
+from rollcan.estimation.kalman import FloatKalmanFilter2, StepSizeCache, flat, packed
 from rollcan.vehicle import RollCoefficients
 
 _H_P = (0.0, 1.0)
@@ -28,30 +28,27 @@ def roll_matrices(c: RollCoefficients) -> tuple[np.ndarray, np.ndarray]:
 
 
 class _Discretised:
-    """ZOH matrices of the roll model for one step size, recomputed if dt changes.
+    """ZOH matrices of the roll model per step size (see StepSizeCache).
 
-    `floats` holds the same (Ad row-major, Bd) as Python floats for the plain-float step.
+    `floats_at` gives the same (Ad row-major, Bd) as Python floats for the plain-float step.
     """
 
     def __init__(self, coefficients: RollCoefficients) -> None:
         self.A, self.B = roll_matrices(coefficients)
-        self.dt = -1.0
-        self.Ad = np.eye(2)
-        self.Bd = np.zeros(2)
-        self.floats: tuple[tuple[float, ...], tuple[float, ...]] = (flat(self.Ad), flat(self.Bd))
+        self._cache = StepSizeCache(self._make)
+
+    def _make(self, dt: float) -> tuple[np.ndarray, np.ndarray, tuple[tuple[float, ...], ...]]:
+        Ad, Bd = zoh(self.A, self.B, dt)
+        Bd = Bd[:, 0].copy()
+        return Ad, Bd, (flat(Ad), flat(Bd))
 
     def at(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        if dt != self.dt:
-            Ad, Bd = zoh(self.A, self.B, dt)
-            self.Ad, self.Bd, self.dt = Ad, Bd[:, 0].copy(), dt
-            self.floats = (flat(self.Ad), flat(self.Bd))
-        return self.Ad, self.Bd
+        Ad, Bd, _ = self._cache.get(dt)
+        return Ad, Bd
 
-    def floats_at(self, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    def floats_at(self, dt: float) -> tuple[tuple[float, ...], ...]:
         """at(dt) as (Ad row-major, Bd) Python floats."""
-        if dt != self.dt:
-            self.at(dt)
-        return self.floats
+        return self._cache.get(dt)[2]
 
 
 class OpenLoopRoll:
@@ -84,25 +81,23 @@ class RollRateKF:
         self._P0 = np.diag([config.initial_sigma_phi, config.initial_sigma_p]) ** 2
         self.kf = FloatKalmanFilter2((0.0, 0.0), packed(self._P0))
         self._r = config.sigma_roll_rate**2
-        self._Q_dt = -1.0
-        self._Q = np.zeros((2, 2))
-        self._Q_packed = packed(self._Q)
+        self._Q = StepSizeCache(self._make_noise)
+
+    def _make_noise(self, dt: float) -> tuple[np.ndarray, tuple[float, ...]]:
+        c = self.config
+        Bd = self._model.at(dt)[1]
+        disturbance = np.array([0.0, c.sigma_roll_accel * dt])
+        Q = np.outer(Bd, Bd) * c.sigma_ay**2 + np.diag(disturbance**2)
+        return Q, packed(Q)
 
     def _process_noise(self, dt: float, Bd: np.ndarray) -> np.ndarray:
-        if dt != self._Q_dt:
-            c = self.config
-            disturbance = np.array([0.0, c.sigma_roll_accel * dt])
-            self._Q = np.outer(Bd, Bd) * c.sigma_ay**2 + np.diag(disturbance**2)
-            self._Q_packed = packed(self._Q)
-            self._Q_dt = dt
-        return self._Q
+        """Qd for a step of `dt` s (`Bd` is the model's at that dt)."""
+        return self._Q.get(dt)[0]
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None) -> None:
         """One predict with a_y,m (m/s^2) and, if given, an update with p_m (rad/s)."""
-        if dt != self._Q_dt:
-            self._process_noise(dt, self._model.at(dt)[1])
         Ad, (b0, b1) = self._model.floats_at(dt)
-        self.kf.predict(Ad, self._Q_packed, (b0 * ay_m, b1 * ay_m))
+        self.kf.predict(Ad, self._Q.get(dt)[1], (b0 * ay_m, b1 * ay_m))
         if roll_rate is not None:
             self.kf.update(_H_P, roll_rate, self._r)
 
