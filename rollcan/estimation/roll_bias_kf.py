@@ -21,7 +21,7 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import FloatKalmanFilter4, flat, packed
+from rollcan.estimation.kalman import FloatKalmanFilter4, StepSizeCache, flat, packed
 from rollcan.vehicle import RollCoefficients
 
 _H_P = (0.0, 1.0, 1.0, 0.0)
@@ -59,32 +59,31 @@ class RollBiasKF:
         self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
         self._r_p = k.sigma_roll_rate**2
         self._r_straight = k.sigma_ay**2 + k.straight_ay_sigma**2
-        self._dt = -1.0
+        self._cache = StepSizeCache(self._make)
 
-    def _discretised(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        if dt != self._dt:
-            Ad, Bd = zoh(self._A, self._B, dt)
-            k = self.config
-            Bd = Bd[:, 0].copy()
-            disturbance = np.array(
-                [
-                    0.0,
-                    k.e5_sigma_roll_accel * dt,
-                    k.gyro_bias_walk * dt**0.5,
-                    k.accel_bias_walk * dt**0.5,
-                ]
-            )
-            self._Q = np.outer(Bd, Bd) * k.sigma_ay**2 + np.diag(disturbance**2)
-            self._Ad, self._Bd, self._dt = Ad, Bd, dt
-            self._floats = (flat(Ad), flat(Bd), packed(self._Q))
-        return self._Ad, self._Bd, self._Q
+    def _make(self, dt: float) -> tuple[tuple[np.ndarray, ...], tuple[tuple[float, ...], ...]]:
+        Ad, Bd = zoh(self._A, self._B, dt)
+        k = self.config
+        Bd = Bd[:, 0].copy()
+        disturbance = np.array(
+            [
+                0.0,
+                k.e5_sigma_roll_accel * dt,
+                k.gyro_bias_walk * dt**0.5,
+                k.accel_bias_walk * dt**0.5,
+            ]
+        )
+        Q = np.outer(Bd, Bd) * k.sigma_ay**2 + np.diag(disturbance**2)
+        return (Ad, Bd, Q), (flat(Ad), flat(Bd), packed(Q))
+
+    def _discretised(self, dt: float) -> tuple[np.ndarray, ...]:
+        """(Ad, Bd, Qd) for a step of `dt` s."""
+        return self._cache.get(dt)[0]
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None, straight: bool) -> None:
         """Predict with a_y,m (m/s^2); update with p_m (rad/s) if given, and, while
         `straight`, with the pseudo-measurement that a_y,m is the accelerometer's bias."""
-        if dt != self._dt:
-            self._discretised(dt)
-        Ad, Bd, Q = self._floats
+        Ad, Bd, Q = self._cache.get(dt)[1]
         self.kf.predict(Ad, Q, (Bd[0] * ay_m, Bd[1] * ay_m, Bd[2] * ay_m, Bd[3] * ay_m))
         if roll_rate is not None:
             self.kf.update(_H_P, roll_rate, self._r_p)
