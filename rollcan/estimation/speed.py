@@ -15,7 +15,7 @@ import math
 import numpy as np
 
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import flat
+from rollcan.estimation.kalman import StepSizeCache, flat
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.vehicle import DrivenAxle
 
@@ -71,7 +71,7 @@ class SpeedFilter:
         self._A = np.array([[0.0, 1.0], [-self.c_v2, -self.c_v1]])
         self._B = np.array([[0.0], [1.0]])
         self._C = np.array([self.d_v2, self.d_v1])
-        self._dt = -1.0
+        self._cache = StepSizeCache(self._make)
         self.z: tuple[float, float] = (0.0, 0.0)
         self.started = False
 
@@ -81,15 +81,15 @@ class SpeedFilter:
             # Start at equilibrium on the first sample rather than ramping up from zero.
             self.z = (vx_m / self.c_v2, 0.0)
             self.started = True
-        if dt != self._dt:
-            Ad, Bd = zoh(self._A, self._B, dt)
-            # Plain floats: numpy's per-call cost exceeds this 2x2 step's arithmetic.
-            self._Ad, self._Bd, self._dt = flat(Ad), flat(Bd), dt
-        a00, a01, a10, a11 = self._Ad
-        b0, b1 = self._Bd
+        # Plain floats: numpy's per-call cost exceeds this 2x2 step's arithmetic.
+        (a00, a01, a10, a11), (b0, b1) = self._cache.get(dt)
         z0, z1 = self.z
         self.z = (a00 * z0 + a01 * z1 + b0 * vx_m, a10 * z0 + a11 * z1 + b1 * vx_m)
         return self.output
+
+    def _make(self, dt: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        Ad, Bd = zoh(self._A, self._B, dt)
+        return flat(Ad), flat(Bd)
 
     @property
     def output(self) -> float:
