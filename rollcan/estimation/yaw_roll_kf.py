@@ -43,13 +43,15 @@ class YawRollKF:
         self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
         self._r_r = c.sigma_yaw_rate**2
         self._r_p = c.sigma_roll_rate**2
-        self._cache: dict[tuple[int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cache: dict[tuple[float, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         # The same discretisations as plain floats (Ad row-major, Bd, Qd packed) for the step.
-        self._floats: dict[tuple[int, float], tuple[tuple[float, ...], ...]] = {}
+        self._floats: dict[tuple[float, int], tuple[tuple[float, ...], ...]] = {}
 
-    def _key(self, vx: float, dt: float) -> tuple[int, float] | tuple[float, float]:
+    def _key(self, vx: float, dt: float) -> tuple[float, int]:
+        # dt in whole nanoseconds: the live loop's dt wobbles in its last bits from step
+        # to step (see kalman.StepSizeCache); keyed on the exact float, every step missed.
         q = self.config.vx_quantum
-        return (round(vx / q), dt) if q > 0 else (vx, dt)
+        return (round(vx / q) if q > 0 else vx, round(dt * 1e9))
 
     def discretised(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum.
