@@ -13,6 +13,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.discretize import zoh
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.speed import SpeedFilter
@@ -102,8 +103,6 @@ def test_e5_matches_filterpy_with_gyro_and_straight_updates():
 
 
 def test_speed_filter_matches_the_numpy_recursion():
-    from rollcan.estimation.discretize import zoh
-
     f = SpeedFilter(CONFIG.speed_filter_hz, CONFIG.speed_filter_zeta, CONFIG.speed_filter_dv1)
     Ad, Bd = zoh(f._A, f._B, DT)
     z = None
@@ -113,3 +112,47 @@ def test_speed_filter_matches_the_numpy_recursion():
         z = np.array([vx / f.c_v2, 0.0]) if z is None else z
         z = Ad @ z + Bd[:, 0] * vx
         assert math.isclose(out, float(f._C @ z), rel_tol=1e-12)
+
+
+def test_a_live_loops_wobbling_dt_reuses_one_discretisation_with_the_same_numbers():
+    """dt = deadline_k - deadline_k-1 of a monotonic clock differs in its last bits."""
+    coeffs = VEHICLE.roll_coefficients()
+    e2 = RollRateKF(coeffs, CONFIG)
+    e5 = RollBiasKF(coeffs, CONFIG)
+    e1 = YawRollKF(VEHICLE, CONFIG, uses_roll_rate=True)
+    ref2 = _reference(np.zeros(2), e2._P0)
+    ref5 = _reference(np.zeros(4), e5._P0)
+    ref1 = _reference(np.zeros(4), e1._P0)
+    start = 2817.123456  # s of uptime, where a float's last bit is ~5e-13 s
+    for k in range(1, 200):
+        dt = (start + k * 0.01) - (start + (k - 1) * 0.01)
+        ay, p_m, r_m, delta = 3.0 * math.sin(k / 30), 0.01 * math.cos(k / 30), 0.1, 0.01
+        e2.step(ay, dt, p_m)
+        e5.step(ay, dt, p_m, False)
+        e1.step(20.0, delta, dt, r_m, p_m)
+        # The reference is discretised afresh at every step's own dt.
+        fresh2, fresh5 = RollRateKF(coeffs, CONFIG), RollBiasKF(coeffs, CONFIG)
+        Ad, Bd = fresh2._model.at(dt)
+        _predict(ref2, Ad, Bd, fresh2._process_noise(dt, Bd), ay)
+        _update(ref2, p_m, [0, 1], CONFIG.sigma_roll_rate**2)
+        _predict(ref5, *fresh5._discretised(dt), ay)
+        _update(ref5, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
+        fresh1 = YawRollKF(VEHICLE, CONFIG, uses_roll_rate=True)
+        _predict(ref1, *fresh1.discretised(20.0, dt), delta)
+        _update(ref1, r_m, [0, 1, 0, 0], CONFIG.sigma_yaw_rate**2)
+        _update(ref1, p_m, [0, 0, 0, 1], CONFIG.sigma_roll_rate**2)
+        _close(e2.state, ref2)
+        _close(e5.state, ref5)
+        _close(e1.state, ref1)
+    assert len(e2._model._cache._entries) == 1
+    assert len(e5._cache._entries) == 1
+    assert len(e1._cache) == 1
+
+
+def test_a_constant_dt_gives_exactly_the_fresh_discretisation():
+    e2 = RollRateKF(VEHICLE.roll_coefficients(), CONFIG)
+    e2.step(1.0, 0.02, None)
+    e2.step(1.0, 0.01, None)
+    Ad, Bd = e2._model.at(0.01)
+    exact_A, exact_B = zoh(e2._model.A, e2._model.B, 0.01)
+    assert Ad.tolist() == exact_A.tolist() and Bd.tolist() == exact_B[:, 0].tolist()
