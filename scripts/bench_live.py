@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
 import threading
 import time
@@ -43,10 +42,19 @@ TICK = os.sysconf("SC_CLK_TCK")
 
 
 def thread_cpu(native_id: int) -> float:
-    """CPU seconds (user + system) of one thread of this process, from /proc."""
-    with open(f"/proc/self/task/{native_id}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
+    """CPU seconds of one thread of this process.
+
+    From /proc/.../schedstat (the scheduler's nanosecond run time, as time.thread_time
+    reads for the calling thread); /proc/.../stat's tick-sampled utime/stime would charge
+    a thread that wakes on the timer tick a whole tick each time.
+    """
+    try:
+        with open(f"/proc/self/task/{native_id}/schedstat") as f:
+            return int(f.read().split()[0]) / 1e9
+    except FileNotFoundError:
+        with open(f"/proc/self/task/{native_id}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / TICK
 
 
 class TimedGateway(Gateway):
@@ -68,6 +76,19 @@ class TimedGateway(Gateway):
         return super().step(now, dt)
 
 
+def peak_rss_mb() -> float:
+    """This process's peak resident set (VmHWM), MB.
+
+    Not getrusage's ru_maxrss: Linux carries that over fork + exec, so a child started
+    from a big parent reports the parent's peak.
+    """
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
 def percentiles(values, scale: float = 1.0) -> dict[str, float]:
     a = np.asarray(values, dtype=float) * scale
     if a.size == 0:
@@ -81,7 +102,7 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
     _, db = bench_log.bench_database(cache)
     traffic = bench_log.make_traffic(db, seconds, rate_scale=scale, seed=11)
     config = load_config(None)
-    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss_before = peak_rss_mb()
 
     def open_bus(_config, filters):
         return can.Bus(interface="virtual", channel=channel, can_filters=filters)
@@ -187,22 +208,26 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
     player_bus.shutdown()
     gw = gateways[-1]
     counts = gw.counts
-    rss_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss_peak = peak_rss_mb()
 
     # Output period from the listener's receive times while the player ran.
     rx_times = np.asarray(received[n_received0:n_received1])
     intervals_ms = np.diff(rx_times) * 1e3
     jitter = percentiles(np.abs(intervals_ms - 1e3 * config.period))
-    # Step start -> output received, and mapped frame sent -> first output after it.
+    # Each state frame received -> the latest step start before it; a mapped frame's
+    # arrival -> the first state frame received from a step that started after it.
     starts = np.asarray(gw.step_starts)
     outs = np.asarray(received)
-    m = min(starts.size, outs.size)
-    out_lat = percentiles((outs[:m] - starts[:m]), 1e3)
+    step_of = np.searchsorted(starts, outs, side="right") - 1
+    ok = step_of >= 0
+    out_lat = percentiles(outs[ok] - starts[step_of[ok]], 1e3)
     arr = np.asarray(gw.arrivals)
     rx_lat = percentiles(arr[:, 1] - arr[:, 0], 1e3)
-    nxt = np.searchsorted(starts[:m], arr[:, 1])
-    ok = nxt < m
-    in_out = percentiles(outs[nxt[ok]] - arr[ok, 0], 1e3)
+    first_step = np.searchsorted(starts, arr[:, 1])  # first step starting after arrival
+    ok = first_step < starts.size
+    out_index = np.searchsorted(outs, starts[first_step[ok]])  # its frame, or a later one
+    ok_out = out_index < outs.size
+    in_out = percentiles(outs[out_index[ok_out]] - arr[ok, 0][ok_out], 1e3)
 
     sent_mapped = {}
     for name in bench_log.MAPPED_RATES:
@@ -230,8 +255,8 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
         "cpu_share": {name: value / wall for name, value in cpu.items()},
         "daemon_cpu_share": (cpu["loop"] + cpu["rx"]) / wall,
         "process_cpu_share": proc / wall,
-        "rss_before_mb": rss_before / 1024,
-        "rss_peak_mb": rss_peak / 1024,
+        "rss_before_mb": rss_before,
+        "rss_peak_mb": rss_peak,
     }
 
 
