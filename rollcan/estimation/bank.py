@@ -187,7 +187,8 @@ class EstimatorBank:
             rate_old = rate_new = 0.0  # no kinematics: let the leak pull towards zero
         out.vy_old = self.vy_old.step(rate_old, dt)
         out.vy_new = self.vy_new.step(rate_new, dt)
-        anchor = out.e1_vy if three_dof and r_m is not None else None
+        # E3, not E1: E1 takes the roll gyro's bias into its states, and v_y with them.
+        anchor = out.e3_vy if three_dof and r_m is not None else None
         out.e6_vy = self.e6.step(rate_new, ay, anchor, dt)
 
     def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:

@@ -44,8 +44,8 @@ class EstimatorConfig:
     speed_filter_zeta: float = 0.7
     speed_filter_dv1: float | None = 0.0  # 1/s; None: d_v1 = c_v1 (no ramp lag, passes spikes)
     # Lateral velocity integrators (leaky: 1 / (s + 1/tau)).
-    tau_vy_old: float = 2.0  # s
-    tau_vy_new: float = 2.0  # s
+    tau_vy_old: float = 3.0  # s
+    tau_vy_new: float = 3.0  # s
     # E5, the roll KF with sensor-bias states (rollcan's own).
     e5_sigma_roll_accel: float = 0.3  # rad/s^2
     initial_sigma_gyro_bias: float = 0.5 * _DEG  # rad/s
@@ -57,8 +57,8 @@ class EstimatorConfig:
     straight_max_yaw_rate: float = 1.0 * _DEG  # rad/s
     straight_max_ay: float = 0.3  # m/s^2
     straight_min_speed: float = 5.0  # m/s
-    # E6, lateral velocity anchored to E1 in the linear range (rollcan's own).
-    e6_sigma_anchor: float = 0.05  # m/s, E1's v_y error in the linear range
+    # E6, lateral velocity anchored to E3 in the linear range (rollcan's own).
+    e6_sigma_anchor: float = 0.05  # m/s, E3's v_y error in the linear range
     e6_sigma_rate: float = 0.3  # m/s^2, white error of the kinematic rate (10)
     e6_bias_walk: float = 0.005  # m/s^2 per sqrt(s), drift of the kinematic-rate bias
     e6_initial_sigma_bias: float = 0.2  # m/s^2

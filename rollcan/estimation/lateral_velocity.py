@@ -50,19 +50,20 @@ def vy_rate_new(ay_m: float, yaw_rate: float, vx_filtered: float, phi: float) ->
 
 
 class AnchoredIntegrator:
-    """E6 (rollcan's own, beyond the paper): eq. (10) integrated, anchored to E1 when linear.
+    """E6 (rollcan's own, beyond the paper): eq. (10) integrated, anchored to E3 when linear.
 
     A two-state Kalman filter, x = [v_y, b] with b the bias of the kinematic rate (yaw-gyro
     bias times v_x plus accelerometer bias, slowly varying):
 
-        dv_y/dt = rate_new - b,   db/dt = w_b,   z = v_y,E1 + v     (linear range)
+        dv_y/dt = rate_new - b,   db/dt = w_b,   z = v_y,E3 + v     (linear range)
         dv_y/dt = rate_new - b - v_y / tau_free                     (beyond)
 
-    In the linear range (|a_y,m| below `linear_limit`) the 3-DOF model's v_y (E1) is
-    accurate and drift-free, so it is a measurement of v_y that also reveals b. Beyond the
-    range the linear tyre model fails (paper finding 3): the filter integrates the
-    bias-corrected kinematics alone, with the long leak `tau_free`. After a non-linear
-    episode the anchor stays released for `release_hold` seconds while E1 recovers.
+    In the linear range (|a_y,m| below `linear_limit`) the 3-DOF model's v_y is accurate
+    and drift-free, so it is a measurement of v_y that also reveals b. It is E3's, with
+    yaw-rate feedback only: E1 takes the roll gyro's bias into its states, v_y included.
+    Beyond the range the linear tyre model fails (paper finding 3): the filter integrates
+    the bias-corrected kinematics alone, with the long leak `tau_free`. After a non-linear
+    episode the anchor stays released for `release_hold` seconds while E3 recovers.
     """
 
     def __init__(
@@ -74,6 +75,7 @@ class AnchoredIntegrator:
         sigma_rate: float,
         bias_walk: float,
         initial_sigma_bias: float,
+        gate: float = 3.0,
     ) -> None:
         if not tau_free > 0:
             raise ValueError("tau_free must be > 0")
@@ -84,10 +86,11 @@ class AnchoredIntegrator:
         self._q_rate = sigma_rate**2
         self._q_bias = bias_walk**2
         self._p0_bias = initial_sigma_bias**2
+        self.gate = gate
         self.reset()
 
     def step(self, rate: float, ay_m: float | None, vy_linear: float | None, dt: float) -> float:
-        """Advance by `dt` s with the kinematic rate (m/s^2); `vy_linear` is E1's v_y or None."""
+        """Advance by `dt` s with the kinematic rate (m/s^2); `vy_linear` is E3's v_y or None."""
         if ay_m is None or abs(ay_m) > self.linear_limit:
             self._since_nonlinear = 0.0
         else:
@@ -107,10 +110,15 @@ class AnchoredIntegrator:
         n11 = a * a * p11 - 2 * a * g * p12 + g * g * p22 + self._q_rate * dt * dt
         n12 = a * p12 - g * p22
         n22 = p22 + self._q_bias * dt
+        innovation = vy_linear - self.y if self.anchored else 0.0
+        s = n11 + self._r
+        if self.anchored and innovation * innovation > self.gate**2 * s:
+            # After a spin-out the 3-DOF model can be far off for a while: an anchor
+            # outside the gate is not believed (the gate widens as the free integral's
+            # variance grows, so a true divergence is accepted in the end).
+            self.anchored = False
         if self.anchored:
-            s = n11 + self._r
             k1, k2 = n11 / s, n12 / s
-            innovation = vy_linear - self.y
             self.y += k1 * innovation
             b += k2 * innovation
             n11, n12, n22 = (1 - k1) * n11, (1 - k1) * n12, n22 - k2 * n12

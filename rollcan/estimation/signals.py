@@ -92,7 +92,7 @@ class Estimator(IntEnum):
     VY_NEW = 5  # lateral velocity by eq. (8)-(10)
     VY_OLD = 6  # lateral velocity by eq. (7)
     E5 = 7  # rollcan: 1-DOF KF with sensor-bias states
-    E6 = 8  # rollcan: eq. (10) integrated, anchored to E1 in the linear range
+    E6 = 8  # rollcan: eq. (10) integrated, anchored to E3 in the linear range
 
 
 class WarningLevel(IntEnum):
