@@ -56,11 +56,10 @@ def _vcan0_up() -> Iterator[None]:
 
 
 @pytest.fixture
-def artefacts(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
-    """A folder for this test's recordings: under the VM's out dir if there is one."""
-    base = os.environ.get("ROLLCAN_VM_OUT")
-    if not base:
-        return tmp_path
-    folder = Path(base) / request.node.name
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder
+def artefacts(tmp_path: Path) -> Path:
+    """A folder for this test's recordings (scripts/vm/guest copies them to .vm/out).
+
+    Local, not on the shared folder: every write there is a round trip to the host,
+    which the emulated guest cannot afford for candump's one write per frame.
+    """
+    return tmp_path
