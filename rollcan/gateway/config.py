@@ -353,11 +353,11 @@ def describe(config: GatewayConfig) -> str:
             f"counter={m.counter_signal}" if m.counter_signal else "",
             f"crc={m.crc_signal}:{m.crc_algorithm}:data_id={m.data_id}" if m.crc_signal else "",
         ]
-        lines.append(
+        line = (
             f"  {name:<9} {m.message}.{m.signal} scale={m.scale:.9g} offset={m.offset:g} "
-            f"period={m.period * 1e3:g} ms timeout={m.timeout * 1e3:g} ms "
-            + " ".join(c for c in checks if c)
+            f"period={m.period * 1e3:g} ms timeout={m.timeout * 1e3:g} ms"
         )
+        lines.append(" ".join([line, *(c for c in checks if c)]))
     return "\n".join(lines)
 
 
