@@ -22,6 +22,7 @@ import numpy as np
 from bench_common import Figure
 
 from rollcan.gateway.config import load_config
+from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.offline.replay import replay
 
 
@@ -113,7 +114,59 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
         note=f"whole pass: {base_wall:,.1f} s wall, {duration / base_wall:,.0f}x",
     )
     fig_base_rt.extra["total"] = duration / base_wall
+    parts = _breakdown(log, config, t0 + float(traffic.t[0]), 300.0, db)
     fig_make = Figure(
         "3 replay", "log generation (cached after the first run)", "s", [made], note=str(log)
     )
-    return [fig_rc, fig_base, fig_rt, fig_base_rt, fig_make]
+    return [fig_rc, fig_base, fig_rt, fig_base_rt, *parts, fig_make]
+
+
+def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figure]:
+    """Where replay's time goes, on the log's first `seconds`: reading alone, reading and
+    decoding everything (the baseline's work), and reading plus the gateway's steps
+    (run_frames, no files written). Each is one pass, frames/s."""
+
+    def head():
+        with can.LogReader(log) as reader:
+            for msg in reader:
+                if msg.timestamp > start + seconds:
+                    return
+                yield msg
+
+    def read() -> int:
+        return sum(1 for _ in head())
+
+    def decode_all() -> int:
+        n = 0
+        decode = db.decode_message
+        for msg in head():
+            decode(msg.arbitration_id, msg.data)
+            n += 1
+        return n
+
+    def gateway_steps() -> int:
+        n = 0
+
+        def counted():
+            nonlocal n
+            for msg in head():
+                n += 1
+                yield msg
+
+        for _ in run_frames(Gateway(config), counted()):
+            pass
+        return n
+
+    figs = []
+    for name, fn in (
+        ("python-can LogReader alone", read),
+        ("LogReader + cantools decode all (baseline's work)", decode_all),
+        ("LogReader + Gateway run_frames, no files", gateway_steps),
+    ):
+        start_wall = time.perf_counter()
+        n = fn()
+        rate = n / (time.perf_counter() - start_wall)
+        figs.append(
+            Figure("3 replay", name, "frames/s", [rate], note=f"first {seconds:g} s of the log")
+        )
+    return figs
