@@ -13,7 +13,8 @@ the player (input) and on the daemon's loop (its two output frames a step). Unli
 SocketCAN, the virtual bus filters in software: the daemon's receive thread takes every
 frame off its queue, mapped or not.
 
-Run alone: .venv/bin/python scripts/bench_live.py --seconds 15 --scale 1.0  (prints JSON)
+Run alone: .venv/bin/python scripts/bench_live.py --seconds 15 --scale 1.0 [--fifo 10]
+(prints JSON)
 """
 
 from __future__ import annotations
@@ -96,8 +97,19 @@ def percentiles(values, scale: float = 1.0) -> dict[str, float]:
     return {"p50": float(np.median(a)), "p99": float(np.percentile(a, 99)), "max": float(a.max())}
 
 
-def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> dict:
-    """Play `seconds` of bus (unrelated traffic x `scale`) into the daemon; the figures."""
+def realtime(priority: int, native_id: int = 0) -> None:
+    """SCHED_FIFO at `priority` for a thread (0: the calling one); no-op for priority 0."""
+    if priority > 0:
+        os.sched_setscheduler(native_id, os.SCHED_FIFO, os.sched_param(priority))
+
+
+def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollcan-bench") -> dict:
+    """Play `seconds` of bus (unrelated traffic x `scale`) into the daemon; the figures.
+
+    fifo > 0 runs every thread (player, daemon's two, listener) under SCHED_FIFO at that
+    priority: what a systemd unit's CPUSchedulingPolicy=fifo would give the daemon, with
+    the bus simulation kept out of the other processes' way as a real bus would be.
+    """
     cache = Path(__file__).resolve().parent.parent / "out" / "bench"
     _, db = bench_log.bench_database(cache)
     traffic = bench_log.make_traffic(db, seconds, rate_scale=scale, seed=11)
@@ -126,6 +138,7 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
 
     def listen() -> None:
         ids["listener"] = threading.get_native_id()
+        realtime(fifo)
         while not stop_listen.is_set():
             msg = listener_bus.recv(timeout=0.05)
             if msg is not None and msg.arbitration_id == STATE_ID:
@@ -133,6 +146,7 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
 
     def run_daemon() -> None:
         ids["loop"] = threading.get_native_id()
+        realtime(fifo)
         daemon.run()
 
     backlog = [0]
@@ -140,6 +154,7 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
 
     def play() -> None:
         ids["player"] = threading.get_native_id()
+        realtime(fifo)  # else it is preempted holding the GIL, and everyone waits for it
         cpu_start = time.thread_time()
         t = traffic.t - traffic.t[0]
         n = len(traffic)
@@ -181,6 +196,7 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
     time.sleep(0.5)  # settle: discretisation caches, first steps
     rx = next(t for t in threading.enumerate() if t.name == "rollcan-rx")
     ids["rx"] = rx.native_id
+    realtime(fifo, rx.native_id)
     player = threading.Thread(target=play, name="player", daemon=True)
     player.start()
     while "player" not in ids:
@@ -260,12 +276,39 @@ def run_live(seconds: float, scale: float, channel: str = "rollcan-bench") -> di
     }
 
 
+def run_bare(seconds: float, fifo: int = 0, period: float = 0.01) -> dict:
+    """The floor: a bare loop on the daemon's deadlines (Event.wait), doing nothing else.
+
+    Its period jitter is what this machine's scheduling gives any Python thread; the
+    daemon cannot do better than that.
+    """
+    realtime(fifo)
+    wake = threading.Event()
+    stamps = []
+    t0 = time.monotonic()
+    for k in range(1, int(seconds / period) + 1):
+        delay = t0 + k * period - time.monotonic()
+        if delay > 0:
+            wake.wait(delay)
+        stamps.append(time.monotonic())
+    intervals_ms = np.diff(stamps) * 1e3
+    return {
+        "period_ms": percentiles(intervals_ms),
+        "jitter_ms": percentiles(np.abs(intervals_ms - 1e3 * period)),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--scale", type=float, default=1.0, help="unrelated traffic x this")
+    parser.add_argument("--fifo", type=int, default=0, help="SCHED_FIFO priority, 0: none")
+    parser.add_argument("--bare", action="store_true", help="only the bare timer loop")
     args = parser.parse_args()
-    print(json.dumps(run_live(args.seconds, args.scale)))
+    if args.bare:
+        print(json.dumps(run_bare(args.seconds, args.fifo)))
+    else:
+        print(json.dumps(run_live(args.seconds, args.scale, args.fifo)))
 
 
 if __name__ == "__main__":
