@@ -69,7 +69,9 @@ def compare_with_replay(
     db: Database, gateway: Gateway, log: list[can.Message], recorded: list[can.Message]
 ) -> Comparison:
     """Compare `recorded` (candump of the bus while `log` played) with run_frames(log)."""
-    estimator = estimator_config_from_dict(gateway.config.estimator)
+    estimator = gateway.config.estimator  # EstimatorConfig (a plain table in earlier versions)
+    if isinstance(estimator, dict):
+        estimator = estimator_config_from_dict(estimator)
     thresholds = (estimator.ltr_caution, estimator.ltr_warning, estimator.ltr_critical)
     index_jitter = WARNING_SIGNALS["RolloverIndex"]
 

@@ -149,7 +149,9 @@ def test_replayed_scenario_reaches_the_daemon_whole(replay: Replay) -> None:
     assert replay.after.ignored == replay.before.ignored
     # The guest keeps up at this rate: few skipped deadlines while the log played.
     steps = RATE_HZ * (replay.log[-1].timestamp - replay.log[0].timestamp)
-    assert replay.after.overruns - replay.before.overruns <= 0.1 * steps
+    overruns = replay.after.overruns - replay.before.overruns
+    print(f"{len(replay.log)} frames decoded; {overruns} of {steps:.0f} deadlines skipped")
+    assert overruns <= 0.1 * steps
 
 
 def test_outputs_carry_a_valid_crc_and_alive_counter(replay: Replay) -> None:
@@ -172,6 +174,11 @@ def test_daemon_frames_match_an_offline_replay_of_the_log(
     """The daemon vs run_frames over the same log (what `rollcan replay` does)."""
     result = compare_with_replay(DB, _gateway(config_file), replay.log, replay.recorded)
     steps = RATE_HZ * (replay.log[-1].timestamp - replay.log[0].timestamp)
+    print(
+        f"compared {result.compared} of {steps:.0f} steps ({result.after_gap} after skipped "
+        f"deadlines left out); level onsets daemon {result.live_onsets}, "
+        f"offline {result.offline_onsets}"
+    )
     assert result.compared >= 0.7 * steps, f"{result.after_gap} steps after skipped deadlines"
     assert result.live_max_level == result.offline_max_level >= 2
     for level, step in result.offline_onsets.items():
@@ -312,10 +319,12 @@ def test_sending_resumes_within_a_second_of_the_link_returning(outage: Outage) -
     resumed = [f for f in outage.recorded if f.timestamp > outage.up]
     assert resumed, f"nothing sent in {AFTER_OUTAGE} s after the link came back"
     delay = resumed[0].timestamp - outage.up
+    print(f"first frame {delay:.2f} s after the link came back ({OUTAGE:g} s outage)")
     assert delay < 1.0, f"first frame {delay:.2f} s after the link came back"
 
 
 def test_sigterm_ends_the_daemon_with_status_0_within_a_second(daemon: Daemon) -> None:
     status, took = daemon.terminate(timeout=10.0)
+    print(f"SIGTERM: status {status} after {took:.2f} s")
     assert status == 0, daemon.tail()
     assert took < 1.0, f"took {took:.2f} s"
