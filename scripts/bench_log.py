@@ -280,9 +280,11 @@ def write_log(path: Path, traffic: Traffic, t0: float = 1.7e9, chunk: int = 200_
 
 def one_hour_log(cache_dir: Path, seconds: float = 3600.0) -> tuple[Path, Traffic]:
     """The cached log of `seconds` of the bench bus (written on first use), and its traffic."""
-    _, db = bench_database(cache_dir)
+    dbc, db = bench_database(cache_dir)
     traffic = make_traffic(db, seconds)
-    path = cache_dir / f"bus-{int(seconds)}s-v{LOG_VERSION}.log"
+    # The DBC is part of the key: a changed message layout must not replay an old log.
+    key = zlib.crc32(dbc.read_bytes())
+    path = cache_dir / f"bus-{int(seconds)}s-v{LOG_VERSION}-{key:08x}.log"
     if not path.exists():
         write_log(path, traffic)
     return path, traffic
