@@ -110,6 +110,15 @@ def test_filter_without_extended_key_also_passes_29_bit_frames() -> None:
     ]
 
 
+def test_filter_without_rtr_flag_also_passes_remote_frames() -> None:
+    """Finding: a data-frame filter (mask without CAN_RTR_FLAG) passes remote frames too."""
+    with open_bus(can_filters=[{"can_id": 0x0C2, "can_mask": 0x7FF, "extended": False}]) as bus:
+        cansend("0C2#R")
+        cansend("0C2#01")
+        got = _recv_all(bus)
+    assert [(f.arbitration_id, f.is_remote_frame) for f in got] == [(0x0C2, True), (0x0C2, False)]
+
+
 def test_link_down_raises_once_on_recv_and_recovers_on_the_same_bus() -> None:
     msg = can.Message(arbitration_id=0x3A0, data=b"\x01", is_extended_id=False)
     with open_bus() as bus:
