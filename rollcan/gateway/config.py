@@ -11,7 +11,7 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
     health_interval = 60.0        # s between health lines on stderr
     vehicle = "vehicle.toml"      # or an inline [vehicle] table
     [bus]        interface, channel, bitrate, exit_on_error, reopen_min, reopen_max, [bus.kwargs]
-    [estimator]  passed to rollcan.estimation.estimator_config_from_dict
+    [estimator]  rollcan.estimation.EstimatorConfig fields (estimator_config_from_dict)
     [output]     dbc, state_message, warning_message
     [inputs.<name>]  one table per estimator input (see `InputMapping`); a file that has an
                      [inputs] table maps exactly the inputs it lists.
@@ -31,6 +31,7 @@ from typing import Any
 import cantools
 from cantools.database.can import Database, Message
 
+from rollcan.estimation import EstimatorConfig, estimator_config_from_dict
 from rollcan.estimation.signals import Input
 from rollcan.gateway.e2e import CRC_ALGORITHMS
 from rollcan.vehicle import ConfigError, G, VehicleParams, load_vehicle, vehicle_from_dict
@@ -139,7 +140,7 @@ class GatewayConfig:
     rate_hz: float = 100.0
     health_interval: float = 60.0
     vehicle: VehicleParams = field(default_factory=VehicleParams)
-    estimator: dict[str, Any] = field(default_factory=dict)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     inputs: tuple[InputMapping, ...] = ()
 
@@ -235,10 +236,10 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
     rate_hz = _number(data, "rate_hz", 100.0, source, "", lo=1.0, hi=1000.0)
     health = _number(data, "health_interval", 60.0, source, "", lo=0.1, hi=86400.0)
     vehicle = _vehicle(data.get("vehicle"), base_dir, source)
-    estimator = data.get("estimator", {})
-    if not isinstance(estimator, dict):
+    table = data.get("estimator", {})
+    if not isinstance(table, dict):
         raise ConfigError(f"{source}: estimator: must be a table")
-    _check_estimator(estimator, source)
+    estimator = estimator_config_from_dict(table, f"{source}: [estimator]")
     bus = _bus(data.get("bus", {}), source)
     output = _output(data.get("output", {}), base_dir, source)
     if "inputs" in data:
@@ -418,19 +419,6 @@ def _vehicle(value: Any, base_dir: Path, source: str) -> VehicleParams:
     if not path.is_file():
         raise ConfigError(f"{source}: vehicle = {value!r}: no such file {path}")
     return load_vehicle(path)
-
-
-def _check_estimator(table: dict[str, Any], source: str) -> None:
-    """Validate the [estimator] table now, so a bad key fails at start, not at first step."""
-    try:
-        from rollcan.estimation import estimator_config_from_dict
-    except ImportError:  # the estimation package predates EstimatorConfig
-        if table:
-            raise ConfigError(
-                f"{source}: estimator: this rollcan has no EstimatorConfig to read it"
-            ) from None
-        return
-    estimator_config_from_dict(table, f"{source}: [estimator]")
 
 
 def _bus(table: Any, source: str) -> BusConfig:

@@ -18,6 +18,7 @@ from typing import Protocol
 
 import can
 
+from rollcan.estimation import EstimatorBank, EstimatorConfig
 from rollcan.estimation.signals import Input, Inputs, States
 from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.counts import Counts
@@ -35,11 +36,9 @@ class Bank(Protocol):
     def reset(self) -> None: ...
 
 
-def make_bank(vehicle: VehicleParams, estimator: dict) -> Bank:
-    """The EstimatorBank for `vehicle`, configured by the [estimator] table."""
-    from rollcan.estimation import EstimatorBank, estimator_config_from_dict
-
-    return EstimatorBank(vehicle, estimator_config_from_dict(estimator, "[estimator]"))
+def make_bank(vehicle: VehicleParams, estimator: EstimatorConfig) -> Bank:
+    """The EstimatorBank for `vehicle` with the [estimator] settings."""
+    return EstimatorBank(vehicle, estimator)
 
 
 @dataclass(slots=True)

@@ -60,6 +60,8 @@ def recorder(channel: str) -> Iterator[list[can.Message]]:
         yield frames
     finally:
         notifier.stop()
+        while (msg := bus.recv(0.0)) is not None:  # what arrived after the last poll
+            frames.append(msg)
         bus.shutdown()
 
 
@@ -98,7 +100,7 @@ def _state_frames(config, frames):
     return [d for d in decode_outputs(config, frames) if d["_name"] == "ROLLCAN_STATE"]
 
 
-def _live_equals_offline(project_config, channel, log, roll_tolerance):
+def _live_equals_offline(project_config, channel, log, p90, roll_tolerance):
     """Play `log` to the daemon and check its outputs against the offline step.
 
     Returns (config, recorded input frames, output frames, offline state dicts).
@@ -147,34 +149,54 @@ def _live_equals_offline(project_config, channel, log, roll_tolerance):
     )
     assert counts.steps + counts.overruns == round((times[-1] - times[0]) / 0.01) + 1
     assert counts.overruns < 0.2 * counts.steps
-    # 4. run_frames over the recorded log on its own clock (what `rollcan replay` does)
-    #    gives the live roll angle within a few steps of timing (the live loop's phase
-    #    against the log, the player's send jitter, the receive thread's latency: tens of
-    #    ms on a loaded machine) and `roll_tolerance` deg: one LSB of quantisation plus
-    #    what an overrun's longer dt changes in the estimators. Measured offline on the
-    #    same frames: skipping every 10th step moves the DLC's roll by up to 0.06 deg,
-    #    stepping at 50 Hz instead of 100 Hz by 0.19 deg (the left turn: 0.01 deg).
-    #    Live steps are on time.monotonic(), the log on time.time(): `wall` maps them.
-    off_results = list(run_frames(Gateway(config), inputs))
-    off_state = [_state_frames(config, r.frames)[0] for r in off_results]
-    t_in0 = inputs[0].timestamp
-    checked = 0
-    tol = roll_tolerance + 1e-9
+    # 4. The log as the daemon's host would record it (candump-style: each frame stamped
+    #    when it arrived), stepped by run_frames on the log's own clock as `rollcan
+    #    replay` does, tracks the live roll to within two steps of timing: the median
+    #    step within one LSB, 90 % within `p90` deg, all within `roll_tolerance` (a gross
+    #    error: a sign, a unit, a second). Not closer: the steps fall at another phase
+    #    of the log, the live loop skips deadlines when late (stalls of 150 ms were seen
+    #    on this shared machine), and the estimators are sensitive to both (measured offline
+    #    on the DLC log: moving the step grid by 5 ms changes its roll by up to 0.26 deg,
+    #    skipping every 10th step by 0.06 deg, stepping at 50 Hz by 0.19 deg; on the
+    #    left turn 0.01 deg). Check 2 is the exact one. `wall` maps monotonic to log time.
+    #    Measured here (6 runs): median miss 0; 90th percentile up to 0.16 deg on the
+    #    DLC, 0.01 on the left turn; maximum up to 0.48 deg on the DLC, 0.04 on the left
+    #    turn, and 1.6 deg on the DLC right after a 150 ms stall.
+    received = [
+        can.Message(
+            timestamp=e[2] + wall,
+            arbitration_id=e[1].arbitration_id,
+            is_extended_id=e[1].is_extended_id,
+            data=e[1].data,
+        )
+        for e in gateway.journal
+        if e[0] == "frame"
+    ]
+    t0 = received[0].timestamp
+    off_state = [_state_frames(config, r.frames)[0] for r in run_frames(Gateway(config), received)]
+    misses = []
     for entry in steps:
-        k = math.floor((entry[1] + wall - t_in0) / 0.01)
-        if 3 <= k < len(off_state) - 3:
+        k = math.floor((entry[1] + wall - t0) / 0.01 + 1e-6)
+        if 2 <= k < len(off_state) - 2:
             live = _state_frames(config, entry[3].frames)[0]["RollAngle"]
-            window = [off["RollAngle"] for off in off_state[k - 3 : k + 4]]
-            assert min(window) - tol <= live <= max(window) + tol, k
-            checked += 1
-    assert checked > 0.8 * len(off_state)
+            window = [off["RollAngle"] for off in off_state[k - 2 : k + 3]]
+            misses.append(max(min(window) - live, live - max(window), 0.0))
+    misses.sort()
+    print(
+        f"live vs replay: {len(misses)} steps, median miss {misses[len(misses) // 2]:.3f}, "
+        f"90% {misses[int(0.9 * len(misses))]:.3f}, max {misses[-1]:.3f} deg"
+    )
+    assert len(misses) > 0.8 * len(off_state)
+    assert misses[len(misses) // 2] <= 0.01 + 1e-9  # one LSB
+    assert misses[int(0.9 * len(misses))] <= p90
+    assert misses[-1] <= roll_tolerance
     return config, inputs, outputs, off_state
 
 
 def test_end_to_end_matches_offline_step(project_config, channel) -> None:
     log = synthesise(project_config, left_turn, 3.0)
     config, inputs, outputs, off_state = _live_equals_offline(
-        project_config, channel, log, roll_tolerance=0.05
+        project_config, channel, log, p90=0.05, roll_tolerance=0.3
     )
     assert off_state[-1]["RollAngle"] > 1.4  # deg: a real left-turn roll, not an idle zero
     t_in0 = inputs[0].timestamp
@@ -191,7 +213,7 @@ def test_end_to_end_on_a_simulated_scenario_log(project_config, channel, tmp_pat
     # The first 7.5 s hold the whole manoeuvre (|a_y| up to 8 m/s^2); the rest is a
     # straight run-out, skipped to keep the test short. Played at the log's own speed.
     log = [m for m in can.LogReader(files.log) if m.timestamp < 7.5]
-    *_, off_state = _live_equals_offline(project_config, channel, log, roll_tolerance=0.2)
+    *_, off_state = _live_equals_offline(project_config, channel, log, p90=0.3, roll_tolerance=2.0)
     rolls = [d["RollAngle"] for d in off_state]
     assert max(rolls) > 2.0 and min(rolls) < -2.0  # deg: it rolled both ways
 
