@@ -84,7 +84,7 @@ class BusConfig:
     """
 
     interface: str = "virtual"
-    channel: str = "rollcan"
+    channel: str | int = "rollcan"  # some interfaces (kvaser, ixxat) number their channels
     bitrate: int | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)
     reopen_min: float = 0.1
@@ -442,7 +442,7 @@ def _bus(table: Any, source: str) -> BusConfig:
     exit_on_error = table.get("exit_on_error", False)
     if not isinstance(exit_on_error, bool):
         raise ConfigError(f"{source}: bus.exit_on_error = {exit_on_error!r}: must be true/false")
-    return BusConfig(interface, str(channel), bitrate, dict(kwargs), lo, hi, exit_on_error)
+    return BusConfig(interface, channel, bitrate, dict(kwargs), lo, hi, exit_on_error)
 
 
 def _output(table: Any, base_dir: Path, source: str) -> OutputConfig:
