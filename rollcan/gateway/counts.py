@@ -79,8 +79,13 @@ def summary(now: Counts, before: Counts, interval: float, stale: list[str]) -> s
     rx = (now.received - before.received) / interval
     tx = (now.sent - before.sent) / interval
     steps = (now.steps - before.steps) / interval
+    per_message = ",".join(
+        f"{name}={(n - before.decoded_by_message[name]) / interval:.0f}/s"
+        for name, n in sorted(now.decoded_by_message.items())
+    )
     return (
-        f"health: rx {rx:.1f}/s tx {tx:.1f}/s steps {steps:.1f}/s | "
+        f"health: rx {rx:.1f}/s tx {tx:.1f}/s steps {steps:.1f}/s "
+        f"decoded {per_message or 'none'} | "
         f"decoded {now.decoded} ignored {now.ignored} error_frames {now.error_frames} "
         f"rejected {_fmt(now.rejected)} signals_rejected {_fmt(now.signal_rejected)} | "
         f"overruns {now.overruns} send_errors {now.send_errors} send_skipped {now.send_skipped} "

@@ -134,3 +134,21 @@ def test_bus_fault_flag_stays_until_sent(project_config) -> None:
     last = gw.step(0.05)
     assert not last.bus_fault
     assert decode_outputs(project_config, last.frames)[1]["FaultBus"] == 0
+
+
+def test_health_line_has_rates_rejections_and_stale_inputs(project_config) -> None:
+    from rollcan.gateway.counts import Counts, summary
+
+    frames = synthesise(
+        project_config, left_turn, 1.0, drop=lambda name, t: name == "IMU_ROLL" and t > 0.5
+    )
+    bad = next(f for f in frames if f.arbitration_id == 304 and f.timestamp > 0.2)
+    bad.data = bytearray(bad.data)
+    bad.data[0] ^= 0xFF  # its CRC; the next frame then skips a counter value
+    gw = Gateway(project_config)
+    list(run_frames(gw, frames))
+    line = summary(gw.counts, Counts(), 1.0, gw.stale_inputs())
+    assert "steps 100.0/s" in line
+    assert "IMU_ROLL=51/s,IMU_YAW_ACCEL=98/s,STEERING=100/s,WHEEL_SPEEDS=50/s" in line
+    assert "rejected counter=1,crc=1" in line
+    assert line.endswith("stale roll_rate")
