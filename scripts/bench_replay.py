@@ -157,12 +157,28 @@ def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figu
             pass
         return n
 
-    figs = []
-    for name, fn in (
+    cases = [
         ("python-can LogReader alone", read),
         ("LogReader + cantools decode all (baseline's work)", decode_all),
         ("LogReader + Gateway run_frames, no files", gateway_steps),
-    ):
+    ]
+    try:  # rollcan's own candump reader, where the tree has one
+        from rollcan.gateway.candump import read_candump
+    except ImportError:
+        pass
+    else:
+
+        def read_fast() -> int:
+            n = 0
+            for msg in read_candump(log):
+                if msg.timestamp > start + seconds:
+                    break
+                n += 1
+            return n
+
+        cases.insert(1, ("rollcan.gateway.candump reader alone", read_fast))
+    figs = []
+    for name, fn in cases:
         start_wall = time.perf_counter()
         n = fn()
         rate = n / (time.perf_counter() - start_wall)
