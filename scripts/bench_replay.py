@@ -185,4 +185,7 @@ def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figu
         figs.append(
             Figure("3 replay", name, "frames/s", [rate], note=f"first {seconds:g} s of the log")
         )
+        if name.startswith("rollcan.gateway.candump"):
+            figs[-1].note += ", ratio vs python-can's LogReader"
+            figs[-1].extra["peer"] = figs[0].median
     return figs
