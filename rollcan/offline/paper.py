@@ -96,7 +96,7 @@ def reproduce(out_dir: str | Path, docs_dir: str | Path, log=print) -> dict[str,
     figures_dir = docs / "figures"
     figures_dir.mkdir(parents=True, exist_ok=True)
     base = default_config()
-    rollcan_estimator = {**base.estimator, "primary": "rollcan"}
+    rollcan_estimator = replace(base.estimator, primary="rollcan")
 
     log("simulating the calibration log (linear, seed 1) ...")
     calib = write_scenario("linear", out / "calibration", CALIBRATION_SEED)
