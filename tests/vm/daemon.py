@@ -17,14 +17,23 @@ from tests.vm.canbus import CHANNEL, open_bus
 
 STATE_ID, WARNING_ID = 0x3A0, 0x3A1
 
-_HEALTH = re.compile(
-    r"health: rx (?P<rx>[\d.]+)/s tx (?P<tx>[\d.]+)/s steps (?P<steps>[\d.]+)/s \| "
-    r"decoded (?P<decoded>\d+) ignored (?P<ignored>\d+) error_frames (?P<error_frames>\d+) "
-    r"rejected (?P<rejected>\S+) signals_rejected (?P<signals_rejected>\S+) \| "
-    r"overruns (?P<overruns>\d+) send_errors (?P<send_errors>\d+) "
-    r"send_skipped (?P<send_skipped>\d+) bus_errors (?P<bus_errors>\d+) "
-    r"reopens (?P<reopens>\d+)"
-)
+_RATES = {name: re.compile(rf"\b{name} ([\d.]+)/s") for name in ("rx", "tx", "steps")}
+_TOTALS = {
+    name: re.compile(rf"\b{name} (\d+)\b")
+    for name in (
+        "decoded",
+        "ignored",
+        "error_frames",
+        "overruns",
+        "send_errors",
+        "send_skipped",
+        "bus_errors",
+        "reopens",
+    )
+}
+_REJECTED = re.compile(r"\brejected (\S+)")
+"""Fields of the daemon's health line (rollcan.gateway.counts.summary), each on its own:
+the line is for people and gains fields, so nothing here depends on their order."""
 
 
 @dataclass(frozen=True)
@@ -46,24 +55,27 @@ class Health:
 
     @classmethod
     def parse(cls, line: str) -> Health | None:
-        """The health figures in `line`, or None if it is not a health line."""
-        m = _HEALTH.search(line)
-        if m is None:
+        """The health figures in `line`, or None if it is not a health line.
+
+        Raises ValueError for a health line that lacks a field this suite reads.
+        """
+        if "health: " not in line:
             return None
+        line = line.split("health: ", 1)[1]
+        found = {}
+        for name, pattern in {**_RATES, **_TOTALS, "rejected": _REJECTED}.items():
+            m = pattern.search(line)
+            if m is None:
+                raise ValueError(f"health line without {name!r}: {line}")
+            found[name] = m[1]
         rejected: Counter[str] = Counter()
-        if m["rejected"] != "0":
-            for item in m["rejected"].split(","):
+        reasons = found.pop("rejected")
+        if reasons != "0":
+            for item in reasons.split(","):
                 reason, count = item.split("=")
                 rejected[reason] = int(count)
-        ints = ("decoded", "ignored", "error_frames", "overruns", "send_errors")
-        ints += ("send_skipped", "bus_errors", "reopens")
-        return cls(
-            rx=float(m["rx"]),
-            tx=float(m["tx"]),
-            steps=float(m["steps"]),
-            rejected=rejected,
-            **{k: int(m[k]) for k in ints},
-        )
+        rates = {k: float(found.pop(k)) for k in _RATES}
+        return cls(rejected=rejected, **rates, **{k: int(v) for k, v in found.items()})
 
 
 class Daemon:
