@@ -78,6 +78,8 @@ _FIELDS: dict[Input, tuple[str, float]] = {
 }
 _CHECKS = tuple((int(flag), name, limit) for flag, (name, limit) in _FIELDS.items())
 PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}
+INPUT_OF_FIELD: dict[str, Input] = {name: flag for flag, (name, _limit) in _FIELDS.items()}
+"""Inputs field name -> its validity bit."""
 """Largest plausible magnitude of each Inputs field, SI units."""
 
 

@@ -32,21 +32,11 @@ import cantools
 from cantools.database.can import Database, Message
 
 from rollcan.estimation import EstimatorConfig, estimator_config_from_dict
-from rollcan.estimation.signals import Input
+from rollcan.estimation.signals import INPUT_OF_FIELD, Input
 from rollcan.gateway.e2e import CRC_ALGORITHMS
 from rollcan.vehicle import ConfigError, G, VehicleParams, load_vehicle, vehicle_from_dict
 
-INPUT_FLAGS: dict[str, Input] = {
-    "delta_f": Input.STEER,
-    "wheel_fl": Input.WHEEL_FL,
-    "wheel_fr": Input.WHEEL_FR,
-    "wheel_rl": Input.WHEEL_RL,
-    "wheel_rr": Input.WHEEL_RR,
-    "yaw_rate": Input.YAW_RATE,
-    "ay_m": Input.LAT_ACCEL,
-    "ax_m": Input.LONG_ACCEL,
-    "roll_rate": Input.ROLL_RATE,
-}
+INPUT_FLAGS: dict[str, Input] = INPUT_OF_FIELD
 """Estimator input name (an `Inputs` field) -> its validity bit."""
 
 UNITS: dict[str, float] = {

@@ -6,6 +6,7 @@ from dataclasses import fields, replace
 import pytest
 
 from rollcan.estimation import ALL_INPUTS, Estimator, EstimatorBank, Input, Inputs, States
+from rollcan.estimation.signals import INPUT_OF_FIELD
 from rollcan.vehicle import VehicleParams
 
 DT = 0.01
@@ -45,17 +46,7 @@ def test_non_finite_value_in_any_input_is_ignored_and_flagged(name, bad):
     bank = EstimatorBank(VehicleParams())
     run(bank, TURN, 50)
     s = run(bank, replace(TURN, **{name: bad}), 50)
-    flag = {
-        "delta_f": Input.STEER,
-        "wheel_fl": Input.WHEEL_FL,
-        "wheel_fr": Input.WHEEL_FR,
-        "wheel_rl": Input.WHEEL_RL,
-        "wheel_rr": Input.WHEEL_RR,
-        "yaw_rate": Input.YAW_RATE,
-        "ay_m": Input.LAT_ACCEL,
-        "ax_m": Input.LONG_ACCEL,
-        "roll_rate": Input.ROLL_RATE,
-    }[name]
+    flag = INPUT_OF_FIELD[name]
     assert not s.used & flag
     s = run(bank, TURN, 50)  # and it recovers
     assert s.phi_source is Estimator.E2
