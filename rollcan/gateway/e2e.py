@@ -10,13 +10,56 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from crccheck.crc import Crc8Autosar, Crc8SaeJ1850
+from crccheck.crc import Crc8Autosar, Crc8Base, Crc8SaeJ1850
+
+
+class TableCrc8:
+    """A crccheck CRC-8 class as a 256-entry table, one lookup per byte.
+
+    crccheck's calc shifts bit by bit in Python: 5-8 us for an 8-byte frame, paid for
+    every mapped frame received and every frame sent. The table is built from the class's
+    own polynomial, initial value and output XOR, so the values are crccheck's
+    (tests/perf/test_e2e_crc.py checks every algorithm against crccheck).
+    """
+
+    __slots__ = ("init", "library", "table", "xorout")
+
+    def __init__(self, crc: type[Crc8Base]) -> None:
+        if crc._reflect_input or crc._reflect_output:
+            raise ValueError(f"{crc.__name__}: reflected CRCs are not tabulated")
+        self.library = crc.calc
+        self.init, self.xorout = crc._initvalue, crc._xor_output
+        table = []
+        for byte in range(256):
+            reg = byte
+            for _ in range(8):
+                reg = ((reg << 1) ^ crc._poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
+            table.append(reg)
+        self.table = tuple(table)
+
+    def __call__(self, data: bytes | bytearray) -> int:
+        """The CRC of `data`, as crccheck's calc gives it."""
+        table, reg = self.table, self.init
+        for byte in data:
+            reg = table[reg ^ byte]
+        return reg ^ self.xorout
+
+    def skipping(self, data: bytes | bytearray, skip: int, data_id: int | None) -> int:
+        """The CRC of `data` without byte `skip`, then `data_id & 0xFF` if given."""
+        table, reg = self.table, self.init
+        for i, byte in enumerate(data):
+            if i != skip:
+                reg = table[reg ^ byte]
+        if data_id is not None:
+            reg = table[reg ^ (data_id & 0xFF)]
+        return reg ^ self.xorout
+
 
 CRC_ALGORITHMS: dict[str, Callable[[bytes], int]] = {
-    "crc8_sae_j1850": Crc8SaeJ1850.calc,  # poly 0x1D, init 0xFF, xorout 0xFF
-    "crc8_autosar": Crc8Autosar.calc,  # poly 0x2F (CRC8H2F, AUTOSAR E2E profile 2)
+    "crc8_sae_j1850": TableCrc8(Crc8SaeJ1850),  # poly 0x1D, init 0xFF, xorout 0xFF
+    "crc8_autosar": TableCrc8(Crc8Autosar),  # poly 0x2F (CRC8H2F, AUTOSAR E2E profile 2)
 }
-"""Named CRC algorithms a mapping may ask for, each: bytes -> int."""
+"""Named CRC algorithms a mapping may ask for, each: bytes -> int (crccheck's values)."""
 
 
 def crc_function(name: str) -> Callable[[bytes], int]:
@@ -35,6 +78,8 @@ def compute_crc(
     data_id: int | None = None,
 ) -> int:
     """CRC over `payload` without byte `crc_byte`, then the `data_id` byte if given."""
+    if isinstance(algorithm, TableCrc8):
+        return algorithm.skipping(payload, crc_byte, data_id)
     data = bytearray(payload)
     del data[crc_byte]
     if data_id is not None:
