@@ -31,6 +31,9 @@ FAULT_SIGNALS: dict[Input, str] = {
 }
 """Fault bit of each input in the warning frame."""
 
+# Plain-int bits for the per-step loop: an IntFlag `&` costs about 1 us, nine of them a step.
+_FAULT_BITS = tuple((int(flag), name) for flag, name in FAULT_SIGNALS.items())
+
 _CRC = e2e.crc_function("crc8_sae_j1850")
 _DEG = 180.0 / math.pi
 
@@ -50,6 +53,10 @@ class _Output:
 
 class OutputEncoder:
     """Encodes one step's States into the state and warning frames."""
+
+    strict = False
+    """cantools' strict range check on encode: redundant after the clipping in `_frame`
+    (tests/perf/test_output_encoder.py runs both and compares the bytes)."""
 
     def __init__(self, db: Database, output: OutputConfig, counts: Counts) -> None:
         self.counts = counts
@@ -99,8 +106,9 @@ class OutputEncoder:
                 self.counts.not_finite_out[name] += 1
                 value = 0.0
             warning[name] = value
-        for flag, name in FAULT_SIGNALS.items():
-            warning[name] = int(bool(faults & flag))
+        fault_bits = int(faults)
+        for bit, name in _FAULT_BITS:
+            warning[name] = 1 if fault_bits & bit else 0
         frames.append(self._frame(self.warning, warning, now))
         return frames
 
@@ -113,7 +121,9 @@ class OutputEncoder:
         signals[out.counter_signal] = out.counter
         signals[out.crc_signal] = 0
         out.counter = (out.counter + 1) % out.counter_modulo
-        payload = out.message.encode(signals, scaling=True, padding=False, strict=True)
+        # Every signal is set and within its DBC range (clipped above), which is all that
+        # strict=True re-checks, at two thirds of encode's cost.
+        payload = out.message.encode(signals, scaling=True, padding=False, strict=self.strict)
         data = e2e.apply_crc(payload, out.crc_byte, _CRC, out.message.frame_id & 0xFF)
         return can.Message(
             timestamp=now,
