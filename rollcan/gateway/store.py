@@ -12,6 +12,8 @@ from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.config import INPUT_FLAGS, InputMapping
 from rollcan.gateway.counts import Counts
 
+_BITS = {name: int(flag) for name, flag in INPUT_FLAGS.items()}
+
 
 @dataclass(slots=True)
 class _Slot:
@@ -43,20 +45,22 @@ class SignalStore:
         came); unmapped inputs are never valid and not reported as stale.
         """
         inputs = Inputs()
-        stale = Input(0)
+        # Plain ints while collecting: each IntFlag `|` costs about 1 us, up to 18 a step.
+        stale = valid = 0
         for name, slot in self._slots.items():
-            flag = INPUT_FLAGS[name]
+            bit = _BITS[name]
             is_stale = now - slot.stamp > slot.timeout
             if is_stale and not slot.stale:
                 self._counts.went_stale[name] += 1
             slot.stale = is_stale
             if is_stale:
-                stale |= flag
+                stale |= bit
                 continue
             setattr(inputs, name, slot.value)
             if slot.sensor_valid and math.isfinite(slot.value):
-                inputs.valid |= flag
-        return inputs, stale
+                valid |= bit
+        inputs.valid = Input(valid)
+        return inputs, Input(stale)
 
     def stale_names(self) -> list[str]:
         """Inputs found stale at the last snapshot."""
