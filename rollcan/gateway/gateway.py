@@ -79,6 +79,8 @@ class Gateway:
         for m in config.inputs:
             self._mapped |= m.flag
         self._flag_of = {m.name: m.flag for m in config.inputs}
+        self._bit_of = {name: int(flag) for name, flag in self._flag_of.items()}
+        self._mapped_bits = int(self._mapped)
         self._last_step: float | None = None
         self._bus_fault_seq = 0  # incremented by every mark; 0 = no fault pending
         self._bus_fault_cleared = 0
@@ -131,17 +133,19 @@ class Gateway:
         self._last_step = now
         with self._lock:
             inputs, stale = self.store.snapshot(now)
-            rejected = Input(0)
+            # Plain ints: IntFlag operators cost about 1 us each (DESIGN: the hot path).
+            rejected = 0
             for name in self.decoder.take_rejected():
-                rejected |= self._flag_of[name]
+                rejected |= self._bit_of[name]
             seq = self._bus_fault_seq
             bus_fault = seq > self._bus_fault_cleared
             self.counts.steps += 1
-        faults = (stale | rejected | (self._mapped & ~inputs.usable_set())) & self._mapped
+        mapped = self._mapped_bits
+        faults = Input((int(stale) | rejected | (mapped & ~int(inputs.usable_set()))) & mapped)
         states = self.bank.step(inputs, dt)
         with self._lock:
             frames = self.encoder.encode(states, faults, bus_fault, now)
-        return StepResult(now, dt, inputs, states, Input(faults), frames, bus_fault, seq)
+        return StepResult(now, dt, inputs, states, faults, frames, bus_fault, seq)
 
     def reset(self) -> None:
         """Forget all inputs and estimator state (e.g. before a new log)."""
