@@ -51,35 +51,24 @@ def read_candump(path: str | Path) -> Iterator[can.Message]:
                 fd_flags = int(data[1])
                 brs, esi = bool(fd_flags & CANFD_BRS), bool(fd_flags & CANFD_ESI)
                 data = data[2:]
-            if data and data[0] in "rR":
-                yield _Message(
-                    timestamp=timestamp,
-                    arbitration_id=can_id & 0x1FFFFFFF,
-                    is_extended_id=len(can_id_string) > 3,
-                    is_remote_frame=True,
-                    is_fd=is_fd,
-                    is_rx=is_rx,
-                    bitrate_switch=brs,
-                    error_state_indicator=esi,
-                    dlc=int(data[1:]) if len(data) > 1 else 0,
-                    data=None,
-                    channel=chan,
-                )
-                continue
-            if len(data) % 2:  # odd digit count: python-can parses the lone last digit
+            is_remote = bool(data) and data[0] in "rR"
+            if is_remote:
+                dlc, payload = (int(data[1:]) if len(data) > 1 else 0), None
+            elif len(data) % 2:  # odd digit count: python-can parses the lone last digit
+                dlc = len(data) // 2
                 payload = bytearray(int(data[i : i + 2], 16) for i in range(0, len(data), 2))
             else:
-                payload = bytearray.fromhex(data)
+                dlc, payload = len(data) // 2, bytearray.fromhex(data)
             yield _Message(
                 timestamp=timestamp,
                 arbitration_id=can_id & 0x1FFFFFFF,
                 is_extended_id=len(can_id_string) > 3,
-                is_remote_frame=False,
+                is_remote_frame=is_remote,
                 is_fd=is_fd,
                 is_rx=is_rx,
                 bitrate_switch=brs,
                 error_state_indicator=esi,
-                dlc=len(data) // 2,
+                dlc=dlc,
                 data=payload,
                 channel=chan,
             )
