@@ -1,6 +1,7 @@
 """`rollcan replay`: a recorded CAN log through the gateway's own step, on log time.
 
-The step is `rollcan.gateway.gateway.run_frames` over python-can's `LogReader`, the very
+The step is `rollcan.gateway.gateway.run_frames` over python-can's `LogReader` (or, for
+candump -L .log files, rollcan.gateway.candump's reader of the same messages), the very
 code the daemon runs (DESIGN.md, "one path for live and replay"). Writes, into DIR:
 - estimates.csv: one row per loop step (ESTIMATE_COLUMNS; SI units, ISO 8855 axes);
 - output.<format of the input>: the frames rollcan would have sent, stamped at their step;
@@ -22,6 +23,7 @@ from typing import Any, TextIO
 import can
 
 from rollcan.estimation.signals import Input, States, WarningLevel
+from rollcan.gateway.candump import open_log
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.gateway import Gateway, StepResult, run_frames
 
@@ -87,11 +89,11 @@ _STATE_FIELDS = (
 
 
 def estimate_row(result: StepResult) -> list[Any]:
-    """One estimates.csv row for a step."""
+    """One estimates.csv row for a step (csv writes a float as its repr: no precision lost)."""
     s: States = result.states
     return [
-        repr(result.now),
-        *(repr(float(getattr(s, name))) for name in _STATE_FIELDS),
+        result.now,
+        *(float(getattr(s, name)) for name in _STATE_FIELDS),
         int(s.warning_level),
         s.phi_source.name,
         s.vy_source.name,
@@ -130,6 +132,9 @@ class ReplaySummary:
         }
 
 
+_FAULT_BITS = tuple((int(flag), flag.name.lower()) for flag in Input)
+
+
 class _FaultTracker:
     """Turns per-step fault bits into [start, end] intervals per input, s of log time."""
 
@@ -138,11 +143,13 @@ class _FaultTracker:
         self.intervals: dict[str, list[list[float]]] = {}
 
     def update(self, faults: Input, now: float) -> None:
-        for flag in Input:
-            name = flag.name.lower()
-            if faults & flag and name not in self.open:
+        bits = int(faults)
+        if not bits and not self.open:
+            return  # the usual step: nothing faulty, nothing to close
+        for bit, name in _FAULT_BITS:
+            if bits & bit and name not in self.open:
                 self.open[name] = now
-            elif not faults & flag and name in self.open:
+            elif not bits & bit and name in self.open:
                 self.intervals.setdefault(name, []).append([self.open.pop(name), now])
 
     def close(self, now: float) -> dict[str, list[list[float]]]:
@@ -198,7 +205,7 @@ def log_suffix(path: Path) -> str:
 def steps(log: str | Path, config: GatewayConfig | None = None) -> Iterator[StepResult]:
     """The gateway's steps over a log file, on log time (no files written)."""
     gateway = Gateway(config or load_config(None))
-    with can.LogReader(Path(log)) as reader:
+    with open_log(Path(log)) as reader:
         yield from run_frames(gateway, reader)
 
 
@@ -223,7 +230,7 @@ def replay(
     started = time.perf_counter()
     output_path = out_dir / ("output" + log_suffix(log))
     with (
-        can.LogReader(log) as reader,
+        open_log(log) as reader,
         can.Logger(output_path) as writer,
         (out_dir / "estimates.csv").open("w", newline="") as csv_file,
     ):
