@@ -6,7 +6,7 @@ A left turn has delta_f > 0, r > 0, a_y > 0 and phi > 0 (right side down).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
 
@@ -34,7 +34,7 @@ NO_INPUTS = Input(0)
 @dataclass(slots=True)
 class Inputs:
     """One snapshot of the sensor values. A value is used only if its bit is in `valid`
-    and it is finite and within PLAUSIBLE_LIMIT.
+    and it is finite and within its plausible magnitude (_FIELDS).
 
     delta_f: road-wheel angle, rad, + left. wheel_*: wheel circumferential speeds, m/s,
     negative when reversing if the car reports direction. yaw_rate: r_m, rad/s.
@@ -77,10 +77,8 @@ _FIELDS: dict[Input, tuple[str, float]] = {
     Input.ROLL_RATE: ("roll_rate", 5.0),  # rad/s
 }
 _CHECKS = tuple((int(flag), name, limit) for flag, (name, limit) in _FIELDS.items())
-PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}
 INPUT_OF_FIELD: dict[str, Input] = {name: flag for flag, (name, _limit) in _FIELDS.items()}
 """Inputs field name -> its validity bit."""
-"""Largest plausible magnitude of each Inputs field, SI units."""
 
 
 class Estimator(IntEnum):
@@ -150,4 +148,3 @@ class States:
     """The inputs that were usable and used this step."""
     low_speed: bool = False
     """True while v_x is below the 3-DOF model's minimum speed (E1/E3 held)."""
-    extra: dict[str, float] = field(default_factory=dict)
