@@ -7,7 +7,7 @@ Then per signal: not finite, outside the DBC [min, max], the sensor's valid bit 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import can
 from cantools.database.can import Database, Message
@@ -17,8 +17,7 @@ from rollcan.gateway.config import InputMapping, crc_byte_index
 from rollcan.gateway.counts import Counts, Reject
 
 
-@dataclass(frozen=True, slots=True)
-class SignalValue:
+class SignalValue(NamedTuple):
     """One decoded input: SI value and whether the sensor marked it valid."""
 
     name: str
@@ -51,6 +50,11 @@ class _MessageDecoder:
             )
             for m in mappings
         }
+        # Per input, what decode() needs, unpacked once: attribute lookups cost per frame.
+        self.inputs = tuple(
+            (m.name, m.signal, *self.limits[m.signal], m.valid_signal, m.scale, m.offset)
+            for m in mappings
+        )
 
 
 class InputDecoder:
@@ -67,6 +71,15 @@ class InputDecoder:
             message = db.get_message_by_name(name)
             key = (message.frame_id, bool(message.is_extended_frame))
             self._decoders[key] = _MessageDecoder(message, group)
+
+    def message_ids(self) -> frozenset[tuple[int, bool]]:
+        """(arbitration ID, extended) of every mapped message."""
+        return frozenset(self._decoders)
+
+    def count_skipped(self, n: int) -> None:
+        """Count `n` frames of unmapped IDs that a reader counted instead of building."""
+        self.counts.received += n
+        self.counts.ignored += n
 
     def can_filters(self) -> list[dict[str, int | bool]]:
         """python-can filters that pass exactly the mapped IDs (kernel-side on SocketCAN)."""
@@ -107,23 +120,22 @@ class InputDecoder:
         counts.decoded += 1
         counts.decoded_by_message[dec.message.name] += 1
         values = []
-        for m in dec.mappings:
-            raw = float(decoded[m.signal])
-            lo, hi = dec.limits[m.signal]
+        for name, signal, lo, hi, valid_signal, scale, offset in dec.inputs:
+            raw = float(decoded[signal])
             if not math.isfinite(raw):
                 reason = Reject.NOT_FINITE
             elif (lo is not None and raw < lo) or (hi is not None and raw > hi):
                 reason = Reject.RANGE
-            elif m.valid_signal is not None and not decoded[m.valid_signal]:
+            elif valid_signal is not None and not decoded[valid_signal]:
                 reason = Reject.SENSOR_INVALID
             else:
-                values.append(SignalValue(m.name, raw * m.scale + m.offset, True))
+                values.append(SignalValue(name, raw * scale + offset, True))
                 continue
-            counts.signal_rejected[(m.name, reason)] += 1
-            self._rejected.add(m.name)
+            counts.signal_rejected[(name, reason)] += 1
+            self._rejected.add(name)
             if reason is Reject.SENSOR_INVALID:
                 # The sensor says "do not use": that is fresh news, not silence.
-                values.append(SignalValue(m.name, raw * m.scale + m.offset, False))
+                values.append(SignalValue(name, raw * scale + offset, False))
         return values
 
     def take_rejected(self) -> set[str]:

@@ -89,6 +89,15 @@ class Gateway:
         """python-can receive filters for the mapped IDs."""
         return self.decoder.can_filters()
 
+    def mapped_ids(self) -> frozenset[tuple[int, bool]]:
+        """(arbitration ID, extended) of the messages this gateway decodes."""
+        return self.decoder.message_ids()
+
+    def count_skipped(self, n: int) -> None:
+        """Count `n` frames a log reader skipped as unmapped (as on_frame counts them)."""
+        with self._lock:
+            self.decoder.count_skipped(n)
+
     def on_frame(self, msg: can.Message, now: float) -> None:
         """Decode and store one received frame; `now` is its arrival time, s."""
         with self._lock:
@@ -96,8 +105,8 @@ class Gateway:
                 # An error frame (SocketCAN reports bus-off, error-passive, lost
                 # arbitration this way) means the bus is in trouble: tell the receivers.
                 self._bus_fault_seq += 1
-            for value in self.decoder.decode(msg, now):
-                self.store.update(value.name, value.value, value.sensor_valid, now)
+            for name, value, sensor_valid in self.decoder.decode(msg, now):
+                self.store.update(name, value, sensor_valid, now)
 
     def mark_bus_fault(self) -> None:
         """The bus failed: set FaultBus in every frame until `clear_bus_fault`."""

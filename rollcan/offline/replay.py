@@ -1,8 +1,9 @@
 """`rollcan replay`: a recorded CAN log through the gateway's own step, on log time.
 
 The step is `rollcan.gateway.gateway.run_frames` over python-can's `LogReader` (or, for
-candump -L .log files, rollcan.gateway.candump's reader of the same messages), the very
-code the daemon runs (DESIGN.md, "one path for live and replay"). Writes, into DIR:
+candump -L .log files, rollcan.gateway.candump's reader of the same messages, which
+builds only the mapped IDs' and counts the rest as the gateway would), the very code the
+daemon runs (DESIGN.md, "one path for live and replay"). Writes, into DIR:
 - estimates.csv: one row per loop step (ESTIMATE_COLUMNS; SI units, ISO 8855 axes);
 - output.<format of the input>: the frames rollcan would have sent, stamped at their step;
 - summary.json: frames read, decoded, ignored and rejected by reason, steps, the
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import json
+import operator
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -23,7 +25,7 @@ from typing import Any, TextIO
 import can
 
 from rollcan.estimation.signals import Input, States, WarningLevel
-from rollcan.gateway.candump import open_log
+from rollcan.gateway.candump import CandumpLog, open_log
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.gateway import Gateway, StepResult, run_frames
 
@@ -88,17 +90,23 @@ _STATE_FIELDS = (
 )
 
 
-def estimate_row(result: StepResult) -> list[Any]:
-    """One estimates.csv row for a step (csv writes a float as its repr: no precision lost)."""
+_state_values = operator.attrgetter(*_STATE_FIELDS)
+
+
+def estimate_line(result: StepResult) -> str:
+    """One estimates.csv line for a step, as csv.writer writes the row (CRLF ended).
+
+    Floats go out as their repr (what csv writes for a float: no precision lost); no field
+    needs quoting (numbers and estimator names). Joined by hand, not by csv.writer, whose
+    per-field quoting checks cost as much as the formatting (tests/offline/test_replay.py
+    compares the two).
+    """
     s: States = result.states
-    return [
-        result.now,
-        *(float(getattr(s, name)) for name in _STATE_FIELDS),
-        int(s.warning_level),
-        s.phi_source.name,
-        s.vy_source.name,
-        int(result.faults),
-    ]
+    floats = ",".join(map(repr, map(float, _state_values(s))))
+    return (
+        f"{float(result.now)!r},{floats},{int(s.warning_level)},"
+        f"{s.phi_source.name},{s.vy_source.name},{int(result.faults)}\r\n"
+    )
 
 
 @dataclass
@@ -177,7 +185,7 @@ class _Progress:
         self.interval = interval
         self.start = self.last = time.monotonic()
 
-    def update(self, summary: ReplaySummary) -> None:
+    def update(self, summary: ReplaySummary, skipped: int) -> None:
         if not self.enabled:
             return
         now = time.monotonic()
@@ -186,9 +194,10 @@ class _Progress:
         self.last = now
         log_s = (summary.last_t or 0.0) - (summary.first_t or 0.0)
         wall = now - self.start
+        frames = summary.frames_read + skipped
         self.stream.write(
-            f"\rreplay: {log_s:9.1f} s of log, {summary.frames_read:>10,d} frames, "
-            f"{summary.frames_read / wall:>9,.0f} frames/s, {log_s / wall:6.0f}x real time"
+            f"\rreplay: {log_s:9.1f} s of log, {frames:>10,d} frames, "
+            f"{frames / wall:>9,.0f} frames/s, {log_s / wall:6.0f}x real time"
         )
         self.stream.flush()
 
@@ -205,8 +214,13 @@ def log_suffix(path: Path) -> str:
 def steps(log: str | Path, config: GatewayConfig | None = None) -> Iterator[StepResult]:
     """The gateway's steps over a log file, on log time (no files written)."""
     gateway = Gateway(config or load_config(None))
-    with open_log(Path(log)) as reader:
+    with open_log(Path(log), only=gateway.mapped_ids()) as reader:
         yield from run_frames(gateway, reader)
+
+
+def _skipped(reader: object) -> int:
+    """Frames a reader counted but did not build (CandumpLog with `only`), so far."""
+    return reader.skipped if isinstance(reader, CandumpLog) else 0
 
 
 def replay(
@@ -230,16 +244,16 @@ def replay(
     started = time.perf_counter()
     output_path = out_dir / ("output" + log_suffix(log))
     with (
-        open_log(log) as reader,
+        open_log(log, only=gateway.mapped_ids()) as reader,
         can.Logger(output_path) as writer,
         (out_dir / "estimates.csv").open("w", newline="") as csv_file,
     ):
-        rows = csv.writer(csv_file)
-        rows.writerow(ESTIMATE_COLUMNS)
+        csv.writer(csv_file).writerow(ESTIMATE_COLUMNS)
+        write_row = csv_file.write
         last_now = 0.0
         for result in run_frames(gateway, _counted(reader, summary)):
             summary.steps += 1
-            rows.writerow(estimate_row(result))
+            write_row(estimate_line(result))
             for frame in result.frames:
                 writer.on_message_received(frame)
             summary.frames_written += len(result.frames)
@@ -251,7 +265,11 @@ def replay(
             if on_step is not None:
                 on_step(result)
             if bar is not None and summary.steps % 100 == 0:
-                bar.update(summary)
+                bar.update(summary, _skipped(reader))
+        # Frames the reader counted without building them: unmapped, so ignored.
+        skipped = _skipped(reader)
+        summary.frames_read += skipped
+        gateway.count_skipped(skipped)
     if bar is not None:
         bar.done()
     summary.wall_seconds = time.perf_counter() - started
