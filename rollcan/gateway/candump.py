@@ -123,11 +123,18 @@ def _wanted_lines(only: Collection[tuple[int, bool]]) -> re.Pattern[bytes]:
 
 
 def _blocks(file: BinaryIO, size: int) -> Iterator[tuple[bytes, bool]]:
-    """(whole lines, is the last block) of a file, `size` bytes at a time."""
+    """(whole lines, is the last block) of a file, about `size` bytes at a time.
+
+    A block of nothing but whitespace joins the one before, so the last block holds
+    the file's last frame.
+    """
     tail = b""
     block = file.read(size)
     while block:
         following = file.read(size)
+        while following and not following.strip():
+            block += following
+            following = file.read(size)
         text = tail + block
         if following:
             cut = text.rfind(b"\n") + 1
@@ -154,6 +161,7 @@ class CandumpLog:
     ) -> None:
         self.path = Path(path)
         self.skipped = 0
+        self._only = frozenset(only) if only is not None else None
         self._wanted = _wanted_lines(only) if only is not None else None
         self._block_bytes = block_bytes
 
@@ -174,12 +182,9 @@ class CandumpLog:
         with open(self.path, "rb") as file:
             for text, last in _blocks(file, self._block_bytes):
                 rest, lines = _LINES.subn(b"", text)
-                if rest:  # something unusual in this block: read it all, line by line
-                    for line in text.decode(errors="replace").splitlines():
-                        msg = parse_line(line, where)
-                        if msg is not None:
-                            yield msg
-                    first = False
+                if rest:  # something unusual in this block: the full parser, line by line
+                    yield from self._parsed(text, first, last)
+                    first = first and not text.strip()
                     continue
                 start, end = 0, len(text)
                 built = 0
@@ -198,6 +203,23 @@ class CandumpLog:
                     yield parse_line(text[end:].decode(), where)
                     built += 1
                 self.skipped += lines - built
+
+    def _parsed(self, text: bytes, first: bool, last: bool) -> Iterator[can.Message]:
+        """The kept messages of a block read by the full parser (ValueError if malformed)."""
+        where = str(self.path)
+        lines = (parse_line(line, where) for line in text.decode(errors="replace").splitlines())
+        messages = [msg for msg in lines if msg is not None]
+        only = self._only
+        for i, msg in enumerate(messages):
+            if (
+                (msg.arbitration_id, msg.is_extended_id) in only
+                or msg.is_error_frame
+                or (first and i == 0)
+                or (last and i == len(messages) - 1)
+            ):
+                yield msg
+            else:
+                self.skipped += 1
 
 
 def open_log(

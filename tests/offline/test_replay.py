@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 from rollcan.cli import main
+from rollcan.gateway.candump import read_candump
 from rollcan.gateway.config import default_config, project_dbc_path
 from rollcan.gateway.e2e import compute_crc, crc_function
 from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.offline.evaluate import evaluate, format_table
-from rollcan.offline.replay import ESTIMATE_COLUMNS, replay
+from rollcan.offline.replay import ESTIMATE_COLUMNS, estimate_line, replay
 from rollcan.sim.scenarios import generate
 
 CRC = crc_function("crc8_sae_j1850")
@@ -64,6 +65,77 @@ def test_replay_is_the_gateway_step_on_log_time(fishhook, tmp_path):
         direct = [f for r in run_frames(Gateway(default_config()), reader) for f in r.frames]
     written = list(can.LogReader(tmp_path / "output.log"))
     assert [bytes(m.data) for m in written] == [bytes(m.data) for m in direct]
+
+
+def test_unmapped_traffic_is_counted_and_changes_nothing(fishhook, tmp_path):
+    """A .log with other ECUs' frames: replay builds only the mapped IDs' messages.
+
+    The reference is the gateway fed every frame of the same file (full parser): the
+    estimates.csv text, the output frames and every count must be the same.
+    """
+    with can.LogReader(fishhook.log) as reader:
+        frames = list(reader)
+    t0, t1 = frames[0].timestamp, frames[-1].timestamp
+    rng = np.random.default_rng(5)
+    other = [
+        can.Message(
+            timestamp=t,
+            arbitration_id=int(i),
+            is_extended_id=bool(i > 0x7FF),
+            data=bytes(rng.integers(0, 256, 8).tolist()),
+        )
+        for t, i in zip(
+            np.sort(rng.uniform(t0 - 0.05, t1 + 0.05, 5 * len(frames))),
+            rng.choice([0x100, 0x3A2, 0x7FF, 0x18FF000B], 5 * len(frames)),
+            strict=True,
+        )
+    ]
+    other.append(can.Message(timestamp=t1, is_error_frame=True))
+    mixed = sorted(frames + other, key=lambda m: m.timestamp)
+    assert mixed[0] in other and mixed[-1] in other  # the step clock's ends are unmapped
+    path = tmp_path / "mixed.log"
+    with can.Logger(path) as writer:
+        for msg in mixed:
+            writer.on_message_received(msg)
+
+    summary = replay(path, tmp_path / "out", progress=None).as_dict()
+    reference = Gateway(default_config())
+    results = list(run_frames(reference, read_candump(path)))
+    text = (tmp_path / "out" / "estimates.csv").read_bytes().decode()
+    assert text.split("\r\n", 1)[1] == "".join(estimate_line(r) for r in results)
+    written = list(can.LogReader(tmp_path / "out" / "output.log"))
+    assert [bytes(m.data) for m in written] == [bytes(f.data) for r in results for f in r.frames]
+    counts = reference.counts
+    assert summary["frames_read"] == len(mixed) == counts.received
+    assert summary["frames_ignored"] == counts.ignored >= len(other) - 1
+    assert summary["frames_decoded"] == counts.decoded == len(frames)
+    assert summary["error_frames"] == counts.error_frames == 1
+
+
+def test_estimate_lines_are_what_csv_writes():
+    """estimate_line joins the row by hand; csv.writer must give the same text."""
+    import io
+
+    from rollcan.estimation.signals import Estimator, Input, Inputs, States, WarningLevel
+    from rollcan.gateway.gateway import StepResult
+
+    rng = np.random.default_rng(2)
+    specials = [0.0, -0.0, 1e-300, -1e300, 5e-324, math.nan, math.inf, -math.inf, 0.1, 1 / 3]
+    names = [f for f in States.__slots__ if isinstance(getattr(States(), f), float)]
+    for k in range(300):
+        states = States()
+        for name in names:
+            value = float(rng.normal(0, 10.0 ** rng.integers(-8, 8)))
+            setattr(states, name, specials[k % len(specials)] if k % 3 == 0 else value)
+        states.warning_level = WarningLevel(k % 4)
+        states.phi_source, states.vy_source = Estimator(k % 9), Estimator((k + 4) % 9)
+        result = StepResult(1.7e9 + k / 100, 0.01, Inputs(), states, Input(k % 512))
+        buffer = io.StringIO()
+        row = [result.now]
+        row += [float(getattr(states, c.lower())) for c in ESTIMATE_COLUMNS[1:-4]]
+        row += [int(states.warning_level), states.phi_source.name, states.vy_source.name]
+        csv.writer(buffer).writerow([*row, int(result.faults)])
+        assert estimate_line(result) == buffer.getvalue()
 
 
 @pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".log.gz"])

@@ -8,7 +8,7 @@ from pathlib import Path
 import can
 import pytest
 
-from rollcan.gateway.candump import open_log, read_candump
+from rollcan.gateway.candump import CandumpLog, open_log, read_candump
 
 FIELDS = (
     "timestamp",
@@ -36,7 +36,7 @@ def _same(path: Path) -> int:
     return len(ours)
 
 
-def test_every_kind_of_frame_written_by_python_can(tmp_path):
+def _every_kind_of_frame() -> list[can.Message]:
     rng = random.Random(1)
     frames = []
     for k in range(2000):
@@ -80,11 +80,89 @@ def test_every_kind_of_frame_written_by_python_can(tmp_path):
                     data=bytes(rng.randrange(256) for _ in range(n)),
                 )
             )
-    path = tmp_path / "all.log"
+    return frames
+
+
+def _write(path: Path, frames: list[can.Message]) -> Path:
     with can.Logger(path) as writer:
         for msg in frames:
             writer.on_message_received(msg)
-    assert _same(path) == len(frames)
+    return path
+
+
+def test_every_kind_of_frame_written_by_python_can(tmp_path):
+    frames = _every_kind_of_frame()
+    assert _same(_write(tmp_path / "all.log", frames)) == len(frames)
+
+
+def _selected(path: Path, only, block_bytes: int) -> tuple[list[can.Message], int]:
+    log = CandumpLog(path, only, block_bytes=block_bytes)
+    return list(log), log.skipped
+
+
+def _expected(path: Path, only) -> list[can.Message]:
+    """What `only` must keep: its IDs, error frames, and the file's first and last frame."""
+    full = list(read_candump(path))
+    return [
+        m
+        for i, m in enumerate(full)
+        if (m.arbitration_id, m.is_extended_id) in only
+        or m.is_error_frame
+        or i in (0, len(full) - 1)
+    ]
+
+
+def _assert_same_messages(ours: list[can.Message], theirs: list[can.Message]) -> None:
+    assert len(ours) == len(theirs)
+    for a, b in zip(ours, theirs, strict=True):
+        assert [getattr(a, f) for f in FIELDS] == [getattr(b, f) for f in FIELDS]
+        assert bytes(a.data) == bytes(b.data)
+
+
+@pytest.mark.parametrize("block_bytes", [64, 700, 1 << 20])
+def test_only_the_mapped_ids_are_built_and_the_rest_counted(tmp_path, block_bytes):
+    frames = _every_kind_of_frame()
+    # Mapped IDs that occur in the file: standard data and remote frames, extended data
+    # and CAN FD frames; small blocks put some in blocks the regex takes, some not.
+    only = {(0x123, False), (frames[10].arbitration_id, frames[10].is_extended_id)}
+    only |= {(m.arbitration_id, True) for m in frames[2::40] if m.is_extended_id}
+    path = _write(tmp_path / "all.log", frames)
+    built, skipped = _selected(path, only, block_bytes)
+    expected = _expected(path, only)
+    _assert_same_messages(built, expected)
+    assert skipped == len(frames) - len(expected) > 1000
+
+
+def test_only_on_lines_in_any_case_and_spacing(tmp_path):
+    lines = [
+        "(1.000000) can0 5AA#0102",  # first frame: always built
+        "(1.001000) can0 0c2#0102030405060708",  # lower-case hex: the mapped 0x0C2
+        "(1.002000) can0 0C2#01020304",
+        "(1.003000) can0 000000C2#01",  # extended 0xC2: not the mapped standard ID
+        "(1.004000) can0 3A0#R",
+        "(1.005000) can0 0C2#R",  # remote frame of a mapped ID: built (the gateway ignores it)
+        "(1.006000) can0 20000080#0000000000000000",  # error frame: always built
+        "(1.007000) can0 7FF#ABC",  # odd digit count, unmapped: counted
+        "(1.008000) can1 0C2#0A0B t",
+        "(1.009000) can0 123#FF",  # last frame: always built
+    ]
+    path = tmp_path / "mixed.log"
+    path.write_text("\n".join(lines))  # no newline after the last line
+    crlf = tmp_path / "crlf.log"
+    crlf.write_bytes("\r\n".join(lines).encode() + b"\r\n")  # the regex declines CR
+    for log in (path, crlf):
+        built, skipped = _selected(log, {(0xC2, False)}, 1 << 20)
+        _assert_same_messages(built, _expected(log, {(0xC2, False)}))
+        assert (len(built), skipped) == (7, 3)
+
+
+def test_a_bad_line_among_skipped_ones_is_still_an_error(tmp_path):
+    path = tmp_path / "bad.log"
+    good = [f"(1.{k:06d}) can0 5{k % 10}0#0102" for k in range(50)]
+    for bad in ("(1.5) can0 5X0#0102", "(1.5) can0 500 0102", "(1.5) can0"):
+        path.write_text("\n".join([*good[:20], bad, *good[20:]]) + "\n")
+        with pytest.raises(ValueError):
+            list(CandumpLog(path, {(0xC2, False)}))
 
 
 def test_candump_lines_without_direction_and_odd_spacing(tmp_path):
