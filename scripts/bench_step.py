@@ -1,7 +1,11 @@
 """Section 1: microseconds per EstimatorBank.step and per estimator, vs plain filterpy.
 
 Each rollcan estimator is set beside a filterpy KalmanFilter predict/update of the same
-size (states, measurements, one input), measured in the same run.
+size (states, measurements, one input), measured in the same run. The output encoding of
+a step (OutputEncoder.encode: the state and warning frames) is set beside the same
+encoder on cantools' Message.encode path.
+
+Usage (this section alone): .venv/bin/python scripts/bench_step.py
 """
 
 from __future__ import annotations
@@ -10,14 +14,17 @@ import math
 from collections.abc import Callable
 
 import numpy as np
-from bench_common import Figure, per_call_us
+from bench_common import Figure, fmt, per_call_us
 from filterpy.kalman import KalmanFilter
 
-from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Inputs
+from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Input, Inputs
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.speed import SpeedFilter
 from rollcan.estimation.yaw_roll_kf import YawRollKF
+from rollcan.gateway.config import OutputConfig, load_database
+from rollcan.gateway.counts import Counts
+from rollcan.gateway.encoder import OutputEncoder
 from rollcan.vehicle import VehicleParams
 
 DT = 0.01
@@ -65,6 +72,42 @@ def filterpy_predict(dim_x: int) -> Callable[[int], None]:
     kf.B = np.ones((dim_x, 1)) * 1e-3
     u = np.array([[1.0]])
     return lambda _k: kf.predict(u=u)
+
+
+class _CantoolsEncoder(OutputEncoder):
+    packed = False  # every frame through cantools' Message.encode (the encoder before)
+
+
+def encode_figures(bank: EstimatorBank, inputs: list[Inputs], repeats: int) -> list[Figure]:
+    """us per OutputEncoder.encode (2 frames) of the weave's States, rollcan vs cantools."""
+    states = [bank.step(x, DT) for x in inputs]
+    output = OutputConfig()
+    db = load_database(output.dbc)
+    faults = Input(0)  # every input fresh, as in the weave
+    ours_enc, cantools_enc = (
+        OutputEncoder(db, output, Counts()),
+        _CantoolsEncoder(db, output, Counts()),
+    )
+    for k, s in enumerate(states):
+        a, b = (e.encode(s, faults, False, k * DT) for e in (ours_enc, cantools_enc))
+        if [bytes(m.data) for m in a] != [bytes(m.data) for m in b]:
+            raise RuntimeError(f"step {k}: the packed frames differ from cantools'")
+    runs = {}
+    for name, cls in (("rollcan", OutputEncoder), ("cantools", _CantoolsEncoder)):
+        encode = cls(db, output, Counts()).encode
+        runs[name] = per_call_us(
+            lambda k, encode=encode: encode(states[k], faults, False, k * DT), len(states), repeats
+        )
+    peer = Figure(
+        "1 step", "output encode per step: cantools Message.encode", "us", runs["cantools"]
+    )
+    ours = Figure(
+        "1 step", "output encode per step: rollcan OutputEncoder.encode", "us", runs["rollcan"]
+    )
+    ours.note = "vs cantools Message.encode (same frames, same run)"
+    ours.extra["peer_us"] = peer.median
+    peer.note = "OutputEncoder, packed=False: each frame through cantools, as before"
+    return [ours, peer]
 
 
 def run(steps: int = 3000, repeats: int = 7) -> list[Figure]:
@@ -133,4 +176,12 @@ def run(steps: int = 3000, repeats: int = 7) -> list[Figure]:
         figures.append(fig)
     for name, runs in peer_runs.items():
         figures.append(Figure("1 step", name, "us", runs, note="filterpy 2.0, same run"))
+    figures += encode_figures(EstimatorBank(vehicle, config), inputs, repeats)
     return figures
+
+
+if __name__ == "__main__":
+    for f in run():
+        peer = f.extra.get("peer_us")
+        ratio = f"  ratio {f.median / peer:.2f}" if peer else ""
+        print(f"{f.name}: {fmt(f.median)} {f.unit} ({f.spread}){ratio}  {f.note}")

@@ -4,14 +4,27 @@ Each frame carries an alive counter (+1 per frame, modulo 16) and a CRC-8 SAE J1
 byte 0 over the other bytes and the data ID (frame ID & 0xFF). Angles go out in degrees.
 A value outside its DBC range is clipped and counted; a NaN/inf goes out as 0 with its
 valid bit clear and is counted.
+
+`encode` runs every step, and cantools' Message.encode costs about 8 us a frame in
+Python (a dict of raws, a conversion call per signal, two bitstruct packs).
+`_PackedOutput` reads each signal's layout from the cantools Message once (scale, offset,
+range, bit position, length, signedness, byte order) and ORs the raw integers of a step
+into one int that becomes the payload: the same bytes (tests/perf/test_output_encoder.py
+compares them with cantools' for thousands of States, on the project DBC and on a
+Motorola-order one). A message it does not cover (container, multiplexed, float signals,
+overlapping signals, a signal the encoder does not fill, a value range whose raws could
+overflow the field) goes through cantools' encode (`_CantoolsOutput`), as every message
+did before.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Sequence
 
 import can
-from cantools.database.can import Database, Message
+from cantools.database.can import Database, Message, Signal
 
 from rollcan.estimation.signals import Input, States
 from rollcan.gateway import e2e
@@ -34,100 +47,407 @@ FAULT_SIGNALS: dict[Input, str] = {
 # Plain-int bits for the per-step loop: an IntFlag `&` costs about 1 us, nine of them a step.
 _FAULT_BITS = tuple((int(flag), name) for flag, name in FAULT_SIGNALS.items())
 
+STATE_VALUES = ("RollAngle", "RollRate", "LatVelocity", "LongVelocity")
+STATE_INTS = ("RollAngleValid", "RollRateValid", "LatVelocityValid", "LongVelocityValid")
+WARNING_VALUES = ("RolloverIndex", "TimeToRollover")
+WARNING_INTS = (
+    "WarningLevel",
+    "PrimaryRollSource",
+    "PrimaryLatVelSource",
+    "LowSpeedHold",
+    "FaultBus",
+)
+"""The signals `encode` fills besides counter, CRC and fault bits, in its order: physical
+values (floats), then integers (valid bits, enumerations)."""
+
 _CRC = e2e.crc_function("crc8_sae_j1850")
 _DEG = 180.0 / math.pi
+_TABLE_MAX = 1 << 13
+"""At most this many combinations of a message's integer signals are tabulated."""
 
 
 class _Output:
-    """One output message: its counter and CRC byte."""
+    """One output message: its counter, CRC byte, and the signals `encode` fills.
 
-    def __init__(self, message: Message) -> None:
+    `frame(values, ints, flags, now)`: `values` (floats) in the order of `value_names`,
+    `ints` in the order of `int_names`, `flags` the int whose bits (`flag_bits`: (bit,
+    signal name)) set the one-bit signals to 1.
+    """
+
+    def __init__(
+        self,
+        message: Message,
+        value_names: Sequence[str],
+        int_names: Sequence[str],
+        flag_bits: Sequence[tuple[int, str]],
+        counts: Counts,
+    ) -> None:
         self.message = message
+        self.value_names = tuple(value_names)
+        self.int_names = tuple(int_names)
+        self.flag_bits = tuple(flag_bits)
+        self.counts = counts
         self.crc_signal = f"{message.name}_CRC"
         self.counter_signal = f"{message.name}_COUNTER"
         self.crc_byte = crc_byte_index(message, self.crc_signal)
         self.counter_modulo = 1 << message.get_signal_by_name(self.counter_signal).length
         self.counter = 0
+        self.frame_id = message.frame_id
+        self.data_id = message.frame_id & 0xFF
+        self.is_extended_id = bool(message.is_extended_frame)
         self.limits = {s.name: (s.minimum, s.maximum) for s in message.signals}
+
+    def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
+        raise NotImplementedError
+
+    def _message(self, payload: bytes, now: float) -> can.Message:
+        """The frame of `payload` (CRC byte 0) with its CRC set, stamped `now`."""
+        data = bytearray(payload)
+        data[self.crc_byte] = e2e.compute_crc(data, self.crc_byte, _CRC, self.data_id)
+        return can.Message(
+            timestamp=now,
+            arbitration_id=self.frame_id,
+            is_extended_id=self.is_extended_id,
+            data=data,
+        )
+
+
+class _CantoolsOutput(_Output):
+    """Encodes with cantools' Message.encode: the fallback, and the tests' reference."""
+
+    def __init__(self, *args, strict: bool = False) -> None:
+        super().__init__(*args)
+        self.strict = strict
+
+    def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
+        signals = dict(zip(self.value_names, values, strict=True))
+        signals.update(zip(self.int_names, ints, strict=True))
+        for bit, name in self.flag_bits:
+            signals[name] = 1 if flags & bit else 0
+        clipped = self.counts.clipped
+        for name, value in signals.items():
+            lo, hi = self.limits[name]
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                clipped[name] += 1
+                signals[name] = lo if lo is not None and value < lo else hi
+        signals[self.counter_signal] = self.counter
+        signals[self.crc_signal] = 0
+        self.counter = (self.counter + 1) % self.counter_modulo
+        # Every signal is set and within its DBC range (clipped above), which is all that
+        # strict=True re-checks, at two thirds of encode's cost.
+        payload = self.message.encode(signals, scaling=True, padding=False, strict=self.strict)
+        return self._message(payload, now)
+
+
+def _clip(signal: Signal, value: float) -> float:
+    """`value` clipped to the signal's DBC range, as `encode` clips."""
+    lo, hi = signal.minimum, signal.maximum
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        return lo if lo is not None and value < lo else hi
+    return value
+
+
+def _shift(signal: Signal, length: int) -> int:
+    """Where the signal's least significant bit sits in the payload int.
+
+    Little-endian (Intel) signals: in int.from_bytes(payload, "little"), at the DBC start
+    bit. Big-endian (Motorola): in int.from_bytes(payload, "big"), just below the MSB,
+    whose network bit number (bit 0 = MSB of byte 0) is byte * 8 + 7 - bit of the DBC's
+    start bit (as cantools' utils.start_bit).
+    """
+    if signal.byte_order == "little_endian":
+        return signal.start
+    msb = 8 * (signal.start // 8) + 7 - signal.start % 8
+    return 8 * length - msb - signal.length
+
+
+def _reverse(bits: int, length: int) -> int:
+    """A big-endian-int bit pattern as bits of the little-endian int (bytes reversed)."""
+    return int.from_bytes(bits.to_bytes(length, "big"), "little")
+
+
+def _bits(signal: Signal, raw: int, length: int) -> int:
+    """`raw` (two's complement if negative) at its place in the little-endian payload int."""
+    bits = (raw & ((1 << signal.length) - 1)) << _shift(signal, length)
+    return _reverse(bits, length) if signal.byte_order == "big_endian" else bits
+
+
+def _raw(signal: Signal, value: float) -> int:
+    """cantools' scaled -> raw conversion of a numeric value."""
+    return signal.conversion.numeric_scaled_to_raw(value)
+
+
+def packing_problem(
+    message: Message,
+    names: Sequence[str],
+    flag_names: Sequence[str] = (),
+) -> str | None:
+    """Why `_PackedOutput` cannot encode `message` (None: it can).
+
+    `names`: the signals filled with values clipped to their DBC range; `flag_names`: the
+    signals filled with 0 or 1. With the CRC and counter they must be exactly the
+    message's signals, and no value they (or the counter, or the CRC's placeholder 0) can
+    take may overflow its field (cantools' bitstruct would raise an OverflowError; the
+    packer would wrap it).
+    """
+    if message.is_container:
+        return "container message"
+    if message.is_multiplexed():
+        return "multiplexed"
+    counter = f"{message.name}_COUNTER"
+    expected = [*names, *flag_names, f"{message.name}_CRC", counter]
+    actual = [s.name for s in message.signals]
+    if sorted(actual) != sorted(expected):
+        return f"signals differ from the encoder's: {sorted(set(actual) ^ set(expected))}"
+    n = message.length
+    used = 0
+    for s in message.signals:
+        if s.conversion.is_float:
+            return f"{s.name}: float signal"
+        shift = _shift(s, n)
+        if s.length < 1 or shift < 0 or shift + s.length > 8 * n:
+            return f"{s.name}: not inside the payload"
+        field = _bits(s, -1, n)
+        if used & field:
+            return f"{s.name}: overlaps another signal"
+        used |= field
+        if s.name in flag_names:
+            values = [_clip(s, 0), _clip(s, 1)]
+        elif s.name in names:
+            # A clipped value lies in [minimum, maximum] and scaled -> raw is monotonic,
+            # so the raws of the two limits bound every raw.
+            if s.minimum is None or s.maximum is None:
+                return f"{s.name}: no DBC range to clip to"
+            values = [s.minimum, s.maximum]
+        elif s.name == counter:
+            if s.length > 12:
+                return f"{s.name}: counter longer than 12 bits (looked up per value)"
+            values = [0, (1 << s.length) - 1]
+        else:
+            values = [0]  # the CRC, until it is set
+        if any(abs(v) >= 2**53 for v in values):
+            # Beyond it an int value's true division (in `_PackedOutput.frame`) and
+            # LinearIntegerConversion's integer path could round differently.
+            return f"{s.name}: range beyond float precision"
+        raws = [_raw(s, v) for v in values]
+        if s.is_signed:
+            lo, hi = -(1 << (s.length - 1)), (1 << (s.length - 1)) - 1
+        else:
+            lo, hi = 0, (1 << s.length) - 1
+        if not all(lo <= raw <= hi for raw in raws):
+            return f"{s.name}: raws {raws} overflow its {s.length} bits"
+    return None
+
+
+class _PackedOutput(_Output):
+    """Packs the payload from the signals' layouts: cantools' bytes, no cantools call.
+
+    Float values go through cantools' scaled -> raw, round((value - offset) / scale):
+    LinearConversion's own operations; IdentityConversion's round(value) and
+    LinearIntegerConversion's exact-quotient path give the same integer within 2**53
+    (`packing_problem`). Negative raws go in two's complement (raw & mask), as bitstruct
+    packs them. The integer signals are looked up together: every combination of values
+    in their DBC ranges is packed at start by cantools' own conversion (at most
+    `_TABLE_MAX` of them; a combination not in the table takes the float path, clipping
+    and all). So are the flag signals (every combination, with the names it clips) and
+    the counter.
+    """
+
+    def __init__(self, *args) -> None:
+        super().__init__(*args)
+        message = self.message
+        n = self.length = message.length
+        by_name = {s.name: s for s in message.signals}
+        self.fields = tuple(self._field(by_name[name]) for name in self.value_names)
+        int_signals = [by_name[name] for name in self.int_names]
+        self.int_fields = tuple(self._field(s) for s in int_signals)
+        self.has_big = any(s.byte_order == "big_endian" for s in message.signals)
+        # The int values -> their bits, for every combination within the DBC ranges.
+        self.int_table: dict[tuple[int, ...], int] = {}
+        ranges = [range(math.ceil(s.minimum), math.floor(s.maximum) + 1) for s in int_signals]
+        if math.prod(len(r) for r in ranges) <= _TABLE_MAX:
+            per_value = [
+                {v: _bits(s, _raw(s, v), n) for v in r}
+                for s, r in zip(int_signals, ranges, strict=True)
+            ]
+            for combo in itertools.product(*ranges):
+                bits = 0
+                for value, table in zip(combo, per_value, strict=True):
+                    bits |= table[value]
+                self.int_table[combo] = bits
+        counter = by_name[self.counter_signal]
+        self.counter_bits = tuple(
+            _bits(counter, _raw(counter, k), n) for k in range(self.counter_modulo)
+        )
+        self.flag_mask = 0
+        for bit, _ in self.flag_bits:
+            self.flag_mask |= bit
+        # flags & flag_mask -> (bits of the flag signals, names they clip).
+        self.flag_table: dict[int, tuple[int, tuple[str, ...]]] = {}
+        flag_signals = [(bit, by_name[name]) for bit, name in self.flag_bits]
+        for combo in range(1 << len(flag_signals)):
+            flags, bits, clipped = 0, 0, []
+            for k, (bit, s) in enumerate(flag_signals):
+                value = (combo >> k) & 1
+                flags |= bit if value else 0
+                if _clip(s, value) != value:
+                    clipped.append(s.name)
+                bits |= _bits(s, _raw(s, _clip(s, value)), n)
+            self.flag_table[flags] = (bits, tuple(clipped))
+
+    def _field(self, s: Signal) -> tuple:
+        return (
+            s.name,
+            s.minimum,
+            s.maximum,
+            s.conversion.offset,
+            s.conversion.scale,
+            (1 << s.length) - 1,
+            _shift(s, self.length),
+            s.byte_order == "big_endian",
+        )
+
+    def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
+        clipped = self.counts.clipped
+        bits = self.int_table.get(ints)
+        if bits is None:
+            bits, big = self._pack(ints, self.int_fields, 0, 0)
+            bits, big = self._pack(values, self.fields, bits, big)
+        else:
+            big = 0
+            # _pack inline: the float values of every step.
+            for value, (name, lo, hi, offset, scale, mask, shift, is_big) in zip(
+                values, self.fields, strict=False
+            ):
+                if value < lo:
+                    clipped[name] += 1
+                    value = lo
+                elif value > hi:
+                    clipped[name] += 1
+                    value = hi
+                if is_big:
+                    big |= (round((value - offset) / scale) & mask) << shift
+                else:
+                    bits |= (round((value - offset) / scale) & mask) << shift
+        flag_bits, flags_clipped = self.flag_table[flags & self.flag_mask]
+        if flags_clipped:
+            for name in flags_clipped:
+                clipped[name] += 1
+        counter = self.counter
+        bits |= flag_bits | self.counter_bits[counter]
+        self.counter = (counter + 1) % self.counter_modulo
+        n = self.length
+        if self.has_big:
+            bits |= _reverse(big, n)
+        data = bytearray(bits.to_bytes(n, "little"))
+        data[self.crc_byte] = e2e.compute_crc(data, self.crc_byte, _CRC, self.data_id)
+        return can.Message(
+            timestamp=now,
+            arbitration_id=self.frame_id,
+            is_extended_id=self.is_extended_id,
+            data=data,
+        )
+
+    def _pack(self, values: Sequence, fields: tuple, bits: int, big: int) -> tuple[int, int]:
+        """`values` clipped, counted and converted, ORed into (little bits, big bits)."""
+        clipped = self.counts.clipped
+        for value, (name, lo, hi, offset, scale, mask, shift, is_big) in zip(
+            values, fields, strict=True
+        ):
+            if value < lo:
+                clipped[name] += 1
+                value = lo
+            elif value > hi:
+                clipped[name] += 1
+                value = hi
+            if is_big:
+                big |= (round((value - offset) / scale) & mask) << shift
+            else:
+                bits |= (round((value - offset) / scale) & mask) << shift
+        return bits, big
 
 
 class OutputEncoder:
     """Encodes one step's States into the state and warning frames."""
 
     strict = False
-    """cantools' strict range check on encode: redundant after the clipping in `_frame`
-    (tests/perf/test_output_encoder.py runs both and compares the bytes)."""
+    """cantools' strict range check on encode (cantools path only): redundant after the
+    clipping (tests/perf/test_output_encoder.py runs both and compares the bytes)."""
+
+    packed = True
+    """Pack payloads with `_PackedOutput` where it covers the message; False, or strict:
+    cantools' Message.encode for every frame (the reference of tests and scripts/bench)."""
 
     def __init__(self, db: Database, output: OutputConfig, counts: Counts) -> None:
         self.counts = counts
-        self.state = _Output(db.get_message_by_name(output.state_message))
-        self.warning = _Output(db.get_message_by_name(output.warning_message))
+        state = db.get_message_by_name(output.state_message)
+        warning = db.get_message_by_name(output.warning_message)
+        self.state = self._output(state, STATE_VALUES, STATE_INTS, ())
+        self.warning = self._output(warning, WARNING_VALUES, WARNING_INTS, _FAULT_BITS)
+        self._ttr_max = self.warning.limits["TimeToRollover"][1]
+
+    def _output(
+        self,
+        message: Message,
+        value_names: Sequence[str],
+        int_names: Sequence[str],
+        flag_bits: Sequence[tuple[int, str]],
+    ) -> _Output:
+        args = (message, value_names, int_names, flag_bits, self.counts)
+        flag_names = [name for _, name in flag_bits]
+        if (
+            self.packed
+            and not self.strict
+            and packing_problem(message, [*value_names, *int_names], flag_names) is None
+        ):
+            return _PackedOutput(*args)
+        return _CantoolsOutput(*args, strict=self.strict)
 
     def encode(
         self, states: States, faults: Input, bus_fault: bool, now: float
     ) -> list[can.Message]:
         """The frames for one step, stamped `now` (s). `faults`: inputs stale or rejected."""
-        state_valid = {
-            "RollAngleValid": states.phi_valid,
-            "RollRateValid": states.p_valid,
-            "LatVelocityValid": states.vy_valid,
-            "LongVelocityValid": states.vx_valid,
-        }
-        state_values = {
-            "RollAngle": (states.phi * _DEG, "RollAngleValid"),
-            "RollRate": (states.p * _DEG, "RollRateValid"),
-            "LatVelocity": (states.vy, "LatVelocityValid"),
-            "LongVelocity": (states.vx, "LongVelocityValid"),
-        }
-        signals: dict[str, float] = {}
-        for name, (value, valid_name) in state_values.items():
-            if not math.isfinite(value):
-                self.counts.not_finite_out[name] += 1
-                value, state_valid[valid_name] = 0.0, False
-            signals[name] = value
-        signals.update({k: int(v) for k, v in state_valid.items()})
-        frames = [self._frame(self.state, signals, now)]
+        isfinite = math.isfinite
+        phi = states.phi * _DEG
+        p = states.p * _DEG
+        vy = states.vy
+        vx = states.vx
+        phi_valid = int(states.phi_valid)
+        p_valid = int(states.p_valid)
+        vy_valid = int(states.vy_valid)
+        vx_valid = int(states.vx_valid)
+        if not (isfinite(phi) and isfinite(p) and isfinite(vy) and isfinite(vx)):
+            not_finite = self.counts.not_finite_out
+            if not isfinite(phi):
+                not_finite["RollAngle"] += 1
+                phi, phi_valid = 0.0, 0
+            if not isfinite(p):
+                not_finite["RollRate"] += 1
+                p, p_valid = 0.0, 0
+            if not isfinite(vy):
+                not_finite["LatVelocity"] += 1
+                vy, vy_valid = 0.0, 0
+            if not isfinite(vx):
+                not_finite["LongVelocity"] += 1
+                vx, vx_valid = 0.0, 0
+        state = self.state.frame((phi, p, vy, vx), (phi_valid, p_valid, vy_valid, vx_valid), 0, now)
 
-        ttr = states.time_to_rollover
-        _, ttr_max = self.warning.limits["TimeToRollover"]
         # The DBC's maximum means "not predicted" (or later than it): saturating to it is
         # the encoding, not a clip worth counting. inf is the estimator's "not predicted".
-        ttr = min(ttr, ttr_max)
+        ttr = min(states.time_to_rollover, self._ttr_max)
         index = states.rollover_index
-        warning: dict[str, float] = {
-            "WarningLevel": int(states.warning_level),
-            "PrimaryRollSource": int(states.phi_source),
-            "PrimaryLatVelSource": int(states.vy_source),
-            "LowSpeedHold": int(states.low_speed),
-            "FaultBus": int(bus_fault),
-        }
-        for name, value in (("RolloverIndex", index), ("TimeToRollover", ttr)):
-            if not math.isfinite(value):
-                self.counts.not_finite_out[name] += 1
-                value = 0.0
-            warning[name] = value
-        fault_bits = int(faults)
-        for bit, name in _FAULT_BITS:
-            warning[name] = 1 if fault_bits & bit else 0
-        frames.append(self._frame(self.warning, warning, now))
-        return frames
-
-    def _frame(self, out: _Output, signals: dict[str, float], now: float) -> can.Message:
-        for name, value in signals.items():
-            lo, hi = out.limits[name]
-            if (lo is not None and value < lo) or (hi is not None and value > hi):
-                self.counts.clipped[name] += 1
-                signals[name] = lo if lo is not None and value < lo else hi
-        signals[out.counter_signal] = out.counter
-        signals[out.crc_signal] = 0
-        out.counter = (out.counter + 1) % out.counter_modulo
-        # Every signal is set and within its DBC range (clipped above), which is all that
-        # strict=True re-checks, at two thirds of encode's cost.
-        payload = out.message.encode(signals, scaling=True, padding=False, strict=self.strict)
-        data = e2e.apply_crc(payload, out.crc_byte, _CRC, out.message.frame_id & 0xFF)
-        return can.Message(
-            timestamp=now,
-            arbitration_id=out.message.frame_id,
-            is_extended_id=bool(out.message.is_extended_frame),
-            data=data,
+        if not isfinite(index):
+            self.counts.not_finite_out["RolloverIndex"] += 1
+            index = 0.0
+        if not isfinite(ttr):
+            self.counts.not_finite_out["TimeToRollover"] += 1
+            ttr = 0.0
+        ints = (
+            int(states.warning_level),
+            int(states.phi_source),
+            int(states.vy_source),
+            int(states.low_speed),
+            int(bus_fault),
         )
+        warning = self.warning.frame((index, ttr), ints, int(faults), now)
+        return [state, warning]
