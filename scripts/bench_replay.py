@@ -21,6 +21,7 @@ import can
 import numpy as np
 from bench_common import Figure
 
+from rollcan.gateway.candump import CandumpLog, read_candump
 from rollcan.gateway.config import load_config
 from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.offline.replay import replay
@@ -31,7 +32,8 @@ def _segment_rates(marks: list[tuple[float, float]], traffic, t0: float) -> list
     rates = []
     for (t_a, w_a), (t_b, w_b) in itertools.pairwise(marks):
         n = np.searchsorted(traffic.t + t0, t_b) - np.searchsorted(traffic.t + t0, t_a)
-        rates.append(float(n) / (w_b - w_a))
+        if n:  # the mark after the last frame can close an empty segment
+            rates.append(float(n) / (w_b - w_a))
     return rates
 
 
@@ -121,69 +123,78 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
     return [fig_rc, fig_base, fig_rt, fig_base_rt, *parts, fig_make]
 
 
-def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figure]:
-    """Where replay's time goes, on the log's first `seconds`: reading alone, reading and
-    decoding everything (the baseline's work), and reading plus the gateway's steps
-    (run_frames, no files written). Each is one pass, frames/s."""
+def _head(log: Path, start: float, seconds: float) -> Path:
+    """The log's lines up to `start + seconds` (s), as a file beside it (cached)."""
+    head = log.with_name(f"{log.stem}-head{seconds:g}s.log")
+    if not head.exists():
+        with log.open() as src, head.open("w") as dst:
+            for line in src:
+                if float(line[1 : line.index(")")]) > start + seconds:
+                    break
+                dst.write(line)
+    return head
 
-    def head():
-        with can.LogReader(log) as reader:
-            for msg in reader:
-                if msg.timestamp > start + seconds:
-                    return
-                yield msg
+
+def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figure]:
+    """Where replay's time goes, on the log's first `seconds` (one pass each, frames/s):
+    reading alone (python-can's LogReader; rollcan's reader building every frame; rollcan's
+    reader building the mapped IDs only, as replay reads), reading and decoding everything
+    (the baseline's work), and replay's reading plus the gateway's steps (run_frames, no
+    files written)."""
+    head = _head(log, start, seconds)
+    only = Gateway(config).mapped_ids()
 
     def read() -> int:
-        return sum(1 for _ in head())
+        with can.LogReader(head) as reader:
+            return sum(1 for _ in reader)
 
     def decode_all() -> int:
         n = 0
         decode = db.decode_message
-        for msg in head():
-            decode(msg.arbitration_id, msg.data)
-            n += 1
+        with can.LogReader(head) as reader:
+            for msg in reader:
+                decode(msg.arbitration_id, msg.data)
+                n += 1
         return n
+
+    def read_all() -> int:
+        return sum(1 for _ in read_candump(head))
+
+    def read_mapped() -> int:
+        log = CandumpLog(head, only)
+        return sum(1 for _ in log) + log.skipped
 
     def gateway_steps() -> int:
-        n = 0
-
-        def counted():
-            nonlocal n
-            for msg in head():
-                n += 1
-                yield msg
-
-        for _ in run_frames(Gateway(config), counted()):
+        log = CandumpLog(head, only)
+        gateway = Gateway(config)
+        for _ in run_frames(gateway, log):
             pass
-        return n
+        return gateway.counts.received + log.skipped
 
     cases = [
         ("python-can LogReader alone", read),
+        ("rollcan.gateway.candump reader alone, every frame built", read_all),
+        ("rollcan.gateway.candump reader alone, mapped IDs built (as replay)", read_mapped),
         ("LogReader + cantools decode all (baseline's work)", decode_all),
-        ("LogReader + Gateway run_frames, no files", gateway_steps),
+        ("rollcan reader (mapped IDs) + Gateway run_frames, no files", gateway_steps),
     ]
-    try:  # rollcan's own candump reader, where the tree has one
-        from rollcan.gateway.candump import read_candump
-    except ImportError:
-        pass
-    else:
-
-        def read_fast() -> int:
-            n = 0
-            for msg in read_candump(log):
-                if msg.timestamp > start + seconds:
-                    break
-                n += 1
-            return n
-
-        cases.insert(1, ("rollcan.gateway.candump reader alone", read_fast))
     figs = []
+    n_frames = None
     for name, fn in cases:
         start_wall = time.perf_counter()
         n = fn()
-        rate = n / (time.perf_counter() - start_wall)
+        wall = time.perf_counter() - start_wall
+        n_frames = n_frames or n
+        if n != n_frames:
+            raise RuntimeError(f"{name}: {n} frames, {n_frames} in the first case")
         figs.append(
-            Figure("3 replay", name, "frames/s", [rate], note=f"first {seconds:g} s of the log")
+            Figure(
+                "3 replay",
+                name,
+                "frames/s",
+                [n_frames / wall],
+                note=f"first {seconds:g} s of the log, {n_frames:,} frames",
+            )
         )
         if name.startswith("rollcan.gateway.candump"):
             figs[-1].note += ", ratio vs python-can's LogReader"
