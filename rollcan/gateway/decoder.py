@@ -1,7 +1,14 @@
 """Input frames -> SI values: decode only the mapped IDs, check them, count every frame.
 
-Checks in order, first failure rejects the frame: DLC, CRC, cantools decode, alive counter.
+Checks in order, first failure rejects the frame: DLC, CRC, decode, alive counter.
 Then per signal: not finite, outside the DBC [min, max], the sensor's valid bit clear.
+
+Decoding reads the signals the mapping uses straight from the payload bits (`Unpacker`:
+int.from_bytes, shift, mask, raw * scale + offset, cantools' own formula), not through
+cantools' Message.decode, whose per-signal Python work costs about 2 us a frame;
+tests/perf/test_input_unpacker.py checks the values equal cantools' on random payloads.
+A message it does not cover (multiplexed, container, IEEE float signals) is decoded by
+cantools.
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ from cantools.database.can import Database, Message
 from rollcan.gateway import e2e
 from rollcan.gateway.config import InputMapping, crc_byte_index
 from rollcan.gateway.counts import Counts, Reject
+from rollcan.gateway.layout import lsb_shift
 
 
 class SignalValue(NamedTuple):
@@ -23,6 +31,56 @@ class SignalValue(NamedTuple):
     name: str
     value: float
     sensor_valid: bool
+
+
+class Unpacker:
+    """Decodes the named signals of one message from its payload, as cantools would.
+
+    Values are raw * scale + offset with the raw read by shift and mask (two's complement
+    for signed signals): cantools' conversions compute the same (decode_choices=False).
+    Call only with a payload of the message's length.
+    """
+
+    def __init__(self, message: Message, names: list[str]) -> None:
+        n = message.length
+        self.big_endian = False
+        fields = []
+        for name in dict.fromkeys(names):
+            signal = message.get_signal_by_name(name)
+            big = signal.byte_order == "big_endian"
+            self.big_endian |= big
+            sign = 1 << (signal.length - 1) if signal.is_signed else 0
+            mask = (1 << signal.length) - 1
+            scale, offset = signal.conversion.scale, signal.conversion.offset
+            fields.append((name, big, lsb_shift(signal, n), mask, sign, scale, offset))
+        self.fields = tuple(fields)
+
+    @staticmethod
+    def problem(message: Message, names: list[str]) -> str | None:
+        """Why an Unpacker cannot decode `names` of `message` (None: it can)."""
+        if message.is_container:
+            return "container message"
+        if message.is_multiplexed():
+            return "multiplexed"
+        for name in names:
+            signal = message.get_signal_by_name(name)
+            if signal.conversion.is_float:
+                return f"{name}: IEEE float signal"
+            shift = lsb_shift(signal, message.length)
+            if signal.length < 1 or shift < 0 or shift + signal.length > 8 * message.length:
+                return f"{name}: not inside the payload"
+        return None
+
+    def __call__(self, data: bytes) -> dict[str, int | float]:
+        little = int.from_bytes(data, "little")
+        big = int.from_bytes(data, "big") if self.big_endian else 0
+        values = {}
+        for name, is_big, shift, mask, sign, scale, offset in self.fields:
+            raw = ((big if is_big else little) >> shift) & mask
+            if raw & sign:
+                raw -= sign << 1
+            values[name] = raw * scale + offset
+        return values
 
 
 class _MessageDecoder:
@@ -55,6 +113,14 @@ class _MessageDecoder:
             (m.name, m.signal, *self.limits[m.signal], m.valid_signal, m.scale, m.offset)
             for m in mappings
         )
+        needed = [m.signal for m in mappings] + [m.valid_signal for m in mappings]
+        needed = [name for name in needed if name is not None]
+        if self.counter is not None:
+            needed.append(self.counter)
+        problem = Unpacker.problem(message, needed)
+        self.unpack = Unpacker(message, needed) if problem is None else None
+        """The fast decoder, or None: cantools' Message.decode (`problem` says why)."""
+        self.unpack_problem = problem
 
 
 class InputDecoder:
@@ -106,7 +172,9 @@ class InputDecoder:
         data = bytes(msg.data)
         reason = self._check_payload(dec, data)
         decoded = None
-        if reason is None:
+        if reason is None and dec.unpack is not None:
+            decoded = dec.unpack(data)  # the length is checked: nothing here can fail
+        elif reason is None:
             try:
                 decoded = dec.message.decode(data, decode_choices=False, scaling=True)
             except Exception:  # cantools raises DecodeError and struct/bitstruct errors

@@ -30,6 +30,7 @@ from rollcan.estimation.signals import Input, States
 from rollcan.gateway import e2e
 from rollcan.gateway.config import OutputConfig, crc_byte_index
 from rollcan.gateway.counts import Counts
+from rollcan.gateway.layout import lsb_shift
 
 FAULT_SIGNALS: dict[Input, str] = {
     Input.STEER: "FaultSteer",
@@ -147,20 +148,6 @@ def _clip(signal: Signal, value: float) -> float:
     return value
 
 
-def _shift(signal: Signal, length: int) -> int:
-    """Where the signal's least significant bit sits in the payload int.
-
-    Little-endian (Intel) signals: in int.from_bytes(payload, "little"), at the DBC start
-    bit. Big-endian (Motorola): in int.from_bytes(payload, "big"), just below the MSB,
-    whose network bit number (bit 0 = MSB of byte 0) is byte * 8 + 7 - bit of the DBC's
-    start bit (as cantools' utils.start_bit).
-    """
-    if signal.byte_order == "little_endian":
-        return signal.start
-    msb = 8 * (signal.start // 8) + 7 - signal.start % 8
-    return 8 * length - msb - signal.length
-
-
 def _reverse(bits: int, length: int) -> int:
     """A big-endian-int bit pattern as bits of the little-endian int (bytes reversed)."""
     return int.from_bytes(bits.to_bytes(length, "big"), "little")
@@ -168,7 +155,7 @@ def _reverse(bits: int, length: int) -> int:
 
 def _bits(signal: Signal, raw: int, length: int) -> int:
     """`raw` (two's complement if negative) at its place in the little-endian payload int."""
-    bits = (raw & ((1 << signal.length) - 1)) << _shift(signal, length)
+    bits = (raw & ((1 << signal.length) - 1)) << lsb_shift(signal, length)
     return _reverse(bits, length) if signal.byte_order == "big_endian" else bits
 
 
@@ -204,7 +191,7 @@ def packing_problem(
     for s in message.signals:
         if s.conversion.is_float:
             return f"{s.name}: float signal"
-        shift = _shift(s, n)
+        shift = lsb_shift(s, n)
         if s.length < 1 or shift < 0 or shift + s.length > 8 * n:
             return f"{s.name}: not inside the payload"
         field = _bits(s, -1, n)
@@ -303,7 +290,7 @@ class _PackedOutput(_Output):
             s.conversion.offset,
             s.conversion.scale,
             (1 << s.length) - 1,
-            _shift(s, self.length),
+            lsb_shift(s, self.length),
             s.byte_order == "big_endian",
         )
 
