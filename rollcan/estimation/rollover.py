@@ -96,17 +96,17 @@ class RolloverMonitor:
         return RolloverAssessment(ltr_now, ttr, sign * magnitude, self.level)
 
     def _raw_level(self, magnitude: float, urgent: bool, margin: float) -> WarningLevel:
-        level = WarningLevel.NONE
-        for candidate, threshold in zip(
-            (WarningLevel.CAUTION, WarningLevel.WARNING, WarningLevel.CRITICAL),
-            self._thresholds,
-            strict=True,
-        ):
-            if magnitude >= threshold - margin:
-                level = candidate
+        """The highest level whose threshold (less `margin`) `magnitude` reaches."""
         if urgent:
-            level = WarningLevel.CRITICAL
-        return level
+            return WarningLevel.CRITICAL
+        caution, warning, critical = self._thresholds
+        if magnitude >= critical - margin:
+            return WarningLevel.CRITICAL
+        if magnitude >= warning - margin:
+            return WarningLevel.WARNING
+        if magnitude >= caution - margin:
+            return WarningLevel.CAUTION
+        return WarningLevel.NONE
 
     def _update_level(self, magnitude: float, urgent: bool) -> WarningLevel:
         entered = self._raw_level(magnitude, urgent, 0.0)

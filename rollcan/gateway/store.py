@@ -29,6 +29,7 @@ class SignalStore:
 
     def __init__(self, mappings: tuple[InputMapping, ...], counts: Counts) -> None:
         self._slots = {m.name: _Slot(timeout=m.timeout) for m in mappings}
+        self._entries = tuple((name, _BITS[name], slot) for name, slot in self._slots.items())
         self._counts = counts
 
     def update(self, name: str, value: float, sensor_valid: bool, now: float) -> None:
@@ -47,8 +48,7 @@ class SignalStore:
         inputs = Inputs()
         # Plain ints while collecting: each IntFlag `|` costs about 1 us, up to 18 a step.
         stale = valid = 0
-        for name, slot in self._slots.items():
-            bit = _BITS[name]
+        for name, bit, slot in self._entries:
             is_stale = now - slot.stamp > slot.timeout
             if is_stale and not slot.stale:
                 self._counts.went_stale[name] += 1
