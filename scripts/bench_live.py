@@ -3,15 +3,17 @@
 
 One process (the virtual bus is in-process only) holds three parties on one channel:
 - a player thread sending the bench bus's frames on their schedule (batches every 0.5 ms);
-- the daemon, `rollcan.gateway.daemon.Daemon` with the default config, in its own loop
-  thread plus its receive thread;
+- the daemon, `rollcan.gateway.daemon.Daemon` with the default config: its loop thread
+  (which also drains the bus before each step) plus its link thread (opens the bus,
+  then sleeps until a failure or stop);
 - a listener thread receiving the ROLLCAN_STATE frames.
-CPU is read per thread from /proc/self/task/<tid>/stat, so the daemon's share (loop +
-receive thread) is reported apart from the player's and the listener's. The virtual bus
+CPU is read per thread from /proc/self/task/<tid>/schedstat, so the daemon's share (loop
++ link thread; key "rx" in the JSON, the receive thread's name before the loop took over
+reception) is reported apart from the player's and the listener's. The virtual bus
 deep-copies each frame for every receiver in the *sender's* thread, so that cost lands on
 the player (input) and on the daemon's loop (its two output frames a step). Unlike
-SocketCAN, the virtual bus filters in software: the daemon's receive thread takes every
-frame off its queue, mapped or not.
+SocketCAN, the virtual bus filters in software: the daemon's drain takes every frame off
+its queue, mapped or not.
 
 Run alone: .venv/bin/python scripts/bench_live.py --seconds 15 --scale 1.0 [--fifo 10]
 (prints JSON)
@@ -194,8 +196,8 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
     if not daemon.running.wait(5.0) or not daemon.link.opened.wait(5.0):
         raise RuntimeError("daemon did not start")
     time.sleep(0.5)  # settle: discretisation caches, first steps
-    rx = next(t for t in threading.enumerate() if t.name == "rollcan-rx")
-    ids["rx"] = rx.native_id
+    rx = next(t for t in threading.enumerate() if t.name in ("rollcan-link", "rollcan-rx"))
+    ids["rx"] = rx.native_id  # the link thread (named rollcan-rx when it also received)
     realtime(fifo, rx.native_id)
     player = threading.Thread(target=play, name="player", daemon=True)
     player.start()
@@ -261,6 +263,7 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
         "rejected": {str(k): int(v) for k, v in counts.rejected.items()},
         "received_by_daemon": counts.received,
         "overruns": counts.overruns,
+        "drains_capped": getattr(daemon.link, "drains_capped", 0),
         "backlog_max": backlog[0],
         "player_late_max_ms": stats["player_late_max"] * 1e3,
         "period_ms": percentiles(intervals_ms),

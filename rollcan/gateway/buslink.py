@@ -1,4 +1,11 @@
-"""The live bus: a receive thread, sends from the loop, and reopen with back-off on failure.
+"""The live bus: frames drained in the loop thread, sends from it, reopen with back-off.
+
+The loop thread does all the bus I/O of a running link: `drain(now)` right before each
+step takes every frame pending on the bus without blocking, then the step's frames are
+sent. A link thread only opens the bus (and reopens it after a failure, with back-off);
+while the bus is up it sleeps on an Event and costs nothing. (A receive thread blocked in
+recv woke once per frame, ~2,000 times a second on the bench's virtual bus, taking the
+GIL from the loop each time: 4-6 % of a core for a hand-over the step does not need.)
 
 A bus error (python-can error on recv or send, interface down, bus-off, a failed open)
 never ends the daemon unless `exit_on_error`: the link closes the bus, tells the
@@ -29,12 +36,43 @@ them means the interface is gone.
 STABLE_AFTER = 0.5
 """s; a bus that stayed open this long (or delivered a frame) resets the back-off."""
 
-RECV_TIMEOUT = 0.05
-"""s; how long one recv blocks, which bounds how fast the thread sees a stop request."""
+DRAIN_MAX = 500
+"""Frames taken off the bus by one `drain` at most (those the filters drop included).
+
+So a flood cannot starve the step: 500 mapped frames take about 3.5 ms to decode, a third
+of a 100 Hz period. It is 6 periods of a saturated 1 Mbit/s bus (8,000 frames/s), so a
+backlog after a stall is caught up within a few steps. What is left stays queued on the
+bus for the next drain (nothing is lost; `drains_capped` counts such drains).
+"""
+
+HOLD_MAX = 1.0
+"""s; a frame stamped up to this long after a step's deadline waits for a later step.
+
+Beyond it the timestamp is taken to be on another clock than the wall clock (an
+adapter's), and the frame is used by the step that drains it.
+"""
+
+RecvInternal = Callable[[float], tuple[can.Message | None, bool]]
+
+
+def _reader(bus: can.BusABC) -> tuple[RecvInternal, Callable[[can.Message], bool]]:
+    """(read, matches): a non-blocking read of one frame, and the bus's software filter.
+
+    Not `bus.recv(0)`: python-can's recv returns None as soon as its timeout has passed
+    after a frame its *software* filter dropped (the virtual bus filters that way; only
+    interfaces with kernel or hardware filters, such as SocketCAN, hand over filtered
+    frames), so with timeout 0 a drain would stop at the first unmapped frame and leave
+    the rest queued. BusABC.recv is this same `_recv_internal` + `_matches_filters` pair
+    (the interface contract of python-can) with a deadline around it; an interface that
+    replaces recv itself is read through its recv.
+    """
+    if type(bus).recv is not can.BusABC.recv:
+        return (lambda timeout: (bus.recv(timeout), True)), (lambda msg: True)
+    return bus._recv_internal, bus._matches_filters
 
 
 class BusLink:
-    """Owns the python-can bus; `on_frame(msg, now)` is called from the receive thread."""
+    """Owns the python-can bus; `drain(now)` (from the loop thread) calls `on_frame(msg, now)`."""
 
     def __init__(
         self,
@@ -59,10 +97,16 @@ class BusLink:
         self._clock = clock
         self._lock = threading.Lock()
         self._bus: can.BusABC | None = None
+        self._read: RecvInternal | None = None
+        self._matches: Callable[[can.Message], bool] | None = None
+        self._delivered = False  # a frame came since the bus opened (resets the back-off)
+        self._held: list[can.Message] = []  # received after the deadline of the last drain
         self._stop = threading.Event()
-        self._reopen = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="rollcan-rx", daemon=True)
+        self._wake = threading.Event()  # stop, or the bus was closed on a failure
+        self._thread = threading.Thread(target=self._run, name="rollcan-link", daemon=True)
         self._send_failures = 0
+        self.drains_capped = 0
+        """Drains that stopped at DRAIN_MAX, leaving frames queued for the next step."""
         self.fatal: BaseException | None = None
         """The error that ended the link when exit_on_error is set."""
         self.opened = threading.Event()
@@ -79,14 +123,95 @@ class BusLink:
         return self._bus is not None
 
     def start(self) -> None:
-        """Start the receive thread; it opens the bus."""
+        """Start the link thread; it opens the bus."""
         self._thread.start()
 
     def stop(self, timeout: float = 2.0) -> None:
-        """Stop the receive thread and close the bus."""
+        """Stop the link thread and close the bus."""
         self._stop.set()
+        self._wake.set()
         self._thread.join(timeout)
-        self._close()
+        self._close(self._bus)
+
+    def drain(self, now: float) -> int:
+        """Hand the frames received up to `now` to on_frame (at most DRAIN_MAX); how many.
+
+        Called by the loop right before each step with the step's deadline as `now`, which
+        is also the arrival time given to every frame of the drain. Step k thus sees the
+        frames received before deadline k, as run_frames feeds a replay everything
+        stamped at or before its step time. The loop wakes a little after the deadline
+        (0.1-0.3 ms, several ms on a loaded machine, and a drain can be descheduled): a
+        frame stamped after the deadline waits for the first step whose deadline is at
+        or after its stamp, and so does every frame after it (the order is kept, which
+        the alive counter checks). The virtual bus and SocketCAN stamp frames on the
+        wall clock (time.time(): the sender's send time, the kernel's receive time). A
+        frame stamped on another clock (some interfaces use the adapter's), behind the
+        wall clock or more than HOLD_MAX ahead of it, is used by the step that drains it.
+
+        Staleness is judged at step resolution: a frame that came just after a deadline
+        counts as received at the next one, up to one period late, so an input that
+        stops goes stale at most one step later than a replay of the same log shows.
+
+        Between two drains the frames wait in the interface's receive queue. On SocketCAN
+        that is the socket's receive buffer, net.core.rmem_default (212,992 bytes by
+        default): roughly 270 frames, each charged its sk_buff's truesize of about 770
+        bytes (an estimate from the kernel's accounting; a frame that does not fit is
+        dropped by the kernel, uncounted by python-can). It holds only the mapped IDs
+        (kernel filters): one period is 3.5 frames at 100 Hz on the bench bus (350 mapped
+        frames/s), about 5 in the VM test (10 Hz, 45 frames/s), and 80 on a saturated
+        1 Mbit/s bus of nothing but mapped frames; a 150 ms stall of the loop leaves
+        about 50 on the bench bus. The default buffer holds 0.75 s of its mapped traffic.
+        python-can's virtual bus queues without limit.
+
+        A receive error closes the bus, marks FaultBus and counts a bus error; the link
+        thread reopens it after the back-off (or the link ends if exit_on_error).
+        """
+        on_frame = self._on_frame
+        # The deadline on the frames' (wall) clock, and how far ahead a stamp may be.
+        after = now + (time.time() - self._clock())
+        ahead = after + HOLD_MAX
+        handed = 0
+        held = self._held
+        if held:  # stamped after an earlier deadline
+            self._held = []
+            for i, msg in enumerate(held):
+                if after < msg.timestamp <= ahead:
+                    self._held = held[i:]
+                    break
+                on_frame(msg, now)
+                handed += 1
+        bus = self._bus
+        if bus is None:
+            return handed
+        read, matches = self._read, self._matches
+        assert read is not None and matches is not None
+        hold = self._held
+        got = False
+        budget = DRAIN_MAX
+        while budget:
+            try:
+                msg, filtered = read(0.0)
+            except Exception as exc:  # any interface error; a closed bus raises plain errors
+                self._delivered = self._delivered or got
+                self._fail(bus, f"receive failed: {exc}", exc)
+                return handed
+            if msg is None:
+                break
+            budget -= 1
+            got = True
+            if filtered or matches(msg):
+                # Once one frame is held, so is every later one: frames go to on_frame in
+                # the order they came.
+                if hold or after < msg.timestamp <= ahead:
+                    hold.append(msg)
+                else:
+                    on_frame(msg, now)
+                    handed += 1
+        else:
+            self.drains_capped += 1
+        if got:
+            self._delivered = True
+        return handed
 
     def send(self, msg: can.Message) -> bool:
         """Send one frame; False (counted) if the bus is down or the send failed."""
@@ -105,58 +230,59 @@ class BusLink:
             if self._send_failures >= SEND_ERRORS_BEFORE_REOPEN or self.exit_on_error:
                 log.error("%d sends failed in a row: reopening the bus", self._send_failures)
                 self._send_failures = 0
-                self._reopen.set()
+                self._fail(bus, "too many failed sends", None)
             return False
         self._send_failures = 0
         self.counts.sent += 1
         return True
 
     def _run(self) -> None:
+        """Open the bus, sleep while it is up, reopen it with back-off after a failure."""
         backoff = self.reopen_min
-        opened_at = -float("inf")
         first = True
         while not self._stop.is_set():
-            bus = self._bus
-            if bus is None:
-                try:
-                    bus = self._open_bus()
-                except Exception as exc:
-                    if not self._failed(f"cannot open bus: {exc}", exc):
-                        return
-                    self._stop.wait(backoff)
-                    backoff = min(2 * backoff, self.reopen_max)
-                    continue
-                with self._lock:
-                    self._bus = bus
-                opened_at = self._clock()
-                self.opened.set()
-                if not first:
-                    self.counts.bus_reopens += 1
-                    log.warning("bus reopened")
-                first = False
-            if self._clock() - opened_at >= STABLE_AFTER:
-                backoff = self.reopen_min  # it stayed up: the next failure is a new one
             try:
-                msg = bus.recv(timeout=RECV_TIMEOUT)
+                bus = self._open_bus()
             except Exception as exc:
-                self._close()
-                if not self._failed(f"receive failed: {exc}", exc):
+                if not self._failed(f"cannot open bus: {exc}", exc):
                     return
                 self._stop.wait(backoff)
                 backoff = min(2 * backoff, self.reopen_max)
                 continue
-            if self._reopen.is_set():
-                self._reopen.clear()
-                self._close()
-                if not self._failed("too many failed sends", None):
-                    return
-                self._stop.wait(backoff)
-                backoff = min(2 * backoff, self.reopen_max)
-                continue
-            if msg is not None:
-                # A frame arrived: the bus works, so the next failure starts the back-off anew.
-                backoff = self.reopen_min
-                self._on_frame(msg, self._clock())
+            read, matches = _reader(bus)
+            self._wake.clear()
+            with self._lock:
+                self._read, self._matches = read, matches
+                self._delivered = False
+                self._bus = bus
+            opened_at = self._clock()
+            self.opened.set()
+            if not first:
+                self.counts.bus_reopens += 1
+                log.warning("bus reopened")
+            first = False
+            # Up: nothing to do until stop() or a failure in drain or send closes the bus.
+            # The condition is checked after each clear, so no wake-up is lost.
+            while not self._stop.is_set() and self._bus is bus:
+                self._wake.wait()
+                self._wake.clear()
+            if self._stop.is_set():
+                return  # stop() closes the bus
+            if self._delivered or self._clock() - opened_at >= STABLE_AFTER:
+                backoff = self.reopen_min  # it worked: this failure is a new one
+            self._stop.wait(backoff)
+            backoff = min(2 * backoff, self.reopen_max)
+
+    def _fail(self, bus: can.BusABC, what: str, exc: BaseException | None) -> None:
+        """`bus` failed (from the loop thread): close it, count, and let the link reopen it.
+
+        Only the first failure of one open bus counts: a drain and the sends of the same
+        step that fail on it are one bus error.
+        """
+        if not self._close(bus):
+            return
+        self._failed(what, exc)
+        self._wake.set()
 
     def _failed(self, what: str, exc: BaseException | None) -> bool:
         """Count and report a bus failure; False if the link must end (exit_on_error)."""
@@ -169,15 +295,18 @@ class BusLink:
             return False
         return True
 
-    def _close(self) -> None:
+    def _close(self, bus: can.BusABC | None) -> bool:
+        """Shut `bus` down if it is still the open one; False if it was not."""
         with self._lock:
-            bus, self._bus = self._bus, None
+            if bus is None or self._bus is not bus:
+                return False
+            self._bus = None
         self.opened.clear()
-        if bus is not None:
-            try:
-                bus.shutdown()
-            except Exception as exc:  # closing a broken bus may fail too; it is gone either way
-                log.debug("bus shutdown failed: %s", exc)
+        try:
+            bus.shutdown()
+        except Exception as exc:  # closing a broken bus may fail too; it is gone either way
+            log.debug("bus shutdown failed: %s", exc)
+        return True
 
     @property
     def stopped(self) -> bool:

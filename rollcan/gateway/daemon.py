@@ -2,7 +2,10 @@
 
 The loop runs on absolute deadlines t_start + k * period of time.monotonic(): it does not
 drift, and a late wake-up skips the missed deadlines (each counted as an overrun) instead
-of running them back to back. Each step: snapshot -> EstimatorBank.step -> encode -> send.
+of running them back to back. Each step: drain the bus (every frame received since the
+previous step, decoded with the deadline as arrival time) -> snapshot ->
+EstimatorBank.step -> encode -> send. All bus I/O is in the loop thread; the link's own
+thread only (re)opens the bus.
 
 SIGTERM / SIGINT end the loop within one step (status 0). SIGHUP reloads the config file:
 a valid new config replaces the running one (the estimators restart from zero and the bus
@@ -21,7 +24,7 @@ from typing import Any
 
 import can
 
-from rollcan.gateway.buslink import BusLink
+from rollcan.gateway.buslink import DRAIN_MAX, BusLink
 from rollcan.gateway.config import GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import summary
 from rollcan.gateway.gateway import Bank, Gateway
@@ -157,6 +160,7 @@ class Daemon:
         next_watchdog = t_start
         last_health = t_start
         health_before = gateway.counts_snapshot()
+        capped_before = link.drains_capped
         k = 0
         previous = t_start - period
         self.running.set()
@@ -172,6 +176,7 @@ class Daemon:
                 gateway.counts.overruns += late
                 k += late
                 deadline = t_start + k * period
+            link.drain(deadline)
             result = gateway.step(deadline, deadline - previous)
             previous = deadline
             sent = [link.send(frame) for frame in result.frames]
@@ -193,7 +198,18 @@ class Daemon:
                     f"rejected {counts.total_rejected()}, overruns {counts.overruns}"
                 )
                 health_before, last_health = counts, now
+                if link.drains_capped > capped_before:
+                    log.warning(
+                        "receive: %d steps left frames queued for the next one (more than "
+                        "%d pending at a step)",
+                        link.drains_capped - capped_before,
+                        DRAIN_MAX,
+                    )
+                    capped_before = link.drains_capped
             k += 1
+        # What came since the last step is received and counted too (not stepped): the
+        # final counts cover every frame that reached the daemon before it stopped.
+        link.drain(clock())
         return 0
 
 

@@ -126,12 +126,12 @@ def _live_equals_offline(project_config, channel, log, p90, roll_tolerance):
     # 1. What went onto the bus is exactly what the steps computed, in order.
     steps = [e for e in gateway.journal if e[0] == "step"]
     computed = [bytes(f.data) for e in steps for f in e[3].frames]
-    # (The loop steps before the receive thread has opened the bus; those are counted.)
+    # (The loop steps before the link thread has opened the bus; those are counted.)
     skipped = counts.send_skipped
     assert skipped <= 4 and counts.send_errors == 0
     assert [bytes(m.data) for m in outputs] == computed[skipped:]
     # 2. The same calls on a fresh Gateway (the offline path) give the same frames, bit
-    #    for bit: the receive thread, the lock and the loop add and lose nothing.
+    #    for bit: the drain, the lock and the loop add and lose nothing.
     offline = Gateway(config)
     replayed = []
     for entry in gateway.journal:
@@ -161,17 +161,17 @@ def _live_equals_offline(project_config, channel, log, p90, roll_tolerance):
     #    left turn 0.01 deg). Check 2 is the exact one. `wall` maps monotonic to log time.
     #    Measured here (6 runs): median miss 0; 90th percentile up to 0.16 deg on the
     #    DLC, 0.01 on the left turn; maximum up to 0.48 deg on the DLC, 0.04 on the left
-    #    turn, and 1.6 deg on the DLC right after a 150 ms stall.
-    received = [
-        can.Message(
-            timestamp=e[2] + wall,
-            arbitration_id=e[1].arbitration_id,
-            is_extended_id=e[1].is_extended_id,
-            data=e[1].data,
-        )
-        for e in gateway.journal
-        if e[0] == "frame"
-    ]
+    #    turn, and 1.6 deg on the DLC right after a 150 ms stall. Again with reception in
+    #    the loop (BusLink.drain), alternating with the receive thread on the same
+    #    machine: DLC p90 0.01-0.18 deg (receive thread 0.01-0.29), left turn p90 <= 0.03
+    #    for both. Before the drain held back frames stamped after the step's deadline,
+    #    the DLC p90 was 0.07-0.39: a late wake-up let a step use frames a replay gives
+    #    to the next step.
+    #    The recorder's frames carry their send time (the virtual bus stamps each frame
+    #    with time.time() as it is sent, which in one process is its arrival time); not
+    #    the daemon's on_frame times, which are the deadlines of the steps that drained
+    #    them (a replay of those would only repeat check 2 on the live grid).
+    received = inputs
     t0 = received[0].timestamp
     off_state = [_state_frames(config, r.frames)[0] for r in run_frames(Gateway(config), received)]
     misses = []

@@ -1,0 +1,220 @@
+"""BusLink on python-can's virtual bus: the drain before each step, its bound, its failures."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from rollcan.gateway.buslink import DRAIN_MAX, BusLink
+from rollcan.gateway.gateway import Gateway
+from tests.gateway.scenario import left_turn, synthesise
+
+UNMAPPED_IDS = (0x123, 0x7FE)
+
+
+class FlakyBus(can.BusABC):
+    """A real virtual bus whose receive raises can.CanOperationError while `fail` is set."""
+
+    def __init__(self, inner: can.BusABC, fail: threading.Event) -> None:
+        self.inner, self.fail = inner, fail
+        super().__init__(channel=inner.channel_info)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None):
+        if self.fail.is_set():
+            raise can.CanOperationError("injected receive failure")
+        return self.inner._recv_internal(timeout)
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def _link(gateway: Gateway, open_bus, **kwargs) -> BusLink:
+    link = BusLink(
+        open_bus=open_bus,
+        on_frame=gateway.on_frame,
+        on_fault=gateway.mark_bus_fault,
+        counts=gateway.counts,
+        **kwargs,
+    )
+    link.start()
+    assert link.opened.wait(5.0)
+    return link
+
+
+def _wait_until(condition, timeout: float = 5.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.002)
+    return True
+
+
+def test_a_bounded_drain_loses_nothing(project_config, channel) -> None:
+    """More than DRAIN_MAX frames pending: each drain takes at most that; all get decoded.
+
+    Unmapped frames between them (the virtual bus drops them in its software filter)
+    must not end a drain early, as a plain recv(timeout=0) would.
+    """
+    gateway = Gateway(project_config)
+    filters = gateway.can_filters()
+    link = _link(
+        gateway, lambda: can.Bus(interface="virtual", channel=channel, can_filters=filters)
+    )
+    log = synthesise(project_config, left_turn, 3.0)
+    mapped = len(log)
+    assert mapped > 2 * DRAIN_MAX
+    try:
+        with can.Bus(interface="virtual", channel=channel) as player:
+            for i, msg in enumerate(log):
+                player.send(msg)
+                if i % 3 == 0:  # a third as many unrelated frames, in runs of two
+                    for frame_id in UNMAPPED_IDS:
+                        player.send(can.Message(arbitration_id=frame_id, data=bytes(8)))
+        sent = mapped + 2 * len(range(0, mapped, 3))
+        handed = []
+        for _ in range(10):
+            now = time.monotonic()
+            handed.append(link.drain(now))
+            gateway.step(now, 0.01)
+    finally:
+        link.stop()
+    assert all(n <= DRAIN_MAX for n in handed)
+    assert sum(handed) == mapped
+    assert handed[-1] == 0  # drained to the end
+    assert link.drains_capped == sent // DRAIN_MAX  # those that stopped at the bound
+    counts = gateway.counts
+    assert counts.received == counts.decoded == mapped
+    assert counts.total_rejected() == 0 and counts.ignored == 0
+    assert counts.bus_errors == 0
+
+
+def test_drain_hands_over_what_came_before_the_deadline(project_config, channel) -> None:
+    """Frames stamped after the step's deadline wait for the next step; all get its time."""
+    gateway = Gateway(project_config)
+    seen: list[tuple[int, float]] = []
+    link = BusLink(
+        open_bus=lambda: can.Bus(interface="virtual", channel=channel),
+        on_frame=lambda msg, now: seen.append((msg.arbitration_id, now)),
+        on_fault=gateway.mark_bus_fault,
+        counts=gateway.counts,
+    )
+    link.start()
+    try:
+        assert link.opened.wait(5.0)
+        assert link.drain(time.monotonic()) == 0  # nothing pending: no wait, nothing handed
+        with can.Bus(interface="virtual", channel=channel) as player:
+            for _ in range(3):
+                player.send(can.Message(arbitration_id=0x0C2, data=bytes(8)))
+            time.sleep(0.001)
+            deadline = time.monotonic()
+            time.sleep(0.001)
+            player.send(can.Message(arbitration_id=0x130, data=bytes(8)))  # after it
+        assert link.drain(deadline) == 3
+        assert seen == [(0x0C2, deadline)] * 3
+        nxt = deadline + 0.01
+        assert link.drain(nxt) == 1
+        assert seen[3:] == [(0x130, nxt)]
+        # A stamp behind the wall clock or far ahead of it is on another clock (an
+        # adapter's): used when drained. One slightly ahead waits for its deadline, and
+        # the frames after it with it (the order is kept).
+        stamps = [(12.5, 0x131), (2e9, 0x132), (time.time() + 0.5, 0x133), (12.6, 0x134)]
+        with can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as other:
+            for stamp, frame_id in stamps:
+                other.send(can.Message(timestamp=stamp, arbitration_id=frame_id, data=bytes(8)))
+        now = time.monotonic()
+        assert link.drain(now) == 2
+        assert link.drain(now + 0.01) == 0
+        assert link.drain(now + 0.6) == 2
+        assert seen[4:] == [(0x131, now), (0x132, now), (0x133, now + 0.6), (0x134, now + 0.6)]
+    finally:
+        link.stop()
+    assert gateway.counts.bus_errors == 0
+
+
+def test_a_receive_error_in_drain_marks_fault_bus_and_reopens(project_config, channel) -> None:
+    gateway = Gateway(project_config)
+    fail = threading.Event()
+    opened: list[FlakyBus] = []
+
+    def open_bus() -> FlakyBus:
+        bus = FlakyBus(can.Bus(interface="virtual", channel=channel), fail)
+        opened.append(bus)
+        return bus
+
+    link = _link(gateway, open_bus, reopen_min=0.05)
+    try:
+        assert gateway.step(0.0, 0.01).bus_fault is False
+        fail.set()
+        assert link.drain(time.monotonic()) == 0
+        assert link.bus is None and not link.up  # closed at once, by the loop thread
+        assert gateway.counts.bus_errors == 1
+        down = gateway.step(0.01, 0.01)
+        assert down.bus_fault is True
+        assert link.send(down.frames[0]) is False  # the step's sends are skipped, not errors
+        assert gateway.counts.send_skipped == 1 and gateway.counts.send_errors == 0
+        fail.clear()
+        assert _wait_until(lambda: link.up)  # the link thread reopens after reopen_min
+        assert len(opened) == 2 and link.bus is opened[1]
+        assert gateway.counts.bus_reopens == 1 and gateway.counts.bus_errors == 1
+        # FaultBus stays set until frames carrying it have gone out.
+        result = gateway.step(0.02, 0.01)
+        assert result.bus_fault is True
+        assert all(link.send(frame) for frame in result.frames)
+        gateway.clear_bus_fault(result)
+        assert gateway.step(0.03, 0.01).bus_fault is False
+    finally:
+        link.stop()
+    assert link.stopped and not link.up
+
+
+def test_a_receive_error_with_exit_on_error_ends_the_link(project_config, channel) -> None:
+    gateway = Gateway(project_config)
+    fail = threading.Event()
+    link = _link(
+        gateway,
+        lambda: FlakyBus(can.Bus(interface="virtual", channel=channel), fail),
+        exit_on_error=True,
+    )
+    try:
+        fail.set()
+        link.drain(time.monotonic())
+        assert isinstance(link.fatal, can.CanOperationError)
+        assert link.stopped and not link.up
+        assert gateway.counts.bus_errors == 1
+        assert gateway.step(0.0, 0.01).bus_fault is True
+    finally:
+        link.stop()
+
+
+def _thread_cpu(native_id: int) -> float:
+    with open(f"/proc/self/task/{native_id}/schedstat") as f:
+        return int(f.read().split()[0]) / 1e9
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="needs Linux /proc")
+def test_the_link_thread_sleeps_while_the_bus_is_up(project_config, channel) -> None:
+    """Frames arriving do not wake the link thread: only the drain touches them."""
+    gateway = Gateway(project_config)
+    link = _link(gateway, lambda: can.Bus(interface="virtual", channel=channel))
+    try:
+        thread = next(t for t in threading.enumerate() if t.name == "rollcan-link")
+        time.sleep(0.05)  # past its open
+        before = _thread_cpu(thread.native_id)
+        with can.Bus(interface="virtual", channel=channel) as player:
+            for _ in range(DRAIN_MAX):
+                player.send(can.Message(arbitration_id=0x123, data=bytes(8)))
+        time.sleep(0.1)
+        assert link.drain(time.monotonic()) == DRAIN_MAX
+        assert _thread_cpu(thread.native_id) - before < 0.002  # s: it did not run
+    finally:
+        link.stop()
+    assert not thread.is_alive()
