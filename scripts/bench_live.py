@@ -280,24 +280,43 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
 
 
 def run_bare(seconds: float, fifo: int = 0, period: float = 0.01) -> dict:
-    """The floor: a bare loop on the daemon's deadlines (Event.wait), doing nothing else.
+    """The floor: a bare loop on the daemon's deadlines (time.sleep, as the daemon waits),
+    doing nothing else; then a busy loop that never sleeps.
 
-    Its period jitter is what this machine's scheduling gives any Python thread; the
-    daemon cannot do better than that.
+    The bare loop's period jitter and CPU share are what this machine gives any Python
+    thread that wakes at 100 Hz: the daemon cannot do better. The busy loop reads the clock
+    back to back, so a gap between two reads is time its thread was not running although
+    it never yielded: the hypervisor (or a higher-priority task) had the vCPU.
     """
     realtime(fifo)
-    wake = threading.Event()
     stamps = []
+    cpu0 = time.thread_time()
     t0 = time.monotonic()
     for k in range(1, int(seconds / period) + 1):
         delay = t0 + k * period - time.monotonic()
         if delay > 0:
-            wake.wait(delay)
+            time.sleep(delay)
         stamps.append(time.monotonic())
+    cpu = time.thread_time() - cpu0
+    wall = time.monotonic() - t0
     intervals_ms = np.diff(stamps) * 1e3
+    gaps = []
+    clock = time.monotonic
+    end = clock() + seconds / 4
+    last = clock()
+    while last < end:
+        now = clock()
+        if now - last > 0.5e-3:
+            gaps.append(now - last)
+        last = now
+    gaps_ms = np.array(gaps) * 1e3
     return {
         "period_ms": percentiles(intervals_ms),
         "jitter_ms": percentiles(np.abs(intervals_ms - 1e3 * period)),
+        "cpu_share": cpu / wall,
+        "busy_gaps_per_s": len(gaps) / (seconds / 4),
+        "busy_gap_max_ms": float(gaps_ms.max()) if len(gaps) else 0.0,
+        "busy_gaps_over_1ms_per_s": float((gaps_ms > 1.0).sum()) / (seconds / 4),
     }
 
 

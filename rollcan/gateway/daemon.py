@@ -7,7 +7,7 @@ previous step, decoded with the deadline as arrival time) -> snapshot ->
 EstimatorBank.step -> encode -> send. All bus I/O is in the loop thread; the link's own
 thread only (re)opens the bus.
 
-SIGTERM / SIGINT end the loop within one step (status 0). SIGHUP reloads the config file:
+SIGTERM / SIGINT end the loop within one period (status 0). SIGHUP reloads the config file:
 a valid new config replaces the running one (the estimators restart from zero and the bus
 is reopened); an invalid one is logged and the old one keeps running.
 """
@@ -167,8 +167,13 @@ class Daemon:
         while not self._stop.is_set() and not self._reload.is_set():
             deadline = t_start + k * period
             delay = deadline - clock()
-            if delay > 0 and self._stop.wait(delay):
-                break
+            if delay > 0:
+                # time.sleep, not Event.wait: on the bench VM it costs about half the CPU
+                # per wake-up (docs/performance.md, "4 floor"); stop() and signals are seen
+                # when it returns, within one period.
+                time.sleep(delay)
+                if self._stop.is_set():
+                    break
             late = int((clock() - deadline) / period)
             if late > 0:
                 # Skip the missed deadlines: running them back to back would only send
