@@ -62,8 +62,9 @@ class StepResult:
 class Gateway:
     """Codec + signal store + estimator bank + encoder for one configuration.
 
-    `on_frame` may be called from a receive thread while `step` runs in the loop thread:
-    both hold one lock. The estimator runs outside it, so reception never waits for it.
+    `on_frame`, `step` and the count and fault methods may be called from different
+    threads (the daemon receives and steps in one; a caller may read counts from another):
+    they hold one lock. The estimator runs outside it.
     """
 
     def __init__(self, config: GatewayConfig, bank: Bank | None = None) -> None:
@@ -122,7 +123,7 @@ class Gateway:
             self._bus_fault_cleared = max(self._bus_fault_cleared, result.bus_fault_seq)
 
     def counts_snapshot(self) -> Counts:
-        """A consistent copy of the counts (the receive thread keeps counting)."""
+        """A consistent copy of the counts (safe while another thread keeps counting)."""
         with self._lock:
             return self.counts.copy()
 

@@ -64,8 +64,8 @@ def test_signal_ends_the_daemon_within_one_step(tmp_path, signum) -> None:
         sock.close()
     stderr = proc.stderr.read()
     assert status == 0, stderr
-    # The loop ends at the next step (10 ms); the receive thread needs one recv timeout
-    # (50 ms) to stop. The process then still has to unload numpy and scipy.
+    # The loop ends at the next step (10 ms), the link thread at once (it waits on an
+    # Event). The process then still has to unload numpy and scipy.
     assert stopping < 0.5, stopping
     assert exited < 3.0, exited
     assert "rollcan running: virtual" in stderr

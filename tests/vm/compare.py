@@ -1,7 +1,7 @@
 """The daemon's recorded frames against an offline replay of the same log (run_frames).
 
-The daemon steps on its own clock, at a phase to the log that nobody chooses, and its
-receive thread hands frames over with a few milliseconds of jitter; the offline replay
+The daemon steps on its own clock, at a phase to the log that nobody chooses, and takes
+each frame at the first step after it arrived, a few milliseconds late; the offline replay
 steps on the log's clock. So a live step is compared with the offline steps within
 REACH steps of the log time it had seen. A value may lie outside the offline values of
 those steps by the largest change between two of them (one step of phase) plus an
