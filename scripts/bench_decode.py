@@ -2,7 +2,9 @@
 
 The same 60 s of the bench bus (about 2,000 frames/s, 17.5 % of them mapped) goes through
 `Gateway.on_frame` (ID lookup, DLC, CRC, counter, decode, range and valid checks, store)
-and through `Database.decode_message` of the bench DBC, which knows every ID.
+and through `Database.decode_message` of the bench DBC, which knows every ID; and the
+mapped frames through rollcan's codec alone (`InputDecoder.signal_values`: the values of
+the signals the mapping uses, no checks), against cantools' decode of the same frames.
 """
 
 from __future__ import annotations
@@ -48,6 +50,12 @@ def run(cache_dir: Path, seconds: float = 60.0, repeats: int = 5) -> list[Figure
         for msg in batch:
             on_frame(msg, msg.timestamp)
 
+    codec = Gateway(config).decoder.signal_values
+
+    def rollcan_codec(batch: list) -> None:
+        for msg in batch:
+            codec(msg.arbitration_id, msg.is_extended_id, bytes(msg.data))
+
     def cantools_all(batch: list) -> None:
         decode = db.decode_message
         for msg in batch:
@@ -58,6 +66,7 @@ def run(cache_dir: Path, seconds: float = 60.0, repeats: int = 5) -> list[Figure
         Figure("2 decode", "cantools decode_message, all frames", "frames/s", []),
         Figure("2 decode", "rollcan Gateway.on_frame, mapped frames only", "frames/s", []),
         Figure("2 decode", "cantools decode_message, mapped frames only", "frames/s", []),
+        Figure("2 decode", "rollcan codec alone, mapped frames only", "frames/s", []),
     ]
     # Interleave the runs so that a change in machine load hits both sides alike.
     for _ in range(repeats):
@@ -65,8 +74,11 @@ def run(cache_dir: Path, seconds: float = 60.0, repeats: int = 5) -> list[Figure
         out[1].runs += _rate(cantools_all, frames, 1)
         out[2].runs += _rate(rollcan_mapped, mapped, 1)
         out[3].runs += _rate(cantools_all, mapped, 1)
+        out[4].runs += _rate(rollcan_codec, mapped, 1)
     out[0].note = f"{len(frames):,} frames, {seconds:g} s of bus"
     out[0].extra["peer"] = out[1].median
     out[2].note = f"{len(mapped):,} frames (checks + decode + store)"
     out[2].extra["peer"] = out[3].median
+    out[4].note = "the mapped signals' values only, no checks, counts or store"
+    out[4].extra["peer"] = out[3].median
     return out

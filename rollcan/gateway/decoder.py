@@ -142,6 +142,14 @@ class InputDecoder:
         """(arbitration ID, extended) of every mapped message."""
         return frozenset(self._decoders)
 
+    def signal_values(self, arbitration_id: int, extended: bool, data: bytes) -> dict:
+        """The mapped signals of a payload of a mapped message, unchecked and uncounted:
+        the codec alone (the Unpacker, or cantools where it does not apply)."""
+        dec = self._decoders[(arbitration_id, extended)]
+        if dec.unpack is not None:
+            return dec.unpack(data)
+        return dec.message.decode(data, decode_choices=False, scaling=True)
+
     def count_skipped(self, n: int) -> None:
         """Count `n` frames of unmapped IDs that a reader counted instead of building."""
         self.counts.received += n
