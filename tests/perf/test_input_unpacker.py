@@ -106,3 +106,16 @@ def test_decoded_inputs_do_not_depend_on_the_path(payload):
             assert fast.decode(msg, k * 0.01) == slow.decode(msg, k * 0.01)
     assert fast.counts.rejected == slow.counts.rejected
     assert payload  # both payload cases run the same comparison on fresh decoders
+
+
+def test_signal_values_is_the_codec_the_decoder_uses():
+    config = default_config()
+    db = load_database(config.dbc)
+    decoder = InputDecoder(db, config.inputs, Counts())
+    rng = random.Random(4)
+    for (frame_id, extended), dec in decoder._decoders.items():
+        data = bytes(rng.randrange(256) for _ in range(dec.message.length))
+        values = decoder.signal_values(frame_id, extended, data)
+        theirs = dec.message.decode(data, decode_choices=False)
+        assert values and all(float(v) == float(theirs[k]) for k, v in values.items())
+        assert {m.signal for m in dec.mappings} <= values.keys()
