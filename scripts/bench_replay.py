@@ -52,6 +52,7 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
     next_mark = marks[0][0] + segment
     decode = db.decode_message
     start = time.perf_counter()
+    base_cpu = time.process_time()
     with can.LogReader(log) as reader:
         for msg in reader:
             if msg.timestamp >= next_mark:
@@ -59,6 +60,7 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
                 next_mark += segment
             decode(msg.arbitration_id, msg.data)
     base_wall = time.perf_counter() - start
+    base_cpu = time.process_time() - base_cpu
     marks.append((t0 + float(traffic.t[-1]) + 1e-6, time.perf_counter()))
     base_rates = _segment_rates(marks, traffic, t0)
 
@@ -67,6 +69,7 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
     shutil.rmtree(out_dir, ignore_errors=True)
     config = load_config(None)
     start = time.perf_counter()
+    cpu = time.process_time()
     marks = [(t0 + float(traffic.t[0]), start)]
     next_mark = marks[0][0] + segment
 
@@ -78,6 +81,7 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
 
     summary = replay(log, out_dir, config, progress=None, on_step=on_step)
     wall = time.perf_counter() - start
+    cpu = time.process_time() - cpu
     marks.append((t0 + float(traffic.t[-1]) + 1e-6, time.perf_counter()))
     rates = _segment_rates(marks, traffic, t0)
     mapped = int(traffic.mapped.sum())
@@ -120,7 +124,25 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
     fig_make = Figure(
         "3 replay", "log generation (cached after the first run)", "s", [made], note=str(log)
     )
-    return [fig_rc, fig_base, fig_rt, fig_base_rt, *parts, fig_make]
+    # CPU time is less moved by other load on the machine than wall time: the same two
+    # passes, frames per second of this process's CPU.
+    fig_cpu = Figure(
+        "3 replay",
+        "rollcan replay, frames per CPU second",
+        "frames/s",
+        [n_frames / cpu],
+        note="whole pass, process CPU time",
+    )
+    fig_cpu.extra["peer"] = n_frames / base_cpu
+    fig_base_cpu = Figure(
+        "3 replay",
+        "baseline, frames per CPU second",
+        "frames/s",
+        [n_frames / base_cpu],
+        note="whole pass, process CPU time",
+    )
+    figs = [fig_rc, fig_base, fig_rt, fig_base_rt, fig_cpu, fig_base_cpu]
+    return [*figs, *parts, fig_make]
 
 
 def _head(log: Path, start: float, seconds: float) -> Path:
