@@ -5,13 +5,13 @@ with python-can's LogReader, runs the gateway step at 100 Hz and writes estimate
 output log and summary.json. Baseline: python-can's LogReader plus cantools'
 decode_message of every frame (the bench DBC knows every ID), nothing else.
 
-One pass over an hour is long, so each pass is timed per segment of log time (600 s by
-default): the median and spread are over the segments of one pass, the total over all.
+Both are timed per segment of log time (600 s by default), the baseline's segment right
+after rollcan's (see `run`): the median and spread are over the segments, the total
+over all.
 """
 
 from __future__ import annotations
 
-import itertools
 import shutil
 import time
 from pathlib import Path
@@ -27,18 +27,38 @@ from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.offline.replay import replay
 
 
-def _segment_rates(marks: list[tuple[float, float]], traffic, t0: float) -> list[float]:
-    """frames/s of each segment between successive (log time, wall time) marks."""
-    rates = []
-    for (t_a, w_a), (t_b, w_b) in itertools.pairwise(marks):
-        n = np.searchsorted(traffic.t + t0, t_b) - np.searchsorted(traffic.t + t0, t_a)
-        if n:  # the mark after the last frame can close an empty segment
-            rates.append(float(n) / (w_b - w_a))
-    return rates
+def _segments(log: Path, start: float, segment: float) -> list[tuple[Path, int]]:
+    """The log cut at every `segment` seconds of log time after `start`, as files beside
+    it (cached), each with its frame count."""
+    parts: list[list] = []
+    out = None
+    bound = -float("inf")
+    with log.open() as src:
+        for line in src:
+            if float(line[1 : line.index(")")]) >= bound:  # the next segment starts
+                if out is not None:
+                    out.close()
+                path = log.with_name(f"{log.stem}-seg{len(parts)}-{segment:g}s.log")
+                parts.append([path, 0])
+                out = None if path.exists() else path.open("w")
+                bound = start + len(parts) * segment
+            parts[-1][1] += 1
+            if out is not None:
+                out.write(line)
+    if out is not None:
+        out.close()
+    return [(path, n) for path, n in parts]
 
 
 def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> list[Figure]:
-    """Replay and baseline figures on the cached log of `seconds` of bus."""
+    """Replay and baseline figures on the cached log of `seconds` of bus.
+
+    rollcan replays the whole log in one pass. Each time its steps pass a segment boundary
+    (every `segment` s of log time), the clock stops, the baseline decodes that same
+    segment (a file of its lines), and the clock starts again: each pair of figures is
+    measured within a minute of each other, so load that comes and goes on the machine
+    hits both sides alike. Wall and process CPU time of each part are recorded.
+    """
     t0 = 1.7e9
     started = time.perf_counter()
     log, traffic = bench_log.one_hour_log(cache_dir, seconds)
@@ -46,44 +66,44 @@ def run(cache_dir: Path, seconds: float = 3600.0, segment: float = 600.0) -> lis
     _, db = bench_log.bench_database(cache_dir)
     n_frames = len(traffic)
     duration = float(traffic.t[-1] - traffic.t[0])
-
-    # Baseline: read + decode everything; a mark at each segment boundary of log time.
-    marks = [(t0 + float(traffic.t[0]), time.perf_counter())]
-    next_mark = marks[0][0] + segment
+    first = t0 + float(traffic.t[0])
+    segments = _segments(log, first, segment)
     decode = db.decode_message
-    start = time.perf_counter()
-    base_cpu = time.process_time()
-    with can.LogReader(log) as reader:
-        for msg in reader:
-            if msg.timestamp >= next_mark:
-                marks.append((next_mark, time.perf_counter()))
-                next_mark += segment
-            decode(msg.arbitration_id, msg.data)
-    base_wall = time.perf_counter() - start
-    base_cpu = time.process_time() - base_cpu
-    marks.append((t0 + float(traffic.t[-1]) + 1e-6, time.perf_counter()))
-    base_rates = _segment_rates(marks, traffic, t0)
 
-    # rollcan replay, the whole command's library call; marks from the step times.
+    def baseline(path: Path) -> tuple[float, float]:
+        """(wall, CPU) seconds of LogReader + cantools decode of every frame of `path`."""
+        wall, cpu = time.perf_counter(), time.process_time()
+        with can.LogReader(path) as reader:
+            for msg in reader:
+                decode(msg.arbitration_id, msg.data)
+        return time.perf_counter() - wall, time.process_time() - cpu
+
     out_dir = cache_dir / "replay-out"
     shutil.rmtree(out_dir, ignore_errors=True)
     config = load_config(None)
-    start = time.perf_counter()
-    cpu = time.process_time()
-    marks = [(t0 + float(traffic.t[0]), start)]
-    next_mark = marks[0][0] + segment
+    rc_times: list[tuple[float, float]] = []
+    base_times: list[tuple[float, float]] = []
+    mark = [time.perf_counter(), time.process_time()]
+    next_bound = first + segment
+
+    def close_segment() -> None:
+        rc_times.append((time.perf_counter() - mark[0], time.process_time() - mark[1]))
+        base_times.append(baseline(segments[len(base_times)][0]))
+        mark[:] = [time.perf_counter(), time.process_time()]
 
     def on_step(result) -> None:
-        nonlocal next_mark
-        if result.now >= next_mark:
-            marks.append((next_mark, time.perf_counter()))
-            next_mark += segment
+        nonlocal next_bound
+        if result.now >= next_bound and len(rc_times) < len(segments) - 1:
+            close_segment()
+            next_bound += segment
 
     summary = replay(log, out_dir, config, progress=None, on_step=on_step)
-    wall = time.perf_counter() - start
-    cpu = time.process_time() - cpu
-    marks.append((t0 + float(traffic.t[-1]) + 1e-6, time.perf_counter()))
-    rates = _segment_rates(marks, traffic, t0)
+    close_segment()
+    counts = [n for _, n in segments]
+    rates = [n / w for n, (w, _) in zip(counts, rc_times, strict=True)]
+    base_rates = [n / w for n, (w, _) in zip(counts, base_times, strict=True)]
+    wall, cpu = (sum(t[i] for t in rc_times) for i in (0, 1))
+    base_wall, base_cpu = (sum(t[i] for t in base_times) for i in (0, 1))
     mapped = int(traffic.mapped.sum())
     decoded = summary.counts.get("frames_decoded", 0)
     rejected = sum(summary.counts.get("frames_rejected", {}).values())
