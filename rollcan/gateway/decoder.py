@@ -88,6 +88,8 @@ class _MessageDecoder:
 
     def __init__(self, message: Message, mappings: list[InputMapping]) -> None:
         self.message = message
+        self.name = message.name
+        self.length = message.length
         self.mappings = mappings
         first = mappings[0]  # config guarantees all inputs of a message share the checks
         self.crc_byte = crc_byte_index(message, first.crc_signal) if first.crc_signal else None
@@ -178,7 +180,14 @@ class InputDecoder:
             counts.ignored += 1
             return []
         data = bytes(msg.data)
-        reason = self._check_payload(dec, data)
+        if len(data) != dec.length:
+            reason = Reject.DLC
+        elif dec.crc is not None and data[dec.crc_byte] != e2e.compute_crc(
+            data, dec.crc_byte, dec.crc, dec.data_id
+        ):
+            reason = Reject.CRC
+        else:
+            reason = None
         decoded = None
         if reason is None and dec.unpack is not None:
             decoded = dec.unpack(data)  # the length is checked: nothing here can fail
@@ -194,7 +203,7 @@ class InputDecoder:
             self._rejected.update(m.name for m in dec.mappings)
             return []
         counts.decoded += 1
-        counts.decoded_by_message[dec.message.name] += 1
+        counts.decoded_by_message[dec.name] += 1
         values = []
         for name, signal, lo, hi, valid_signal, scale, offset in dec.inputs:
             raw = float(decoded[signal])
@@ -218,16 +227,6 @@ class InputDecoder:
         """Inputs with a frame or signal rejected since the last call."""
         rejected, self._rejected = self._rejected, set()
         return rejected
-
-    @staticmethod
-    def _check_payload(dec: _MessageDecoder, data: bytes) -> Reject | None:
-        if len(data) != dec.message.length:
-            return Reject.DLC
-        if dec.crc is not None:
-            assert dec.crc_byte is not None
-            if data[dec.crc_byte] != e2e.compute_crc(data, dec.crc_byte, dec.crc, dec.data_id):
-                return Reject.CRC
-        return None
 
     @staticmethod
     def _check_counter(dec: _MessageDecoder, value: int, now: float) -> Reject | None:
