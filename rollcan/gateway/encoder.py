@@ -297,25 +297,10 @@ class _PackedOutput(_Output):
     def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
         clipped = self.counts.clipped
         bits = self.int_table.get(ints)
-        if bits is None:
+        big = 0
+        if bits is None:  # an integer outside the table: packed and clipped one by one
             bits, big = self._pack(ints, self.int_fields, 0, 0)
-            bits, big = self._pack(values, self.fields, bits, big)
-        else:
-            big = 0
-            # _pack inline: the float values of every step.
-            for value, (name, lo, hi, offset, scale, mask, shift, is_big) in zip(
-                values, self.fields, strict=False
-            ):
-                if value < lo:
-                    clipped[name] += 1
-                    value = lo
-                elif value > hi:
-                    clipped[name] += 1
-                    value = hi
-                if is_big:
-                    big |= (round((value - offset) / scale) & mask) << shift
-                else:
-                    bits |= (round((value - offset) / scale) & mask) << shift
+        bits, big = self._pack(values, self.fields, bits, big)
         flag_bits, flags_clipped = self.flag_table[flags & self.flag_mask]
         if flags_clipped:
             for name in flags_clipped:
