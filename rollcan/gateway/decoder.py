@@ -232,7 +232,8 @@ class InputDecoder:
     def _check_counter(dec: _MessageDecoder, value: int, now: float) -> Reject | None:
         previous = dec.last_counter if now - dec.last_stamp <= dec.resync_after else None
         # Remember even a bad value: the next frame is judged against the last one seen,
-        # so one glitch costs one frame, not every frame until the counter wraps.
+        # so a glitch costs two frames (itself and the next), not every frame until the
+        # counter wraps.
         dec.last_counter, dec.last_stamp = value, now
         if not e2e.counter_ok(previous, value, dec.counter_modulo):
             return Reject.COUNTER

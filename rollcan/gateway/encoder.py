@@ -311,14 +311,7 @@ class _PackedOutput(_Output):
         n = self.length
         if self.has_big:
             bits |= _reverse(big, n)
-        data = bytearray(bits.to_bytes(n, "little"))
-        data[self.crc_byte] = e2e.compute_crc(data, self.crc_byte, _CRC, self.data_id)
-        return can.Message(
-            timestamp=now,
-            arbitration_id=self.frame_id,
-            is_extended_id=self.is_extended_id,
-            data=data,
-        )
+        return self._message(bits.to_bytes(n, "little"), now)
 
     def _pack(self, values: Sequence, fields: tuple, bits: int, big: int) -> tuple[int, int]:
         """`values` clipped, counted and converted, ORed into (little bits, big bits)."""
