@@ -68,6 +68,7 @@ class TimedGateway(Gateway):
         self.mapped_ids = {key[0] for key in self.decoder._decoders}
         self.arrivals: list[tuple[float, float]] = []  # (sent, handed to on_frame)
         self.step_starts: list[float] = []
+        self.step_cpu: list[float] = []  # the loop thread's CPU time at each step start, s
 
     def on_frame(self, msg: can.Message, now: float) -> None:
         if msg.arbitration_id in self.mapped_ids:
@@ -76,6 +77,7 @@ class TimedGateway(Gateway):
 
     def step(self, now: float, dt: float | None = None):
         self.step_starts.append(time.time())
+        self.step_cpu.append(time.thread_time())
         return super().step(now, dt)
 
 
@@ -206,6 +208,7 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
     ids.pop("player")  # gone before the end: it measures itself (time.thread_time)
     cpu0 = {name: thread_cpu(tid) for name, tid in ids.items()}
     proc0, wall0 = time.process_time(), time.perf_counter()
+    wall0_epoch = time.time()
     n_received0 = len(received)
     player.join()
     # Let the daemon drain its queue before counting what it decoded.
@@ -247,6 +250,15 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
     ok_out = out_index < outs.size
     in_out = percentiles(outs[out_index[ok_out]] - arr[ok, 0][ok_out], 1e3)
 
+    # The loop thread's CPU per loop iteration (step start to step start: wake, drain, step,
+    # send). The median iteration times the rate is what the loop costs when nothing
+    # else takes the vCPU; the mean includes the iterations in which the hypervisor took
+    # it while the thread was running (charged to the thread: no steal time here).
+    in_window = (starts >= wall0_epoch) & (starts <= wall0_epoch + wall)
+    per_iteration = np.diff(np.asarray(gw.step_cpu))[in_window[1:]]
+    iteration_us = percentiles(per_iteration, 1e6)
+    iteration_us["mean"] = float(np.mean(per_iteration) * 1e6) if per_iteration.size else np.nan
+
     sent_mapped = {}
     for name in bench_log.MAPPED_RATES:
         fid = db.get_message_by_name(name).frame_id
@@ -273,6 +285,8 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
         "input_to_output_ms": in_out,
         "cpu_share": {name: value / wall for name, value in cpu.items()},
         "daemon_cpu_share": (cpu["loop"] + cpu["rx"]) / wall,
+        "loop_iteration_cpu_us": iteration_us,
+        "loop_cpu_share_typical": iteration_us["p50"] * 1e-6 / config.period,
         "process_cpu_share": proc / wall,
         "rss_before_mb": rss_before,
         "rss_peak_mb": rss_peak,
@@ -290,6 +304,7 @@ def run_bare(seconds: float, fifo: int = 0, period: float = 0.01) -> dict:
     """
     realtime(fifo)
     stamps = []
+    cpu_stamps = []
     cpu0 = time.thread_time()
     t0 = time.monotonic()
     for k in range(1, int(seconds / period) + 1):
@@ -297,6 +312,7 @@ def run_bare(seconds: float, fifo: int = 0, period: float = 0.01) -> dict:
         if delay > 0:
             time.sleep(delay)
         stamps.append(time.monotonic())
+        cpu_stamps.append(time.thread_time())
     cpu = time.thread_time() - cpu0
     wall = time.monotonic() - t0
     intervals_ms = np.diff(stamps) * 1e3
@@ -314,6 +330,7 @@ def run_bare(seconds: float, fifo: int = 0, period: float = 0.01) -> dict:
         "period_ms": percentiles(intervals_ms),
         "jitter_ms": percentiles(np.abs(intervals_ms - 1e3 * period)),
         "cpu_share": cpu / wall,
+        "wake_cpu_us_p50": float(np.median(np.diff(cpu_stamps))) * 1e6,
         "busy_gaps_per_s": len(gaps) / (seconds / 4),
         "busy_gap_max_ms": float(gaps_ms.max()) if len(gaps) else 0.0,
         "busy_gaps_over_1ms_per_s": float((gaps_ms > 1.0).sum()) / (seconds / 4),
