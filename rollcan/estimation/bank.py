@@ -29,7 +29,7 @@ from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.rollover import RolloverMonitor
 from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States
 from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
-from rollcan.estimation.yaw_roll_kf import YawRollKF
+from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
 from rollcan.vehicle import G, VehicleParams
 
 _USED_BY_BANK = int(ALL_INPUTS & ~Input.LONG_ACCEL)  # a_x,m is decoded, no estimator uses it
@@ -47,9 +47,10 @@ class EstimatorBank:
         self.config = config or EstimatorConfig()
         c = self.config
         roll = vehicle.roll_coefficients()
-        self.e1 = YawRollKF(vehicle, c, uses_roll_rate=True)
+        yaw_roll = YawRollDiscretisations(vehicle, c)  # E1 and E3: one model, one cache
+        self.e1 = YawRollKF(vehicle, c, uses_roll_rate=True, model=yaw_roll)
         self.e2 = RollRateKF(roll, c)
-        self.e3 = YawRollKF(vehicle, c, uses_roll_rate=False)
+        self.e3 = YawRollKF(vehicle, c, uses_roll_rate=False, model=yaw_roll)
         self.e4 = OpenLoopRoll(roll)
         self.speed = SpeedFilter(c.speed_filter_hz, c.speed_filter_zeta, c.speed_filter_dv1)
         self.vy_old = LeakyIntegrator(c.tau_vy_old)

@@ -22,27 +22,16 @@ _H_R = (0.0, 1.0, 0.0, 0.0)
 _H_P = (0.0, 0.0, 0.0, 1.0)
 
 
-class YawRollKF:
-    """A Kalman filter on x = [v_y, r, phi, p] with input delta_f.
+class YawRollDiscretisations:
+    """The 3-DOF model discretised per (v_x quantum, step size), made on first use.
 
-    `uses_roll_rate` True is E1 (z = [r_m, p_m]), False is E3 (z = [r_m]).
+    E1 and E3 run the same model with the same noises, so the bank gives both one
+    instance: each new speed quantum costs one scipy expm (about 0.1-0.4 ms), not two.
     """
 
-    def __init__(
-        self, vehicle: VehicleParams, config: EstimatorConfig, uses_roll_rate: bool
-    ) -> None:
+    def __init__(self, vehicle: VehicleParams, config: EstimatorConfig) -> None:
         self.vehicle = vehicle
         self.config = config
-        self.uses_roll_rate = uses_roll_rate
-        c = config
-        self._P0 = (
-            np.diag([c.initial_sigma_vy, c.initial_sigma_r, c.initial_sigma_phi, c.initial_sigma_p])
-            ** 2
-        )
-        self._P0_packed = packed(self._P0)
-        self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
-        self._r_r = c.sigma_yaw_rate**2
-        self._r_p = c.sigma_roll_rate**2
         self._cache: dict[tuple[float, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         # The same discretisations as plain floats (Ad row-major, Bd, Qd packed) for the step.
         self._floats: dict[tuple[float, int], tuple[tuple[float, ...], ...]] = {}
@@ -53,7 +42,7 @@ class YawRollKF:
         q = self.config.vx_quantum
         return (round(vx / q) if q > 0 else vx, round(dt * 1e9))
 
-    def discretised(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def arrays(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum.
 
         Qd combines the steering-angle noise through Bd and white model disturbances on
@@ -79,14 +68,47 @@ class YawRollKF:
         self._cache[key] = entry
         return entry
 
-    def _discretised_floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], ...]:
-        """discretised(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats."""
+    def floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], ...]:
+        """arrays(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats."""
         key = self._key(vx, dt)
         hit = self._floats.get(key)
         if hit is None:
-            Ad, Bd, Qd = self.discretised(vx, dt)
+            Ad, Bd, Qd = self.arrays(vx, dt)
             hit = self._floats[key] = (flat(Ad), flat(Bd), packed(Qd))
         return hit
+
+
+class YawRollKF:
+    """A Kalman filter on x = [v_y, r, phi, p] with input delta_f.
+
+    `uses_roll_rate` True is E1 (z = [r_m, p_m]), False is E3 (z = [r_m]). `model` is
+    the discretisation cache to use (shared by E1 and E3 in the bank); a new one if None.
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        config: EstimatorConfig,
+        uses_roll_rate: bool,
+        model: YawRollDiscretisations | None = None,
+    ) -> None:
+        self.vehicle = vehicle
+        self.config = config
+        self.uses_roll_rate = uses_roll_rate
+        self.model = model if model is not None else YawRollDiscretisations(vehicle, config)
+        c = config
+        self._P0 = (
+            np.diag([c.initial_sigma_vy, c.initial_sigma_r, c.initial_sigma_phi, c.initial_sigma_p])
+            ** 2
+        )
+        self._P0_packed = packed(self._P0)
+        self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
+        self._r_r = c.sigma_yaw_rate**2
+        self._r_p = c.sigma_roll_rate**2
+
+    def discretised(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s (see the model's arrays)."""
+        return self.model.arrays(vx, dt)
 
     def step(
         self, vx: float, delta_f: float, dt: float, yaw_rate: float | None, roll_rate: float | None
@@ -96,7 +118,7 @@ class YawRollKF:
         The two measurements' noises are independent, so r_m then p_m as scalar updates
         is the joint update.
         """
-        Ad, Bd, Qd = self._discretised_floats(vx, dt)
+        Ad, Bd, Qd = self.model.floats(vx, dt)
         self.kf.predict(
             Ad, Qd, (Bd[0] * delta_f, Bd[1] * delta_f, Bd[2] * delta_f, Bd[3] * delta_f)
         )

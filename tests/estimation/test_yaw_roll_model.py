@@ -5,6 +5,7 @@ import pytest
 from scipy.linalg import expm
 from scipy.signal import cont2discrete
 
+from rollcan.estimation.bank import EstimatorBank
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
 from rollcan.estimation.yaw_roll_kf import YawRollKF
@@ -58,6 +59,24 @@ def test_filter_rediscretises_when_vx_moves_to_another_quantum():
     assert Ad_a is Ad_b
     exact, _ = zoh(*yaw_roll_matrices(VEHICLE, 21.0), 0.01)
     np.testing.assert_allclose(Ad_c, exact, rtol=0, atol=1e-9)
+
+
+def test_e1_and_e3_share_one_discretisation_and_filter_as_if_alone():
+    config = EstimatorConfig()
+    bank = EstimatorBank(VEHICLE, config)
+    assert bank.e1.model is bank.e3.model
+    shared = [bank.e1, bank.e3]
+    alone = [YawRollKF(VEHICLE, config, True), YawRollKF(VEHICLE, config, False)]
+    rng = np.random.default_rng(3)
+    for k in range(400):
+        vx = 15.0 + 0.02 * k  # a new quantum every few steps
+        delta, r_m, p_m = rng.normal(0.0, [0.02, 0.1, 0.05])
+        for kf in (*shared, *alone):
+            kf.step(vx, delta, 0.01, r_m, p_m)
+    for a, b in zip(shared, alone, strict=True):
+        assert a.kf.x == b.kf.x and a.kf.P == b.kf.P
+    quanta = len(bank.e1.model._floats)
+    assert quanta == len(alone[0].model._floats) > 100
 
 
 def test_exact_mode_discretises_every_speed():

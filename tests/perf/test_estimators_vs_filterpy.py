@@ -146,7 +146,7 @@ def test_a_live_loops_wobbling_dt_reuses_one_discretisation_with_the_same_number
         _close(e1.state, ref1)
     assert len(e2._model._cache._entries) == 1
     assert len(e5._cache._entries) == 1
-    assert len(e1._cache) == 1
+    assert len(e1.model._cache) == 1
 
 
 def test_a_constant_dt_gives_exactly_the_fresh_discretisation():
