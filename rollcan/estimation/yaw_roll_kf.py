@@ -26,7 +26,8 @@ class YawRollDiscretisations:
     """The 3-DOF model discretised per (v_x quantum, step size), made on first use.
 
     E1 and E3 run the same model with the same noises, so the bank gives both one
-    instance: each new speed quantum costs one scipy expm (about 0.1-0.4 ms), not two.
+    instance: each new speed quantum costs one discretisation (scipy expm; 0.07 ms warm,
+    about 0.4 ms in the live daemon on the bench machine), not two.
     """
 
     def __init__(self, vehicle: VehicleParams, config: EstimatorConfig) -> None:
