@@ -373,29 +373,20 @@ class OutputEncoder:
     ) -> list[can.Message]:
         """The frames for one step, stamped `now` (s). `faults`: inputs stale or rejected."""
         isfinite = math.isfinite
-        phi = states.phi * _DEG
-        p = states.p * _DEG
-        vy = states.vy
-        vx = states.vx
-        phi_valid = int(states.phi_valid)
-        p_valid = int(states.p_valid)
-        vy_valid = int(states.vy_valid)
-        vx_valid = int(states.vx_valid)
-        if not (isfinite(phi) and isfinite(p) and isfinite(vy) and isfinite(vx)):
+        values = (states.phi * _DEG, states.p * _DEG, states.vy, states.vx)
+        valid = (
+            int(states.phi_valid),
+            int(states.p_valid),
+            int(states.vy_valid),
+            int(states.vx_valid),
+        )
+        if not all(map(isfinite, values)):  # rare: sent as 0 with the valid bit clear
             not_finite = self.counts.not_finite_out
-            if not isfinite(phi):
-                not_finite["RollAngle"] += 1
-                phi, phi_valid = 0.0, 0
-            if not isfinite(p):
-                not_finite["RollRate"] += 1
-                p, p_valid = 0.0, 0
-            if not isfinite(vy):
-                not_finite["LatVelocity"] += 1
-                vy, vy_valid = 0.0, 0
-            if not isfinite(vx):
-                not_finite["LongVelocity"] += 1
-                vx, vx_valid = 0.0, 0
-        state = self.state.frame((phi, p, vy, vx), (phi_valid, p_valid, vy_valid, vx_valid), 0, now)
+            for name in itertools.compress(STATE_VALUES, [not isfinite(v) for v in values]):
+                not_finite[name] += 1
+            valid = tuple(ok if isfinite(v) else 0 for v, ok in zip(values, valid, strict=True))
+            values = tuple(v if isfinite(v) else 0.0 for v in values)
+        state = self.state.frame(values, valid, 0, now)
 
         # The DBC's maximum means "not predicted" (or later than it): saturating to it is
         # the encoding, not a clip worth counting. inf is the estimator's "not predicted".
