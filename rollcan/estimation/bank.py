@@ -11,6 +11,9 @@ one primary value per state from what the valid inputs allow:
   are usable, else E1, else E3.
 Invalid or non-finite inputs are never used; a primary with no usable source holds its
 last value and is flagged invalid. No input makes the bank raise or output NaN.
+
+A step longer than `max_dt` (a stalled loop, of any length) restarts every estimator as
+at start-up and is run with the last normal step size; the output says so (`restarted`).
 """
 
 from __future__ import annotations
@@ -69,15 +72,26 @@ class EstimatorBank:
         self.rollover = RolloverMonitor(vehicle, c)
         self._last = States()
         self._vx_wheels = 0.0  # last usable un-driven wheel speed, m/s (old method, eq. 7)
+        self._dt = c.max_dt  # s, the last step size up to max_dt (restarts run at it)
 
     def reset(self) -> None:
         """Forget all state, as at start-up."""
         self.__init__(self.vehicle, self.config)
 
     def step(self, inputs: Inputs, dt: float) -> States:
-        """Advance every estimator by `dt` seconds with this snapshot of the inputs."""
+        """Advance every estimator by `dt` seconds with this snapshot of the inputs.
+
+        dt longer than `config.max_dt` restarts the bank first (States.restarted).
+        """
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a finite number of seconds > 0, got {dt!r}")
+        if dt > self.config.max_dt:
+            previous = self._dt
+            self.reset()
+            states = self.step(inputs, previous)
+            states.restarted = True
+            return states
+        self._dt = dt
         usable = int(inputs.usable_set()) & _USED_BY_BANK
         # Python floats from here on: the filters run on plain floats (numpy scalars work
         # but are slower, and the outputs are floats either way).

@@ -16,6 +16,8 @@ from rollcan.vehicle import ConfigError
 
 _DEG = math.pi / 180.0
 PRIMARY_POLICIES = ("paper", "rollcan")
+MIN_SPEED_FLOOR = 0.1
+"""m/s: the least `min_speed`; the 3-DOF model's tyre terms grow as 1 / v_x (v_x = 0 has none)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,6 +41,10 @@ class EstimatorConfig:
     # 3-DOF model scheduling.
     min_speed: float = 3.0  # m/s; below it (or reversing) E1/E3 are held and flagged
     vx_quantum: float = 0.05  # m/s; discretisations are cached per quantum of v_x (0: exact)
+    # A step longer than this (a stalled loop) restarts every estimator: the model
+    # disturbances grow with dt^2 over one step, and a 30 s step of the 3-DOF filter
+    # diverges (roll rate near 2 rad/s after a steady turn); 1 s changes it by < 0.1 deg/s.
+    max_dt: float = 1.0  # s
     # Longitudinal speed filter, eq. (9): c_v2 = w^2, c_v1 = 2 zeta w, d_v2 = c_v2.
     speed_filter_hz: float = 2.0  # natural frequency w / 2 pi, Hz
     speed_filter_zeta: float = 0.7
@@ -97,6 +103,13 @@ class EstimatorConfig:
                 "ltr_caution < ltr_warning < ltr_critical must hold, got "
                 f"{self.ltr_caution}, {self.ltr_warning}, {self.ltr_critical}"
             )
+        if self.min_speed < max(MIN_SPEED_FLOOR, self.vx_quantum):
+            raise ConfigError(
+                f"min_speed = {self.min_speed!r}: must be at least {MIN_SPEED_FLOOR} m/s and "
+                f"at least vx_quantum ({self.vx_quantum} m/s): the 3-DOF model needs v_x > 0"
+            )
+        if self.max_dt <= 0:
+            raise ConfigError(f"max_dt = {self.max_dt!r}: must be > 0")
         if self.speed_filter_hz <= 0 or self.speed_filter_zeta <= 0:
             raise ConfigError("speed_filter_hz and speed_filter_zeta must be > 0")
 

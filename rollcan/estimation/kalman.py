@@ -9,6 +9,7 @@ checks them against filterpy to 1e-9.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
@@ -182,14 +183,27 @@ class FloatKalmanFilter4:
         )
 
 
-class StepSizeCache(Generic[T]):
-    """Discretisations per step size, keyed on dt in whole nanoseconds.
+DT_BIN = 1e-3
+"""Relative width of the step-size bins that share one discretisation (0.1 %)."""
+_LOG_BIN = math.log1p(DT_BIN)
 
-    The live loop's dt (deadline k minus deadline k-1 of a monotonic clock) differs from
-    the period in its last bits from one step to the next; keyed on the exact float,
-    every step missed its cache and redid scipy's expm, some 50-100 us a filter. Steps
-    within one nanosecond of each other share the discretisation made for the first of
-    them; a replay's constant dt gives exactly the numbers it gave before.
+
+def dt_bin(dt: float) -> int:
+    """The bin of a step of `dt` s (> 0): steps within about 0.1 % of each other share it.
+
+    A live loop's dt wobbles (float rounding of monotonic deadlines, a caller's measured
+    time): keyed on the exact float, or even on whole nanoseconds, each step of +-1 us
+    jitter missed the cache and redid scipy's expm (190 us a bank step instead of 35).
+    """
+    return round(math.log(dt) / _LOG_BIN)
+
+
+class StepSizeCache(Generic[T]):
+    """Discretisations per step-size bin (`dt_bin`), made for the first dt of each bin.
+
+    Steps in one bin share the discretisation made for the first of them: an error of
+    at most 0.1 % in the step length, far below the models' own. A replay's constant dt
+    gives exactly the numbers of its own dt.
     """
 
     __slots__ = ("_entries", "_last", "_last_dt", "_limit", "_make")
@@ -202,10 +216,10 @@ class StepSizeCache(Generic[T]):
         self._last: T | None = None
 
     def get(self, dt: float) -> T:
-        """The discretisation for a step of `dt` s (made on first use)."""
+        """The discretisation for a step of `dt` s (made on first use of its bin)."""
         if dt == self._last_dt:
             return self._last  # type: ignore[return-value]
-        key = round(dt * 1e9)
+        key = dt_bin(dt)
         hit = self._entries.get(key)
         if hit is None:
             if len(self._entries) >= self._limit:

@@ -148,3 +148,5 @@ class States:
     """The inputs that were usable and used this step."""
     low_speed: bool = False
     """True while v_x is below the 3-DOF model's minimum speed (E1/E3 held)."""
+    restarted: bool = False
+    """True on a step that restarted every estimator (its dt was longer than max_dt)."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import FloatKalmanFilter4, flat, packed
+from rollcan.estimation.kalman import FloatKalmanFilter4, dt_bin, flat, packed
 from rollcan.estimation.yaw_roll_model import yaw_roll_matrices
 from rollcan.vehicle import VehicleParams
 
@@ -38,10 +38,10 @@ class YawRollDiscretisations:
         self._floats: dict[tuple[float, int], tuple[tuple[float, ...], ...]] = {}
 
     def _key(self, vx: float, dt: float) -> tuple[float, int]:
-        # dt in whole nanoseconds: the live loop's dt wobbles in its last bits from step
-        # to step (see kalman.StepSizeCache); keyed on the exact float, every step missed.
+        # dt by its 0.1 % bin (kalman.dt_bin): a jittery dt shares the bin's first
+        # discretisation instead of missing the cache at every step.
         q = self.config.vx_quantum
-        return (round(vx / q) if q > 0 else vx, round(dt * 1e9))
+        return (round(vx / q) if q > 0 else vx, dt_bin(dt))
 
     def arrays(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum.

@@ -230,6 +230,11 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
     if not isinstance(table, dict):
         raise ConfigError(f"{source}: estimator: must be a table")
     estimator = estimator_config_from_dict(table, f"{source}: [estimator]")
+    if 1.0 / rate_hz > estimator.max_dt:
+        raise ConfigError(
+            f"{source}: estimator.max_dt = {estimator.max_dt!r}: must be at least the loop "
+            f"period 1 / rate_hz = {1.0 / rate_hz:g} s, or every step restarts the estimators"
+        )
     bus = _bus(data.get("bus", {}), source)
     output = _output(data.get("output", {}), base_dir, source)
     if "inputs" in data:

@@ -57,6 +57,8 @@ class Counts:
     """Output values that were NaN/inf and sent as 0 with their valid bit clear, by signal."""
     bus_errors: int = 0
     bus_reopens: int = 0
+    estimator_restarts: int = 0
+    """Steps whose dt exceeded the estimators' max_dt (a stall): every estimator restarted."""
 
     def total_rejected(self) -> int:
         """Frames rejected for any reason."""
@@ -89,6 +91,7 @@ def summary(now: Counts, before: Counts, interval: float, stale: list[str]) -> s
         f"decoded {now.decoded} ignored {now.ignored} error_frames {now.error_frames} "
         f"rejected {_fmt(now.rejected)} signals_rejected {_fmt(now.signal_rejected)} | "
         f"overruns {now.overruns} send_errors {now.send_errors} send_skipped {now.send_skipped} "
-        f"bus_errors {now.bus_errors} reopens {now.bus_reopens} clipped {_fmt(now.clipped)} | "
+        f"bus_errors {now.bus_errors} reopens {now.bus_reopens} clipped {_fmt(now.clipped)} "
+        f"restarts {now.estimator_restarts} | "
         f"stale {','.join(stale) or 'none'}"
     )

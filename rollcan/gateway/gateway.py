@@ -154,6 +154,8 @@ class Gateway:
         faults = Input((int(stale) | rejected | (mapped & ~int(inputs.usable_set()))) & mapped)
         states = self.bank.step(inputs, dt)
         with self._lock:
+            if states.restarted:
+                self.counts.estimator_restarts += 1
             frames = self.encoder.encode(states, faults, bus_fault, now)
         return StepResult(now, dt, inputs, states, faults, frames, bus_fault, seq)
 
