@@ -250,16 +250,47 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    try:
-        from rollcan.offline.demo import run_demo
-    except ImportError as exc:  # pragma: no cover - only without the sim extra
-        print(f"error: {exc}; install with scripts/install (the sim extra)", file=sys.stderr)
-        return 2
+    from rollcan.offline.demo import run_demo
+
     run_demo(args.output, args.scenario, args.speed)
     return 0
 
 
 _SUBCOMMANDS.append(_add_demo)
+
+
+# --- deployment: systemd-install ---------------------------------------------------------
+
+
+def _add_systemd_install(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "systemd-install",
+        help="write rollcan.service, the networkd files and /etc/rollcan/rollcan.toml",
+    )
+    p.add_argument("--root", metavar="DIR", default="/", help="install under DIR (default /)")
+    p.add_argument("--vcan", action="store_true", help="a bench on vcan0 instead of can0")
+    p.add_argument("--force", action="store_true", help="replace an existing config/network")
+    p.set_defaults(func=_cmd_systemd_install)
+
+
+def _cmd_systemd_install(args: argparse.Namespace) -> int:
+    from rollcan.gateway.systemd_files import install, report, rollcan_command
+
+    command = rollcan_command()
+    try:
+        done = install(args.root, vcan=args.vcan, force=args.force, command=command)
+    except OSError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(report(done, args.root, command))
+    return 0
+
+
+_SUBCOMMANDS.append(_add_systemd_install)
+
+
+_EXTRAS = {"vehiclemodels": "sim", "matplotlib": "plots"}
+"""Top-level module of an optional dependency -> the extra that installs it."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -270,4 +301,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except ModuleNotFoundError as exc:
+        extra = _EXTRAS.get((exc.name or "").partition(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"error: rollcan {args.command} needs the {extra!r} extra: "
+            f'pip install "rollcan[{extra}]"',
+            file=sys.stderr,
+        )
+        return 2

@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +33,7 @@ from cantools.database.can import Database, Message
 from rollcan.estimation import EstimatorConfig, estimator_config_from_dict
 from rollcan.estimation.signals import INPUT_OF_FIELD, Input
 from rollcan.gateway.e2e import CRC_ALGORITHMS
+from rollcan.resources import project_dbc_path
 from rollcan.vehicle import ConfigError, G, VehicleParams, load_vehicle, vehicle_from_dict
 
 INPUT_FLAGS: dict[str, Input] = INPUT_OF_FIELD
@@ -58,11 +58,6 @@ DEFAULT_TIMEOUT_PERIODS = 5.0
 
 STATE_MESSAGE = "ROLLCAN_STATE"
 WARNING_MESSAGE = "ROLLCAN_WARNING"
-
-
-def project_dbc_path() -> Path:
-    """The project DBC shipped in the package (rollcan/data/rollcan.dbc -> dbc/rollcan.dbc)."""
-    return Path(str(resources.files("rollcan") / "data" / "rollcan.dbc"))
 
 
 @dataclass(frozen=True, slots=True)

@@ -10,7 +10,6 @@ Values are clipped to the signal's DBC range and rounded to its scale (quantisat
 from __future__ import annotations
 
 from datetime import datetime
-from importlib import resources
 from pathlib import Path
 
 import can
@@ -18,6 +17,7 @@ import cantools
 import numpy as np
 
 from rollcan.gateway.e2e import apply_crc, crc_function
+from rollcan.resources import project_dbc_path
 from rollcan.sim.sensors import Samples
 
 FORMATS = ("log", "asc", "blf")
@@ -36,8 +36,8 @@ _CRC = crc_function("crc8_sae_j1850")
 
 
 def dbc_path() -> Path:
-    """The project DBC shipped in the package (rollcan/data/rollcan.dbc -> dbc/rollcan.dbc)."""
-    return Path(str(resources.files("rollcan") / "data" / "rollcan.dbc"))
+    """The project DBC (rollcan.resources)."""
+    return project_dbc_path()
 
 
 def load_database() -> cantools.database.can.Database:
