@@ -3,14 +3,18 @@
     bank = EstimatorBank(vehicle, config)
     states = bank.step(inputs, dt)
 
-Each step runs E1..E4, the speed filter and both lateral-velocity integrations, then picks
-one primary value per state from what the valid inputs allow:
-- roll and roll rate: E2 when the roll-rate sensor and the accelerometer are usable, else
-  E4 on the accelerometer, else E1 (roll rate, above the minimum speed), else E3;
-- lateral velocity: the new method (8)-(10) when accelerometer, yaw rate and wheel speeds
-  are usable, else E1, else E3.
-Invalid or non-finite inputs are never used; a primary with no usable source holds its
-last value and is flagged invalid. No input makes the bank raise or output NaN.
+Each step runs E1..E6, the speed filter and both lateral-velocity integrations, then picks
+one primary value per state from what the valid inputs allow. With `primary = "rollcan"`
+(the default):
+- roll and roll rate: E5 when the accelerometer is usable (with the roll-rate sensor if
+  there is one), else E1 (roll rate, above the minimum speed), else E3;
+- lateral velocity: E6 when accelerometer, yaw rate and wheel speeds are usable, else E1,
+  else E3.
+With `primary = "paper"`, as the paper concludes: roll from E2 with the roll-rate sensor,
+else E4; v_y from the new method (8)-(10). Invalid or non-finite inputs are never used; a
+primary with no usable source holds its last value and is flagged invalid, and a v_y held
+back by the sideslip bound is flagged invalid too. No input makes the bank raise or
+output NaN.
 
 A step longer than `max_dt` (a stalled loop, of any length) restarts every estimator as
 at start-up and is run with the last normal step size; the output says so (`restarted`).
@@ -23,7 +27,9 @@ import math
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.lateral_velocity import (
     AnchoredIntegrator,
+    HeldFlag,
     LeakyIntegrator,
+    SideslipBound,
     vy_rate_new,
     vy_rate_old,
 )
@@ -59,15 +65,11 @@ class EstimatorBank:
         self.vy_old = LeakyIntegrator(c.tau_vy_old)
         self.vy_new = LeakyIntegrator(c.tau_vy_new)
         self.e5 = RollBiasKF(roll, c)
-        self.e6 = AnchoredIntegrator(
-            c.e6_tau_free,
-            c.e6_linear_limit,
-            c.e6_release_hold,
-            c.e6_sigma_anchor,
-            c.e6_sigma_rate,
-            c.e6_bias_walk,
-            c.e6_initial_sigma_bias,
+        self.e6 = AnchoredIntegrator(c)
+        self.sideslip = SideslipBound(
+            c.vy_beta_min, c.vy_beta_max, c.e6_linear_limit, c.vy_beta_hold
         )
+        self._vy_old_flag, self._vy_new_flag = HeldFlag(c.vy_flag_hold), HeldFlag(c.vy_flag_hold)
         self._rollcan_primary = c.primary == "rollcan"
         self.rollover = RolloverMonitor(vehicle, c)
         self._last = States()
@@ -137,7 +139,7 @@ class EstimatorBank:
         out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = self.e3.kf.x
 
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
-        self._lateral_velocity(out, ay, r_m, self._vx_wheels, dt, three_dof)
+        self._lateral_velocity(out, ay, r_m, delta, self._vx_wheels, dt, three_dof)
         self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
 
         # Rollover index from the primary roll and the measured (or modelled) a_y,m.
@@ -191,6 +193,7 @@ class EstimatorBank:
         out: States,
         ay: float | None,
         r_m: float | None,
+        delta: float | None,
         vx_wheels: float,
         dt: float,
         three_dof: bool,
@@ -200,11 +203,27 @@ class EstimatorBank:
             rate_new = vy_rate_new(ay, r_m, out.vx, out.phi if out.phi_valid else 0.0)
         else:
             rate_old = rate_new = 0.0  # no kinematics: let the leak pull towards zero
-        out.vy_old = self.vy_old.step(rate_old, dt)
-        out.vy_new = self.vy_new.step(rate_new, dt)
+        bound = self.sideslip.step(ay, out.vx, dt)
+        for integrator, flag, rate in (
+            (self.vy_old, self._vy_old_flag, rate_old),
+            (self.vy_new, self._vy_new_flag, rate_new),
+        ):
+            integrator.step(rate, dt)
+            flag.step(dt)
+            if integrator.clip(bound):
+                flag.raise_()
+        out.vy_old, out.vy_new = self.vy_old.y, self.vy_new.y
         # E3, not E1: E1 takes the roll gyro's bias into its states, and v_y with them.
         anchor = out.e3_vy if three_dof and r_m is not None else None
-        out.e6_vy = self.e6.step(rate_new, ay, anchor, dt)
+        straight = (
+            delta is not None
+            and ay is not None
+            and out.vx_valid
+            and abs(delta) < self.config.straight_max_steer
+            and abs(ay) < self.config.straight_max_ay
+            and out.vx > self.config.straight_min_speed
+        )
+        out.e6_vy = self.e6.step(rate_new, ay, anchor, dt, straight, bound)
 
     def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:
         if has_kinematics and out.vx_valid and self._rollcan_primary:
@@ -217,7 +236,12 @@ class EstimatorBank:
             out.vy, out.vy_source = out.e3_vy, Estimator.E3
         else:
             out.vy, out.vy_source = last.vy, Estimator.NONE
-        out.vy_valid = out.vy_source is not Estimator.NONE
+        if out.vy_source is Estimator.E6:
+            out.vy_valid = not self.e6.flag.up
+        elif out.vy_source is Estimator.VY_NEW:
+            out.vy_valid = not self._vy_new_flag.up
+        else:
+            out.vy_valid = out.vy_source is not Estimator.NONE
 
     def _guard_1dof(self) -> None:
         # Finite inputs keep these finite; a restart protects against anything else.

@@ -71,6 +71,16 @@ class EstimatorConfig:
     e6_tau_free: float = 10.0  # s, leak of the integrator
     e6_linear_limit: float = 4.0  # m/s^2 of |a_y,m| (the 3-DOF model holds to ~0.4 g)
     e6_release_hold: float = 1.0  # s the anchor stays off after a non-linear episode
+    e6_straight_hold: float = 1.0  # s of straight driving (steer, a_y,m) before v_y = 0 is used
+    e6_sigma_straight: float = 0.1  # m/s, v_y allowed while driving straight
+    e6_reanchor_after: float = 3.0  # s an anchor may be gated out before E6 restarts on it
+    # Plausible sideslip: |v_y| <= v_x tan(beta), beta from vy_beta_min near straight to
+    # vy_beta_max once |a_y,m| (peak envelope, decaying with vy_beta_hold) reaches
+    # e6_linear_limit; beyond it v_y is pulled back and flagged for vy_flag_hold.
+    vy_beta_min: float = 5.0 * _DEG  # rad
+    vy_beta_max: float = 60.0 * _DEG  # rad (spin-outs in the study reach 53 deg)
+    vy_beta_hold: float = 2.0  # s
+    vy_flag_hold: float = 1.0  # s
     # Rollover warning.
     ltr_caution: float = 0.6
     ltr_warning: float = 0.8
@@ -81,10 +91,10 @@ class EstimatorConfig:
     ttr_critical: float = 0.25  # s, time to rollover that raises the level to critical
     # (only while |LTR| >= ltr_caution)
 
-    # Which estimators give the primary values: "paper" (E2 or E4 for roll, the new method
-    # for v_y, as the paper concludes) or "rollcan" (E5 for roll with a roll-rate sensor,
-    # E6 for v_y).
-    primary: str = "paper"
+    # Which estimators give the primary values: "rollcan" (E5 for roll, E6 for v_y: the
+    # most accurate in the three-vehicle study, docs/results.md) or "paper" (E2 or E4 for
+    # roll, the new method (10) for v_y, as the paper concludes).
+    primary: str = "rollcan"
 
     def __post_init__(self) -> None:
         if self.primary not in PRIMARY_POLICIES:
@@ -112,6 +122,14 @@ class EstimatorConfig:
             raise ConfigError(f"max_dt = {self.max_dt!r}: must be > 0")
         if self.speed_filter_hz <= 0 or self.speed_filter_zeta <= 0:
             raise ConfigError("speed_filter_hz and speed_filter_zeta must be > 0")
+        for name in ("e6_tau_free", "e6_linear_limit", "e6_sigma_straight", "vy_beta_hold"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
+        if not self.vy_beta_min <= self.vy_beta_max < math.pi / 2:
+            raise ConfigError(
+                f"vy_beta_min <= vy_beta_max < pi/2 rad must hold, got {self.vy_beta_min}, "
+                f"{self.vy_beta_max}"
+            )
 
 
 def estimator_config_from_dict(data: dict[str, Any], source: str = "estimator") -> EstimatorConfig:

@@ -5,7 +5,15 @@ from dataclasses import fields, replace
 
 import pytest
 
-from rollcan.estimation import ALL_INPUTS, Estimator, EstimatorBank, Input, Inputs, States
+from rollcan.estimation import (
+    ALL_INPUTS,
+    Estimator,
+    EstimatorBank,
+    EstimatorConfig,
+    Input,
+    Inputs,
+    States,
+)
 from rollcan.estimation.signals import INPUT_OF_FIELD
 from rollcan.vehicle import VehicleParams
 
@@ -49,7 +57,8 @@ def test_non_finite_value_in_any_input_is_ignored_and_flagged(name, bad):
     flag = INPUT_OF_FIELD[name]
     assert not s.used & flag
     s = run(bank, TURN, 50)  # and it recovers
-    assert s.phi_source is Estimator.E2
+    assert s.phi_source is Estimator.E5 and s.vy_source is Estimator.E6
+    assert s.used & flag or flag is Input.LONG_ACCEL  # a_x,m is decoded, no estimator uses it
 
 
 def test_standstill_holds_the_3dof_filters_and_flags_low_speed():
@@ -58,7 +67,7 @@ def test_standstill_holds_the_3dof_filters_and_flags_low_speed():
     s = run(bank, stopped, 200)
     assert s.low_speed
     assert s.e1_vy == 0.0 and s.e3_vy == 0.0
-    assert s.phi_source is Estimator.E2  # the 1-DOF model needs no speed
+    assert s.phi_source is Estimator.E5  # the 1-DOF model needs no speed
 
 
 def test_reversing_is_treated_as_outside_the_3dof_model():
@@ -68,15 +77,21 @@ def test_reversing_is_treated_as_outside_the_3dof_model():
     assert s.low_speed and s.vx < 0
 
 
-def test_roll_rate_sensor_that_comes_and_goes_switches_primary_roll():
-    bank = EstimatorBank(VehicleParams())
+@pytest.mark.parametrize(
+    ("primary", "with_gyro", "without_gyro"),
+    [("rollcan", Estimator.E5, Estimator.E5), ("paper", Estimator.E2, Estimator.E4)],
+)
+def test_roll_rate_sensor_that_comes_and_goes_switches_primary_roll(
+    primary, with_gyro, without_gyro
+):
+    bank = EstimatorBank(VehicleParams(), EstimatorConfig(primary=primary))
     without = replace(TURN, valid=ALL_INPUTS & ~Input.ROLL_RATE)
     for k in range(600):
-        s = bank.step(TURN if (k // 100) % 2 == 0 else without, DT)
+        gyro = (k // 100) % 2 == 0
+        s = bank.step(TURN if gyro else without, DT)
         assert_all_finite(s)
-        expected = Estimator.E2 if (k // 100) % 2 == 0 else Estimator.E4
-        assert s.phi_source is expected
-        assert bool(s.used & Input.ROLL_RATE) == (expected is Estimator.E2)
+        assert s.phi_source is (with_gyro if gyro else without_gyro)
+        assert bool(s.used & Input.ROLL_RATE) == gyro
 
 
 def test_nothing_valid_holds_primaries_and_flags_them_invalid():

@@ -61,15 +61,7 @@ def test_e5_removes_sensor_biases_that_e2_and_e4_take_for_roll(with_gyro):
 
 def test_e6_learns_the_kinematic_bias_from_e1_and_integrates_beyond_the_linear_range():
     config = EstimatorConfig()
-    e6 = AnchoredIntegrator(
-        config.e6_tau_free,
-        config.e6_linear_limit,
-        config.e6_release_hold,
-        config.e6_sigma_anchor,
-        config.e6_sigma_rate,
-        config.e6_bias_walk,
-        config.e6_initial_sigma_bias,
-    )
+    e6 = AnchoredIntegrator(config)
     rng = np.random.default_rng(4)
     bias = 0.1  # m/s^2: 0.3 deg/s of yaw-gyro bias at 19 m/s
     vy_true = 0.0
@@ -108,3 +100,49 @@ def test_rollcan_policy_makes_e5_and_e6_primary():
     s = bank.step(replace(turn, valid=ALL_INPUTS & ~Input.ROLL_RATE), DT)
     assert s.phi_source is Estimator.E5  # E5 also runs without the roll-rate gyro
     assert s.phi == s.e5_phi and s.vy == s.e6_vy
+
+
+STRAIGHT = Inputs(wheel_fl=20.0, wheel_fr=20.0, wheel_rl=20.0, wheel_rr=20.0, valid=ALL_INPUTS)
+
+
+def _drive(bank: EstimatorBank, inputs: Inputs, seconds: float) -> list:
+    return [bank.step(inputs, DT) for _ in range(round(seconds / DT))]
+
+
+@pytest.mark.parametrize(
+    "fault",
+    [
+        pytest.param(math.radians(5.0), id="yaw-gyro-biased-5-deg-s"),
+        pytest.param(0.2, id="yaw-gyro-stuck-after-a-turn"),
+    ],
+)
+def test_e6_stays_bounded_and_honest_with_a_bad_yaw_gyro_driving_straight(fault):
+    """Straight at 20 m/s, the yaw gyro reading `fault` rad/s for 270 s, then healthy.
+
+    The true v_y is zero throughout. Without the straight-driving check E6 drifted to
+    hundreds of m/s, flagged valid, and stayed tens of m/s off after the gyro recovered.
+    """
+    bank = EstimatorBank(VehicleParams())  # the default policy: E6 is the primary v_y
+    _drive(bank, STRAIGHT, 10.0)
+    faulty = _drive(bank, replace(STRAIGHT, yaw_rate=fault), 270.0)
+    assert all(s.vy_source is Estimator.E6 for s in faulty)
+    assert max(abs(s.vy) for s in faulty if s.vy_valid) < 0.5
+    assert max(abs(s.vy) for s in faulty) < 20.0 * math.tan(math.radians(5.0)) + 0.31
+    assert abs(faulty[-1].vy) < 0.05 and faulty[-1].vy_valid
+    healthy = _drive(bank, STRAIGHT, 30.0)
+    assert max(abs(s.vy) for s in healthy if s.vy_valid) < 0.5
+    assert abs(healthy[-1].vy) < 0.05 and healthy[-1].vy_valid
+
+
+def test_a_vy_the_tyres_cannot_carry_is_pulled_back_and_flagged():
+    """A yaw gyro 5 deg/s off in a steady 0.4 g turn: whatever E6 makes of it stays within
+    v_x tan(beta_max), and every step it spends far from E3 is flagged."""
+    config = EstimatorConfig()
+    bank = EstimatorBank(VehicleParams(), config)
+    turn = replace(STRAIGHT, delta_f=0.03, yaw_rate=0.2, ay_m=4.0)
+    _drive(bank, turn, 10.0)
+    faulty = _drive(bank, replace(turn, yaw_rate=0.2 + math.radians(5.0)), 30.0)
+    bound = 20.0 * math.tan(config.vy_beta_max) + 0.3
+    assert all(abs(s.vy) <= bound + 1e-9 for s in faulty)
+    assert all(abs(s.vy - s.e3_vy) < 1.0 for s in faulty if s.vy_valid)
+    assert any(not s.vy_valid for s in faulty)

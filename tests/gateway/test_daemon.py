@@ -208,7 +208,7 @@ def test_end_to_end_matches_offline_step(project_config, channel) -> None:
     t_in0 = inputs[0].timestamp
     warnings = [d for d in decode_outputs(config, outputs) if d["_name"] == "ROLLCAN_WARNING"]
     steady = [d for d in warnings if 1.0 < d["_t"] - t_in0 < 2.9]
-    assert steady and all(d["PrimaryRollSource"] == Estimator.E2 for d in steady)
+    assert steady and all(d["PrimaryRollSource"] == Estimator.E5 for d in steady)
     assert all(d["FaultRollRate"] == 0 and d["FaultBus"] == 0 for d in steady)
 
 

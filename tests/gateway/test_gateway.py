@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -17,8 +18,18 @@ def _warnings(config, results):
     return [d for d in decode_outputs(config, frames) if d["_name"] == "ROLLCAN_WARNING"]
 
 
-def test_stale_roll_rate_switches_to_open_loop_and_recovers(project_config) -> None:
-    """IMU_ROLL silent from 2.0 s to 3.0 s: E4 is primary and FaultRollRate set, then E2."""
+@pytest.mark.parametrize(
+    ("primary", "with_gyro", "without_gyro"),
+    [("rollcan", Estimator.E5, Estimator.E5), ("paper", Estimator.E2, Estimator.E4)],
+)
+def test_stale_roll_rate_switches_to_open_loop_and_recovers(
+    project_config, primary, with_gyro, without_gyro
+) -> None:
+    """IMU_ROLL silent from 2.0 s to 3.0 s: FaultRollRate set meanwhile, the primary roll
+    from the estimator that needs no roll rate (the paper's policy: E4, then E2 again)."""
+    project_config = replace(
+        project_config, estimator=replace(project_config.estimator, primary=primary)
+    )
     gap = (2.0, 3.0)
     frames = synthesise(
         project_config,
@@ -35,9 +46,9 @@ def test_stale_roll_rate_switches_to_open_loop_and_recovers(project_config) -> N
         return warnings[round(t / 0.01)]
 
     before, during, after = at(1.9), at(2.5), at(3.9)
-    assert before["PrimaryRollSource"] == Estimator.E2 and before["FaultRollRate"] == 0
-    assert during["PrimaryRollSource"] == Estimator.E4 and during["FaultRollRate"] == 1
-    assert after["PrimaryRollSource"] == Estimator.E2 and after["FaultRollRate"] == 0
+    assert before["PrimaryRollSource"] == with_gyro and before["FaultRollRate"] == 0
+    assert during["PrimaryRollSource"] == without_gyro and during["FaultRollRate"] == 1
+    assert after["PrimaryRollSource"] == with_gyro and after["FaultRollRate"] == 0
     # Only the roll rate is flagged, and exactly while it is older than its timeout.
     flagged = [w["_t"] for w in warnings if w["FaultRollRate"]]
     assert flagged[0] == pytest.approx(gap[0] - 0.01 + timeout, abs=0.011)
