@@ -289,6 +289,47 @@ def _cmd_systemd_install(args: argparse.Namespace) -> int:
 _SUBCOMMANDS.append(_add_systemd_install)
 
 
+# --- observability: status ---------------------------------------------------------------
+
+
+def _add_status(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("status", help="print a running daemon's stats file")
+    p.add_argument(
+        "file",
+        metavar="FILE",
+        nargs="?",
+        help="stats file (default: $RUNTIME_DIRECTORY/stats.json, else /run/rollcan/stats.json)",
+    )
+    p.add_argument("--json", action="store_true", help="print the file's JSON as it is")
+    p.set_defaults(func=_cmd_status)
+
+
+def _cmd_status(args: argparse.Namespace) -> int:
+    """0: running and current; 3: stopped or not written lately; 1: no readable file."""
+    import json
+
+    from rollcan.gateway.stats import format_status, is_current, read_stats, status_path
+
+    path = Path(args.file) if args.file else status_path()
+    try:
+        stats = read_stats(path)
+    except FileNotFoundError:
+        print(
+            f"error: no stats file {path}: is rollcan running? (stats_file in its config; "
+            "under systemd /run/rollcan/stats.json)",
+            file=sys.stderr,
+        )
+        return 1
+    except (OSError, ValueError) as exc:
+        print(f"error: {path}: {exc}", file=sys.stderr)
+        return 1
+    print(json.dumps(stats, indent=1) if args.json else format_status(stats))
+    return 0 if is_current(stats) else 3
+
+
+_SUBCOMMANDS.append(_add_status)
+
+
 _EXTRAS = {"vehiclemodels": "sim", "matplotlib": "plots"}
 """Top-level module of an optional dependency -> the extra that installs it."""
 

@@ -8,7 +8,9 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
 
     dbc = "my_car.dbc"            # relative to the config file; default: the project DBC
     rate_hz = 100.0               # loop rate, Hz
-    health_interval = 60.0        # s between health lines on stderr
+    health_interval = 60.0        # s between health lines on stderr (and stats writes)
+    stats_file = "stats.json"     # default $RUNTIME_DIRECTORY/stats.json; false: none
+    prometheus_file = "rollcan.prom"  # node_exporter textfile collector; default none
     vehicle = "vehicle.toml"      # or an inline [vehicle] table
     [bus]        interface, channel, bitrate, exit_on_error, reopen_min, reopen_max, [bus.kwargs]
     [estimator]  rollcan.estimation.EstimatorConfig fields (estimator_config_from_dict)
@@ -33,6 +35,7 @@ from cantools.database.can import Database, Message
 from rollcan.estimation import EstimatorConfig, estimator_config_from_dict
 from rollcan.estimation.signals import INPUT_OF_FIELD, Input
 from rollcan.gateway.e2e import CRC_ALGORITHMS
+from rollcan.gateway.stats import paths_from_config
 from rollcan.resources import project_dbc_path
 from rollcan.vehicle import ConfigError, G, VehicleParams, load_vehicle, vehicle_from_dict
 
@@ -128,6 +131,9 @@ class GatewayConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     inputs: tuple[InputMapping, ...] = ()
+    stats_file: Path | None = None
+    """The daemon's JSON stats (rollcan.gateway.stats); None: not written."""
+    prometheus_file: Path | None = None
 
     @property
     def period(self) -> float:
@@ -145,6 +151,8 @@ _TOP_KEYS = {
     "output",
     "inputs",
     "messages",
+    "stats_file",
+    "prometheus_file",
 }
 _MESSAGE_KEYS = {
     "period",
@@ -253,6 +261,7 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         for name, table in sorted(tables.items())
     )
     _check_shared_checks(inputs, source)
+    stats_file, prometheus_file = paths_from_config(data, base_dir, source)
     return GatewayConfig(
         source=source,
         dbc=dbc,
@@ -263,6 +272,8 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         estimator=estimator,
         output=output,
         inputs=inputs,
+        stats_file=stats_file,
+        prometheus_file=prometheus_file,
     )
 
 
@@ -328,6 +339,7 @@ def describe(config: GatewayConfig) -> str:
         f"bus      interface={bus.interface} channel={bus.channel} bitrate={bus.bitrate} "
         f"kwargs={bus.kwargs} exit_on_error={bus.exit_on_error}",
         f"loop     {config.rate_hz:g} Hz, health line every {config.health_interval:g} s",
+        f"stats    {config.stats_file or 'none'}, prometheus {config.prometheus_file or 'none'}",
         f"vehicle  {config.vehicle.name} (steering ratio {config.vehicle.steering_ratio:g})",
         f"output   {config.output.state_message}, {config.output.warning_message} "
         f"from {config.output.dbc}",

@@ -26,9 +26,10 @@ import can
 
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink
 from rollcan.gateway.config import GatewayConfig, load_config, with_bus
-from rollcan.gateway.counts import summary
-from rollcan.gateway.gateway import Bank, Gateway
+from rollcan.gateway.counts import Counts, summary
+from rollcan.gateway.gateway import Bank, Gateway, StepResult
 from rollcan.gateway.notify import SystemdNotifier
+from rollcan.gateway.stats import DaemonStats, states_dict, stop_summary
 from rollcan.vehicle import ConfigError
 
 log = logging.getLogger(__name__)
@@ -72,6 +73,7 @@ class Daemon:
         self._reload = threading.Event()
         self.gateway: Gateway | None = None
         self.link: BusLink | None = None
+        self.stats: DaemonStats | None = None
         self.running = threading.Event()
         """Set once the loop is stepping (after READY=1)."""
 
@@ -124,6 +126,16 @@ class Daemon:
             clock=self._clock,
         )
         self.gateway = gateway
+        self.stats = DaemonStats(
+            config.stats_file,
+            config.prometheus_file,
+            source=config.source,
+            interface=config.bus.interface,
+            channel=config.bus.channel,
+            rate_hz=config.rate_hz,
+            health_interval=config.health_interval,
+            inputs=[m.name for m in config.inputs],
+        )
         log.info(
             "rollcan running: %s %s, %d inputs mapped from %s, %g Hz",
             config.bus.interface,
@@ -163,6 +175,8 @@ class Daemon:
         capped_before = link.drains_capped
         k = 0
         previous = t_start - period
+        result = None
+        self._publish("running", health_before, 0.0, 0.0, None)
         self.running.set()
         while not self._stop.is_set() and not self._reload.is_set():
             deadline = t_start + k * period
@@ -189,6 +203,8 @@ class Daemon:
                 gateway.clear_bus_fault(result)
             if link.fatal is not None:
                 log.error("exiting on bus error (exit_on_error): %s", link.fatal)
+                now = clock()
+                self._publish("stopped", health_before, now - last_health, now - t_start, result)
                 return 1
             now = clock()
             if watchdog is not None and now >= next_watchdog:
@@ -202,6 +218,7 @@ class Daemon:
                     f"bus {'up' if link.up else 'DOWN'}, stale: {','.join(stale) or 'none'}, "
                     f"rejected {counts.total_rejected()}, overruns {counts.overruns}"
                 )
+                self._publish("running", health_before, now - last_health, now - t_start, result)
                 health_before, last_health = counts, now
                 if link.drains_capped > capped_before:
                     log.warning(
@@ -214,8 +231,35 @@ class Daemon:
             k += 1
         # What came since the last step is received and counted too (not stepped): the
         # final counts cover every frame that reached the daemon before it stopped.
-        link.drain(clock())
+        now = clock()
+        link.drain(now)
+        state = "reloading" if self._reload.is_set() and not self._stop.is_set() else "stopped"
+        self._publish(state, health_before, now - last_health, now - t_start, result)
         return 0
+
+    def _publish(
+        self, state: str, before: Counts, interval: float, uptime: float, result: StepResult | None
+    ) -> None:
+        """Write the stats file(s) with the counts now; log the summary when stopping."""
+        gateway, link, stats = self.gateway, self.link, self.stats
+        assert gateway is not None and link is not None and stats is not None
+        last = None
+        if result is not None:
+            last = states_dict(result.states, int(result.faults), result.bus_fault)
+        data = stats.build(
+            state,
+            gateway.counts_snapshot(),
+            before,
+            interval,
+            uptime,
+            stale=gateway.stale_inputs(),
+            bus_up=link.up,
+            last_step=last,
+            drains_capped=link.drains_capped,
+        )
+        stats.write(data)
+        if state == "stopped":
+            log.info("%s", stop_summary(data))
 
 
 def run(

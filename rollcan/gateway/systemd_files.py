@@ -117,6 +117,7 @@ def report(done: list[Written], root: str | Path, command: str) -> str:
             "next:",
             f"  {command} check-config {config}",
             "  systemctl daemon-reload && systemctl enable --now systemd-networkd rollcan",
+            f"  {command} status     # the running daemon's /run/rollcan/stats.json",
         ]
     else:
         lines.append(f"files under {root}; on the target: systemctl daemon-reload, then enable")
