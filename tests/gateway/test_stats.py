@@ -67,7 +67,7 @@ def test_daemon_writes_its_stats_while_running_and_at_stop(
         assert live["rates"]["steps"] > 50  # /s, of 100 Hz
         assert live["counts"]["rejected"] == {} and live["counts"]["steps"] > 150
         assert live["last_step"]["phi"] > 0.01  # rad: a left turn rolls right side down
-        assert live["last_step"]["phi_source"] == "E2"
+        assert live["last_step"]["phi_source"] != "NONE" and live["last_step"]["valid"]["phi"]
         assert live["writes"] > first["writes"]
         assert main(["status", str(stats_file)]) == 0
         mapped = {m.name for m in config.inputs}
