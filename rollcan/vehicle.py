@@ -156,15 +156,22 @@ _POSITIVE = (
 )
 
 
+def _is_number(value: object) -> bool:
+    """A finite int or float, not a bool (TOML's true would pass as 1)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def validate(v: VehicleParams) -> None:
     """Raise ConfigError naming the key and the allowed range if `v` is not physical."""
+    if not isinstance(v.name, str):
+        raise ConfigError(f"name = {v.name!r}: must be a string")
     for key in _POSITIVE:
         value = getattr(v, key)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+        if not (_is_number(value) and value > 0):
             raise ConfigError(f"{key} = {value!r}: must be a finite number > 0")
     for key in ("a", "b", "I_xz", "eps_f", "eps_r"):
         value = getattr(v, key)
-        if not (isinstance(value, int | float) and math.isfinite(value)):
+        if not _is_number(value):
             raise ConfigError(f"{key} = {value!r}: must be a finite number")
     if v.a + v.b <= 0:
         raise ConfigError(f"a + b = {v.a + v.b}: must be > 0")
@@ -177,8 +184,15 @@ def validate(v: VehicleParams) -> None:
     if v.roll is not None:
         for key in ("d_r1", "c_r1", "c_r2"):
             value = getattr(v.roll, key)
-            if not (math.isfinite(value) and value > 0):
+            if not (_is_number(value) and value > 0):
                 raise ConfigError(f"roll.{key} = {value!r}: must be a finite number > 0")
+        # As k_phi > M_s g h_s above: gravity's roll moment must not cancel the stiffness,
+        # or the steady-state roll per a_y (the rollover index's scale) is infinite.
+        if v.roll.d_r1 * G >= v.roll.c_r2:
+            raise ConfigError(
+                f"roll.c_r2 = {v.roll.c_r2!r}: must exceed roll.d_r1 * g = "
+                f"{v.roll.d_r1 * G:.6g}, or the roll model is unstable"
+            )
 
 
 def vehicle_from_dict(data: dict[str, Any], source: str = "vehicle") -> VehicleParams:
@@ -200,6 +214,9 @@ def vehicle_from_dict(data: dict[str, Any], source: str = "vehicle") -> VehicleP
         roll = kwargs["roll"]
         if not isinstance(roll, dict) or set(roll) != {"d_r1", "c_r1", "c_r2"}:
             raise ConfigError(f"{source}: [roll] must hold exactly d_r1, c_r1, c_r2")
+        for key, value in roll.items():
+            if not (_is_number(value) and value > 0):
+                raise ConfigError(f"{source}: roll.{key} = {value!r}: must be a finite number > 0")
         kwargs["roll"] = RollCoefficients(**{k: float(v) for k, v in roll.items()})
     try:
         return VehicleParams(**kwargs)
@@ -207,14 +224,38 @@ def vehicle_from_dict(data: dict[str, Any], source: str = "vehicle") -> VehicleP
         raise ConfigError(f"{source}: {exc}") from None
 
 
+def read_toml(path: Path) -> dict[str, Any]:
+    """A TOML file's table; ConfigError naming the file if it cannot be read or parsed."""
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, not a file") from None
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise ConfigError(
+            f"{path}: line {line}: not UTF-8 text (byte {exc.start}: {raw[exc.start]:#04x}); "
+            "TOML files are UTF-8"
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+
+
 def load_vehicle(path: str | Path) -> VehicleParams:
     """Load a vehicle TOML file (as `rollcan calibrate` writes it; keys are the field names)."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return vehicle_from_dict(data.get("vehicle", data), source=str(path))
+    data = read_toml(path)
+    table = data.get("vehicle", data)
+    if not isinstance(table, dict):
+        raise ConfigError(f"{path}: vehicle = {table!r}: must be a table of vehicle parameters")
+    return vehicle_from_dict(table, source=str(path))
 
 
 def vehicle_to_toml(v: VehicleParams) -> str:

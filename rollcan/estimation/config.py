@@ -97,13 +97,14 @@ class EstimatorConfig:
     primary: str = "rollcan"
 
     def __post_init__(self) -> None:
-        if self.primary not in PRIMARY_POLICIES:
+        if not isinstance(self.primary, str) or self.primary not in PRIMARY_POLICIES:
             raise ConfigError(f"primary = {self.primary!r}: must be one of {PRIMARY_POLICIES}")
         for f in fields(self):
             value = getattr(self, f.name)
-            if value is None or f.name == "primary":
+            if f.name == "primary" or (value is None and f.default is None):
                 continue
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+            number = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{f.name} = {value!r}: must be a finite number >= 0")
         for name in ("sigma_yaw_rate", "sigma_roll_rate", "sigma_ay", "tau_vy_old", "tau_vy_new"):
             if getattr(self, name) <= 0:

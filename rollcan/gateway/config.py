@@ -24,11 +24,11 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+import can.interfaces
 import cantools
 from cantools.database.can import Database, Message
 
@@ -37,7 +37,14 @@ from rollcan.estimation.signals import INPUT_OF_FIELD, Input
 from rollcan.gateway.e2e import CRC_ALGORITHMS
 from rollcan.gateway.stats import paths_from_config
 from rollcan.resources import project_dbc_path
-from rollcan.vehicle import ConfigError, G, VehicleParams, load_vehicle, vehicle_from_dict
+from rollcan.vehicle import (
+    ConfigError,
+    G,
+    VehicleParams,
+    load_vehicle,
+    read_toml,
+    vehicle_from_dict,
+)
 
 INPUT_FLAGS: dict[str, Input] = INPUT_OF_FIELD
 """Estimator input name (an `Inputs` field) -> its validity bit."""
@@ -212,13 +219,7 @@ def load_config(path: str | Path | None) -> GatewayConfig:
     if path is None:
         return default_config()
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return config_from_dict(data, str(path), base_dir=path.parent)
+    return config_from_dict(read_toml(path), str(path), base_dir=path.parent)
 
 
 def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> GatewayConfig:
@@ -244,6 +245,10 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         tables = data["inputs"]
         if not isinstance(tables, dict):
             raise ConfigError(f"{source}: inputs: must be a table of tables")
+        if not tables:
+            raise ConfigError(
+                f"{source}: inputs: maps no input; map at least one of {', '.join(INPUT_FLAGS)}"
+            )
     elif dbc.resolve() == project_dbc_path().resolve():
         tables = project_mapping_tables()
     else:
@@ -256,11 +261,12 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         _check_keys(table, _MESSAGE_KEYS, source, f"messages.{name}")
     inputs = tuple(
         _input(name, {**shared.get(table.get("message"), {}), **table}, db, vehicle, source)
-        if isinstance(table, dict)
+        if isinstance(table, dict) and isinstance(table.get("message"), str)
         else _input(name, table, db, vehicle, source)
         for name, table in sorted(tables.items())
     )
     _check_shared_checks(inputs, source)
+    _check_one_input_per_signal(inputs, source)
     stats_file, prometheus_file = paths_from_config(data, base_dir, source)
     return GatewayConfig(
         source=source,
@@ -327,7 +333,21 @@ def project_mapping_tables() -> dict[str, dict[str, Any]]:
 def with_bus(config: GatewayConfig, **overrides: Any) -> GatewayConfig:
     """A copy with some [bus] values replaced (command-line overrides); None keeps a value."""
     changes = {k: v for k, v in overrides.items() if v is not None}
+    if "interface" in changes:
+        check_interface(changes["interface"], "--interface")
     return replace(config, bus=replace(config.bus, **changes))
+
+
+def check_interface(name: str, where: str) -> None:
+    """ConfigError unless python-can knows interface `name` (plugins included).
+
+    An unknown name would fail at every reopen, for ever; it is a config error instead.
+    """
+    if name not in can.interfaces.VALID_INTERFACES:
+        raise ConfigError(
+            f"{where} = {name!r}: no such python-can interface; known: "
+            f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+        )
 
 
 def describe(config: GatewayConfig) -> str:
@@ -428,6 +448,7 @@ def _bus(table: Any, source: str) -> BusConfig:
         raise ConfigError(f"{source}: bus: must be a table")
     _check_keys(table, _BUS_KEYS, source, "bus")
     interface = _string(table, "interface", source, "bus") or "virtual"
+    check_interface(interface, f"{source}: bus.interface")
     channel = table.get("channel", "rollcan")
     if not isinstance(channel, str | int) or isinstance(channel, bool):
         raise ConfigError(f"{source}: bus.channel = {channel!r}: must be a string or integer")
@@ -471,6 +492,8 @@ def _output(table: Any, base_dir: Path, source: str) -> OutputConfig:
 
 
 def _message(db: Database, name: Any, source: str, key: str) -> Message:
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: {key} = {name!r}: must be a message name (a string)")
     try:
         return db.get_message_by_name(name)
     except KeyError:
@@ -505,7 +528,7 @@ def _input(
     message = _message(db, table["message"], source, f"{prefix}.message")
     signal = _signal_name(message, table, "signal", source, prefix)
     unit = table.get("unit", "")
-    if unit not in UNITS:
+    if not isinstance(unit, str) or unit not in UNITS:
         raise ConfigError(
             f"{source}: {prefix}.unit = {unit!r}: must be one of {', '.join(map(repr, UNITS))}"
         )
@@ -543,7 +566,7 @@ def _input(
         crc_byte_index(message, crc, source, prefix)
         if algorithm is None:
             algorithm = "crc8_sae_j1850"
-        if algorithm not in CRC_ALGORITHMS:
+        if not isinstance(algorithm, str) or algorithm not in CRC_ALGORITHMS:
             raise ConfigError(
                 f"{source}: {prefix}.crc_algorithm = {algorithm!r}: must be one of "
                 f"{', '.join(sorted(CRC_ALGORITHMS))}"
@@ -592,4 +615,16 @@ def _check_shared_checks(inputs: tuple[InputMapping, ...], source: str) -> None:
             raise ConfigError(
                 f"{source}: inputs.{m.name} and inputs.{other.name} read message {m.message} "
                 f"with different counter/CRC settings {mine} vs {theirs}"
+            )
+
+
+def _check_one_input_per_signal(inputs: tuple[InputMapping, ...], source: str) -> None:
+    """One DBC signal is one sensor: read by two inputs, one of them is surely wrong."""
+    seen: dict[tuple[str, str], str] = {}
+    for m in inputs:
+        other = seen.setdefault((m.message, m.signal), m.name)
+        if other != m.name:
+            raise ConfigError(
+                f"{source}: inputs.{m.name}.signal = {m.signal!r}: {m.message}.{m.signal} is "
+                f"already read by inputs.{other}; each signal can feed one input only"
             )

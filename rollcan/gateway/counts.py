@@ -59,6 +59,8 @@ class Counts:
     bus_reopens: int = 0
     estimator_restarts: int = 0
     """Steps whose dt exceeded the estimators' max_dt (a stall): every estimator restarted."""
+    loop_errors: int = 0
+    """Loop iterations that raised (logged with the traceback; the loop went on)."""
 
     def total_rejected(self) -> int:
         """Frames rejected for any reason."""
@@ -92,6 +94,6 @@ def summary(now: Counts, before: Counts, interval: float, stale: list[str]) -> s
         f"rejected {_fmt(now.rejected)} signals_rejected {_fmt(now.signal_rejected)} | "
         f"overruns {now.overruns} send_errors {now.send_errors} send_skipped {now.send_skipped} "
         f"bus_errors {now.bus_errors} reopens {now.bus_reopens} clipped {_fmt(now.clipped)} "
-        f"restarts {now.estimator_restarts} | "
+        f"restarts {now.estimator_restarts} loop_errors {now.loop_errors} | "
         f"stale {','.join(stale) or 'none'}"
     )

@@ -7,14 +7,22 @@ previous step, decoded with the deadline as arrival time) -> snapshot ->
 EstimatorBank.step -> encode -> send. All bus I/O is in the loop thread; the link's own
 thread only (re)opens the bus.
 
-SIGTERM / SIGINT end the loop within one period (status 0). SIGHUP reloads the config file:
-a valid new config replaces the running one (the estimators restart from zero and the bus
-is reopened); an invalid one is logged and the old one keeps running.
+SIGTERM / SIGINT end the loop within one period (status 0). SIGHUP reloads the config file
+in the loop thread, between two steps: a valid new config replaces the running one (the
+estimators restart from zero and the bus is reopened); a refused one (any error, named
+with the file and the key) is logged and changes nothing: the same gateway, counts,
+estimators and bus go on (the deadlines spent loading it count as overruns).
+
+Any exception inside a loop iteration is logged with its traceback (the first, then at
+most one a health interval), counted (`loop_errors`), and the loop goes on with the next
+deadline. The systemd watchdog is fed only after an iteration that completed, so a loop
+that fails at every step is restarted by systemd (WatchdogSec), and nothing else is.
 """
 
 from __future__ import annotations
 
 import logging
+import math
 import signal
 import threading
 import time
@@ -35,6 +43,9 @@ from rollcan.vehicle import ConfigError
 log = logging.getLogger(__name__)
 
 BusFactory = Callable[[GatewayConfig, list[dict[str, Any]]], can.BusABC]
+
+_RESTART = -1
+"""`_loop`'s status when a reloaded config replaces the running one."""
 
 
 def open_python_can_bus(config: GatewayConfig, filters: list[dict[str, Any]]) -> can.BusABC:
@@ -74,6 +85,7 @@ class Daemon:
         self.gateway: Gateway | None = None
         self.link: BusLink | None = None
         self.stats: DaemonStats | None = None
+        self._next: tuple[GatewayConfig, Gateway] | None = None  # accepted by a reload
         self.running = threading.Event()
         """Set once the loop is stepping (after READY=1)."""
 
@@ -93,26 +105,28 @@ class Daemon:
 
     def run(self) -> int:
         """Run until stopped; 0 on a clean stop, 1 on a fatal bus error (exit_on_error)."""
-        status = 0
         first = True
+        gateway = self._make_gateway(self.config)
         while True:
-            self._start(self.config)
+            self._start(self.config, gateway)
             if first:
                 self.notifier.ready(f"running at {self.config.rate_hz:g} Hz")
                 first = False
             status = self._loop()
             self._shutdown()
-            if status != 0 or self._stop.is_set() or not self._reload.is_set():
+            if status != _RESTART:
                 break
-            self._reload.clear()
-            self._reload_config()
+            assert self._next is not None
+            self.config, gateway = self._next
         self.notifier.stopping()
         self.notifier.close()
         return status
 
-    def _start(self, config: GatewayConfig) -> None:
+    def _make_gateway(self, config: GatewayConfig) -> Gateway:
         bank = self._bank_factory(config) if self._bank_factory else None
-        gateway = self._gateway_factory(config, bank)
+        return self._gateway_factory(config, bank)
+
+    def _start(self, config: GatewayConfig, gateway: Gateway) -> None:
         filters = gateway.can_filters()
         self.link = BusLink(
             open_bus=lambda: self._open_bus(config, filters),
@@ -151,16 +165,24 @@ class Daemon:
             self.link.stop()
         self.running.clear()
 
-    def _reload_config(self) -> None:
+    def _reload_config(self) -> bool:
+        """Read the config file anew and build its gateway into `_next`; False if refused.
+
+        Both happen before anything running is touched, so a refusal changes nothing.
+        """
         if self.config_path is None:
             log.warning("SIGHUP: no config file to reload; restarting with the defaults")
         try:
             config = with_bus(load_config(self.config_path), **self.bus_overrides)
+            self._next = (config, self._make_gateway(config))
         except ConfigError as exc:
             log.error("SIGHUP: config not reloaded, keeping the running one: %s", exc)
-            return
+            return False
+        except Exception:  # a bug in validation must not end the daemon either
+            log.exception("SIGHUP: config not reloaded, keeping the running one")
+            return False
         log.warning("SIGHUP: config reloaded from %s; estimators restart", config.source)
-        self.config = config
+        return True
 
     def _loop(self) -> int:
         gateway, link, config = self.gateway, self.link, self.config
@@ -177,8 +199,15 @@ class Daemon:
         previous = t_start - period
         result = None
         self._publish("running", health_before, 0.0, 0.0, None)
+        errors_logged_at = -math.inf
+        restart = False
         self.running.set()
-        while not self._stop.is_set() and not self._reload.is_set():
+        while not self._stop.is_set():
+            if self._reload.is_set():
+                self._reload.clear()
+                if self._reload_config():
+                    restart = True
+                    break
             deadline = t_start + k * period
             delay = deadline - clock()
             if delay > 0:
@@ -195,12 +224,28 @@ class Daemon:
                 gateway.counts.overruns += late
                 k += late
                 deadline = t_start + k * period
-            link.drain(deadline)
-            result = gateway.step(deadline, deadline - previous)
-            previous = deadline
-            sent = [link.send(frame) for frame in result.frames]
-            if result.bus_fault and all(sent):
-                gateway.clear_bus_fault(result)
+            try:
+                link.drain(deadline)
+                result = gateway.step(deadline, deadline - previous)
+                previous = deadline
+                if result.states.restarted:
+                    log.warning(
+                        "the loop stalled for %.3f s (more than max_dt): estimators restarted",
+                        result.dt,
+                    )
+                sent = [link.send(frame) for frame in result.frames]
+                if result.bus_fault and all(sent):
+                    gateway.clear_bus_fault(result)
+            except Exception:
+                gateway.counts.loop_errors += 1
+                if clock() - errors_logged_at >= config.health_interval:
+                    errors_logged_at = clock()
+                    log.exception(
+                        "loop iteration failed (%d so far); going on with the next step",
+                        gateway.counts.loop_errors,
+                    )
+                k += 1
+                continue
             if link.fatal is not None:
                 log.error("exiting on bus error (exit_on_error): %s", link.fatal)
                 now = clock()
@@ -233,9 +278,9 @@ class Daemon:
         # final counts cover every frame that reached the daemon before it stopped.
         now = clock()
         link.drain(now)
-        state = "reloading" if self._reload.is_set() and not self._stop.is_set() else "stopped"
+        state = "reloading" if restart else "stopped"
         self._publish(state, health_before, now - last_health, now - t_start, result)
-        return 0
+        return _RESTART if restart else 0
 
     def _publish(
         self, state: str, before: Counts, interval: float, uptime: float, result: StepResult | None
