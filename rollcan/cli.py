@@ -330,6 +330,55 @@ def _cmd_status(args: argparse.Namespace) -> int:
 _SUBCOMMANDS.append(_add_status)
 
 
+def _add_monitor(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "monitor", help="live view of rollcan's output frames on a bus (roll, warning, faults)"
+    )
+    p.add_argument("--config", metavar="FILE", help="gateway TOML: its [bus] and [output]")
+    p.add_argument("--interface", help="python-can interface, overrides [bus] interface")
+    p.add_argument("--channel", help="bus channel, overrides [bus] channel")
+    p.add_argument("--bitrate", type=int, help="bit rate, bit/s, overrides [bus] bitrate")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--once", action="store_true", help="print one view once both frames came")
+    p.add_argument("--refresh", type=float, metavar="S", help="s between redraws or lines")
+    p.set_defaults(func=_cmd_monitor)
+
+
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    import can
+
+    from rollcan.gateway.config import load_config, with_bus
+    from rollcan.gateway.monitor import run_monitor
+    from rollcan.vehicle import ConfigError
+
+    try:
+        config = with_bus(
+            load_config(args.config),
+            interface=args.interface,
+            channel=args.channel,
+            bitrate=args.bitrate,
+        )
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    duration = args.duration
+    if args.once and duration is None:
+        duration = 10.0  # s: --once gives up when rollcan is not on the bus
+    try:
+        return run_monitor(
+            config, sys.stdout, duration=duration, once=args.once, refresh=args.refresh
+        )
+    except (can.CanError, OSError, ValueError) as exc:
+        print(
+            f"error: cannot open {config.bus.interface} {config.bus.channel}: {exc}",
+            file=sys.stderr,
+        )
+        return 1
+
+
+_SUBCOMMANDS.append(_add_monitor)
+
+
 _EXTRAS = {"vehiclemodels": "sim", "matplotlib": "plots"}
 """Top-level module of an optional dependency -> the extra that installs it."""
 
