@@ -79,6 +79,8 @@ _FIELDS: dict[Input, tuple[str, float]] = {
 _CHECKS = tuple((int(flag), name, limit) for flag, (name, limit) in _FIELDS.items())
 INPUT_OF_FIELD: dict[str, Input] = {name: flag for flag, (name, _limit) in _FIELDS.items()}
 """Inputs field name -> its validity bit."""
+PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}
+"""Inputs field name -> its largest plausible magnitude, SI units (beyond it: a fault)."""
 
 
 class Estimator(IntEnum):

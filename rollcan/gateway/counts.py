@@ -20,12 +20,22 @@ class Reject(StrEnum):
     CRC = "crc"
     COUNTER = "counter"  # alive counter repeated or skipped
     DECODE = "decode"  # cantools could not decode the payload
+    FD_NOT_MAPPED = "fd_not_mapped"  # a CAN FD frame on the ID of a classical message
+    TIME = "time"  # its arrival time is not a finite number
     RANGE = "range"  # signal outside the DBC's [min, max]
     NOT_FINITE = "not_finite"
+    IMPLAUSIBLE = "implausible"  # inside the DBC range, beyond any real vehicle's (SI limit)
     SENSOR_INVALID = "sensor_invalid"  # the sensor's own valid bit is clear
 
 
-FRAME_REASONS = (Reject.DLC, Reject.CRC, Reject.COUNTER, Reject.DECODE)
+FRAME_REASONS = (
+    Reject.DLC,
+    Reject.CRC,
+    Reject.COUNTER,
+    Reject.DECODE,
+    Reject.FD_NOT_MAPPED,
+    Reject.TIME,
+)
 """Reasons that reject a whole frame; the others reject one signal of a decoded frame."""
 
 

@@ -1,7 +1,9 @@
 """Input frames -> SI values: decode only the mapped IDs, check them, count every frame.
 
-Checks in order, first failure rejects the frame: DLC, CRC, decode, alive counter.
-Then per signal: not finite, outside the DBC [min, max], the sensor's valid bit clear.
+Checks in order, first failure rejects the frame: arrival time finite, CAN FD only on a
+CAN FD message, DLC, CRC, decode, alive counter. Then per signal: not finite, outside the
+DBC [min, max], implausible (beyond the largest magnitude a vehicle can show, in SI
+units: rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's valid bit clear.
 
 Decoding reads the signals the mapping uses straight from the payload bits (`Unpacker`:
 int.from_bytes, shift, mask, raw * scale + offset, cantools' own formula), not through
@@ -19,6 +21,7 @@ from typing import NamedTuple
 import can
 from cantools.database.can import Database, Message
 
+from rollcan.estimation.signals import PLAUSIBLE_LIMIT
 from rollcan.gateway import e2e
 from rollcan.gateway.config import InputMapping, crc_byte_index
 from rollcan.gateway.counts import Counts, Reject
@@ -90,6 +93,7 @@ class _MessageDecoder:
         self.message = message
         self.name = message.name
         self.length = message.length
+        self.is_fd = bool(message.is_fd)
         self.mappings = mappings
         first = mappings[0]  # config guarantees all inputs of a message share the checks
         self.crc_byte = crc_byte_index(message, first.crc_signal) if first.crc_signal else None
@@ -112,7 +116,15 @@ class _MessageDecoder:
         }
         # Per input, what decode() needs, unpacked once: attribute lookups cost per frame.
         self.inputs = tuple(
-            (m.name, m.signal, *self.limits[m.signal], m.valid_signal, m.scale, m.offset)
+            (
+                m.name,
+                m.signal,
+                *self.limits[m.signal],
+                m.valid_signal,
+                m.scale,
+                m.offset,
+                PLAUSIBLE_LIMIT[m.name],
+            )
             for m in mappings
         )
         needed = [m.signal for m in mappings] + [m.valid_signal for m in mappings]
@@ -172,6 +184,9 @@ class InputDecoder:
         """The usable inputs in `msg` received at `now` (s); [] if ignored or rejected."""
         counts = self.counts
         counts.received += 1
+        if not math.isfinite(now):
+            counts.rejected[Reject.TIME] += 1  # a NaN stamp would never go stale
+            return []
         if msg.is_error_frame:
             counts.error_frames += 1
             return []
@@ -180,7 +195,9 @@ class InputDecoder:
             counts.ignored += 1
             return []
         data = bytes(msg.data)
-        if len(data) != dec.length:
+        if msg.is_fd and not dec.is_fd:
+            reason = Reject.FD_NOT_MAPPED
+        elif len(data) != dec.length:
             reason = Reject.DLC
         elif dec.crc is not None and data[dec.crc_byte] != e2e.compute_crc(
             data, dec.crc_byte, dec.crc, dec.data_id
@@ -205,22 +222,25 @@ class InputDecoder:
         counts.decoded += 1
         counts.decoded_by_message[dec.name] += 1
         values = []
-        for name, signal, lo, hi, valid_signal, scale, offset in dec.inputs:
+        for name, signal, lo, hi, valid_signal, scale, offset, plausible in dec.inputs:
             raw = float(decoded[signal])
+            si = raw * scale + offset
             if not math.isfinite(raw):
                 reason = Reject.NOT_FINITE
             elif (lo is not None and raw < lo) or (hi is not None and raw > hi):
                 reason = Reject.RANGE
+            elif not abs(si) <= plausible:
+                reason = Reject.IMPLAUSIBLE
             elif valid_signal is not None and not decoded[valid_signal]:
                 reason = Reject.SENSOR_INVALID
             else:
-                values.append(SignalValue(name, raw * scale + offset, True))
+                values.append(SignalValue(name, si, True))
                 continue
             counts.signal_rejected[(name, reason)] += 1
             self._rejected.add(name)
             if reason is Reject.SENSOR_INVALID:
                 # The sensor says "do not use": that is fresh news, not silence.
-                values.append(SignalValue(name, raw * scale + offset, False))
+                values.append(SignalValue(name, si, False))
         return values
 
     def take_rejected(self) -> set[str]:

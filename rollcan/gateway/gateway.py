@@ -11,6 +11,7 @@ nothing in here reads a clock, so a replay is deterministic.
 
 from __future__ import annotations
 
+import math
 import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -138,6 +139,8 @@ class Gateway:
         dt defaults to the time since the previous step (the loop period on the first),
         so a skipped deadline gives the estimator the true elapsed time.
         """
+        if not math.isfinite(now):
+            raise ValueError(f"step time must be a finite number of seconds, got {now!r}")
         if dt is None:
             dt = self.config.period if self._last_step is None else now - self._last_step
         self._last_step = now

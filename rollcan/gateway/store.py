@@ -49,7 +49,7 @@ class SignalStore:
         # Plain ints while collecting: each IntFlag `|` costs about 1 us, up to 18 a step.
         stale = valid = 0
         for name, bit, slot in self._entries:
-            is_stale = now - slot.stamp > slot.timeout
+            is_stale = not now - slot.stamp <= slot.timeout  # a NaN time is stale too
             if is_stale and not slot.stale:
                 self._counts.went_stale[name] += 1
             slot.stale = is_stale
