@@ -235,6 +235,37 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 _SUBCOMMANDS.append(_add_calibrate)
 
 
+def _add_vehicle_from_spec(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "vehicle-from-spec",
+        help="derive a vehicle file from a data sheet (masses, springs, dampers, tyres)",
+    )
+    p.add_argument("spec", metavar="SPEC", help="data-sheet TOML ([spec] table)")
+    p.add_argument("-o", "--output", metavar="FILE", help="write the vehicle TOML here")
+    p.set_defaults(func=_cmd_vehicle_from_spec)
+
+
+def _cmd_vehicle_from_spec(args: argparse.Namespace) -> int:
+    from rollcan.spec_sheet import load_spec, vehicle_from_spec
+    from rollcan.vehicle import ConfigError, vehicle_to_toml
+
+    try:
+        vehicle = vehicle_from_spec(load_spec(args.spec))
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    text = f"# derived from {args.spec} by rollcan vehicle-from-spec\n{vehicle_to_toml(vehicle)}"
+    if args.output:
+        Path(args.output).write_text(text)
+        print(f"wrote {args.output}")
+    else:
+        print(text, end="")
+    return 0
+
+
+_SUBCOMMANDS.append(_add_vehicle_from_spec)
+
+
 # --- demo: the main job on the embedded default (issue 5) --------------------------------
 
 

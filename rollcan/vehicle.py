@@ -1,24 +1,26 @@
 """Vehicle parameters in the paper's symbols (Ryu, Moshchuk and Chen, ACC 2007), SI units.
 
-The default is an SUV-like van: the nominal values are computed from the CommonRoad
-vehicle-model parameter set 3 (VW Vanagon, `vehiclemodels.parameters_vehicle3`,
-commonroad-vehicle-models 3.0.2, TU Munich), which is also the reference simulator's
-plant. They are *nominal*: PAPER.md explains why a real car's effective 1-DOF roll
-coefficients differ from them by tens of percent, so `roll` (d_r1, c_r1, c_r2) can be
-set directly from calibration and then overrides the physical derivation.
+The default is an SUV-like van: the VW Vanagon of CommonRoad's vehicle-model parameter
+set 3 (`vehiclemodels.parameters_vehicle3`, commonroad-vehicle-models 3.0.2, TU Munich),
+which is also the reference simulator's default plant, derived from its data sheet by
+`rollcan.spec_sheet.vehicle_from_spec` (a test keeps the two equal):
 
     M_s, M_u   sprung mass 1316.6 kg; unsprung mass 2 x 81.1 kg (m_uf, m_ur, per axle)
     I_x        479.9 kg m^2 (I_Phi_s, sprung mass about its CG)
     I_z        2473.1 kg m^2; I_xz 0 (I_xz_s)
     a, b       1.151 m, 1.321 m
     h_s        0.804 m (h_s; CommonRoad's roll axis is at ground level, h_raf = h_rar = 0)
-    k_phi      129 918 N m/rad = (K_sf T_f^2 + K_sr T_r^2) / 2 - K_tsf - K_tsr (springs plus
-               CommonRoad's auxiliary torsion stiffness, negative in its sign convention;
-               tyre vertical compliance in series is not included)
-    c_phi      6 281 N m s/rad = (K_sdf T_f^2 + K_sdr T_r^2) / 2
-    C_f, C_r   170 000, 148 000 N/rad per axle = 2 |p_ky1| F_z,static per wheel
-    track      1.574 m (T_f); wheel radius 0.344 m (R_w)
+    k_phi      103 475 N m/rad: per axle the springs and anti-roll bar (K_s T^2 / 2 - K_ts,
+               CommonRoad's auxiliary torsion stiffness being negative in its sign
+               convention) in series with the tyres' vertical stiffness (K_zt T^2 / 2)
+    c_phi      4 038 N m s/rad: the dampers (K_sd T^2 / 2) seen through the tyre spring
+    C_f, C_r   169 965, 148 050 N/rad per axle = |p_ky1| times the static axle load
+    track      1.559 m (mean of T_f, T_r); wheel radius 0.344 m (R_w)
     steering ratio 16 (typical for a van; CommonRoad has no handwheel)
+
+A data sheet cannot know how a real body, its bushings and tyres add up: `roll`
+(d_r1, c_r1, c_r2) can be set from `rollcan calibrate`, and then overrides the physical
+derivation of the 1-DOF coefficients.
 """
 
 from __future__ import annotations
@@ -71,7 +73,7 @@ class RollCoefficients:
 class VehicleParams:
     """Parameters of the 3-DOF yaw-roll and 1-DOF roll models, SI units (see module docs)."""
 
-    name: str = "CommonRoad vehicle 3 (VW Vanagon), nominal"
+    name: str = "CommonRoad vehicle 3 (VW Vanagon), from its data sheet"
     M_s: float = 1316.6  # kg
     M_u: float = 162.3  # kg, both axles' unsprung masses
     I_x: float = 479.9  # kg m^2, sprung mass roll inertia about its CG
@@ -80,13 +82,13 @@ class VehicleParams:
     a: float = 1.151  # m, CG to front axle
     b: float = 1.321  # m, CG to rear axle
     h_s: float = 0.804  # m, sprung CG above the roll axis
-    k_phi: float = 129918.0  # N m/rad
-    c_phi: float = 6281.0  # N m s/rad
-    C_f: float = 170000.0  # N/rad, front axle
-    C_r: float = 148000.0  # N/rad, rear axle
+    k_phi: float = 103475.0  # N m/rad, suspension and tyres in series
+    c_phi: float = 4038.0  # N m s/rad
+    C_f: float = 169965.0  # N/rad, front axle
+    C_r: float = 148050.0  # N/rad, rear axle
     eps_f: float = 0.0  # rad/rad, front roll steer
     eps_r: float = 0.0  # rad/rad, rear roll steer
-    track: float = 1.574  # m
+    track: float = 1.559  # m
     cg_height: float = 0.748  # m, whole-vehicle CG above ground (for the rollover index)
     steering_ratio: float = 16.0  # handwheel angle / road-wheel angle
     driven_axle: DrivenAxle = DrivenAxle.REAR
@@ -266,15 +268,16 @@ def vehicle_to_toml(v: VehicleParams) -> str:
     for key, value in data.items():
         if isinstance(value, DrivenAxle):
             value = value.value
-        lines.append(f"{key} = {_toml_value(value)}")
+        lines.append(f"{key} = {toml_value(value)}")
     if roll is not None:
         lines.append("")
         lines.append("[vehicle.roll]")
-        lines.extend(f"{key} = {_toml_value(value)}" for key, value in roll.items())
+        lines.extend(f"{key} = {toml_value(value)}" for key, value in roll.items())
     return "\n".join(lines) + "\n"
 
 
-def _toml_value(value: object) -> str:
+def toml_value(value: object) -> str:
+    """A TOML literal for a string or a number (numbers as floats, full precision)."""
     if isinstance(value, str):
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     return repr(float(value)) if isinstance(value, int | float) else str(value)
