@@ -132,34 +132,53 @@ def straight(v: float = 25.0, duration: float = 20.0) -> Manoeuvre:
     return _at_speed("straight", f"straight ahead at {v} m/s", duration, (0.0,), (0.0,), v)
 
 
-class _LinearDrive:
-    """Smooth steering and speed of the linear-range drive (value, rate) at t s."""
+class _SumOfSinesDrive:
+    """Smooth steering and speed of a linear-range drive, (value, rate) at t s.
 
-    FREQS = (0.11, 0.23, 0.37, 0.53, 0.71, 0.89)  # Hz, incommensurate: looks random
-    PHASES = (0.3, 1.9, 4.1, 2.6, 5.3, 0.8)
-    SPEED_PERIOD = 50.0  # s, one 5 -> 25 -> 5 m/s sweep
-    AY_TARGET = 0.5 * G  # m/s^2, the steering amplitude's design lateral acceleration
+    Steering is a sum of sines of the given frequencies (Hz) and phases (rad), scaled with
+    speed for a neutral-steer peak lateral acceleration `ay_target`, capped at
+    `MAX_STEER`, faded in over `FADE` s; the speed sweeps `v_mean -/+ v_swing` with period
+    `speed_period` s, starting at the low end.
+    """
+
     MAX_STEER = 0.08  # rad, caps the amplitude at low speed
     FADE = 2.0  # s, steering fades in from straight
 
-    def __init__(self, wheelbase: float, duration: float) -> None:
+    def __init__(
+        self,
+        wheelbase: float,
+        duration: float,
+        freqs: tuple[float, ...],
+        phases: tuple[float, ...],
+        ay_target: float,
+        v_mean: float,
+        v_swing: float,
+        speed_period: float,
+    ) -> None:
         self.wheelbase = wheelbase
+        self.w = tuple(2 * math.pi * f for f in freqs)
+        self.phases = phases
+        self.ay_target = ay_target
+        self.v_mean, self.v_swing, self.speed_period = v_mean, v_swing, speed_period
         t = np.arange(0.0, duration, 0.01)
         self.norm = float(np.max(np.abs(self._shape(t)[0])))
 
     def _shape(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
-        w = [2 * math.pi * f for f in self.FREQS]
-        val = sum(np.sin(wk * t + ph) for wk, ph in zip(w, self.PHASES, strict=True))
-        rate = sum(wk * np.cos(wk * t + ph) for wk, ph in zip(w, self.PHASES, strict=True))
+        pairs = tuple(zip(self.w, self.phases, strict=True))
+        val = sum(np.sin(wk * t + ph) for wk, ph in pairs)
+        rate = sum(wk * np.cos(wk * t + ph) for wk, ph in pairs)
         return val, rate
 
     def speed(self, t: float) -> tuple[float, float]:
-        w = 2 * math.pi / self.SPEED_PERIOD
-        return 15.0 - 10.0 * math.cos(w * t), 10.0 * w * math.sin(w * t)
+        w = 2 * math.pi / self.speed_period
+        return (
+            self.v_mean - self.v_swing * math.cos(w * t),
+            self.v_swing * w * math.sin(w * t),
+        )
 
     def steer(self, t: float) -> tuple[float, float]:
         v, dv = self.speed(t)
-        amp = self.wheelbase * self.AY_TARGET / v**2
+        amp = self.wheelbase * self.ay_target / v**2
         damp = -2 * amp / v * dv
         if amp > self.MAX_STEER:
             amp, damp = self.MAX_STEER, 0.0
@@ -171,14 +190,11 @@ class _LinearDrive:
         return value, rate
 
 
-def linear(wheelbase: float, duration: float = 100.0) -> Manoeuvre:
-    """The paper's linear-range drive: v_x sweeping 5..25 m/s, sum-of-sines steering whose
-    amplitude is scaled with speed for a neutral-steer 0.5 g peak (|a_y| stays below it)."""
-    drive = _LinearDrive(wheelbase, duration)
+def _sum_of_sines(name: str, description: str, drive: _SumOfSinesDrive, duration: float):
     t = np.arange(0.0, duration + 0.05, 0.1)  # coarse breakpoints: for summaries only
     return Manoeuvre(
-        "linear",
-        "paper's linear range: v_x 5-25 m/s, sum-of-sines steering, |a_y| < 0.5 g",
+        name,
+        description,
         duration,
         tuple(t.tolist()),
         tuple(drive.steer(x)[0] for x in t),
@@ -187,6 +203,44 @@ def linear(wheelbase: float, duration: float = 100.0) -> Manoeuvre:
         steer_fn=drive.steer,
         speed_fn=drive.speed,
     )
+
+
+LINEAR_FREQS = (0.11, 0.23, 0.37, 0.53, 0.71, 0.89)
+"""Hz, the linear drive's steering components: incommensurate, so it looks random."""
+LINEAR_PHASES = (0.3, 1.9, 4.1, 2.6, 5.3, 0.8)
+
+
+def linear(wheelbase: float, duration: float = 100.0) -> Manoeuvre:
+    """The paper's linear-range drive: v_x sweeping 5..25 m/s, sum-of-sines steering whose
+    amplitude is scaled with speed for a neutral-steer 0.5 g peak (|a_y| stays below it)."""
+    drive = _SumOfSinesDrive(
+        wheelbase, duration, LINEAR_FREQS, LINEAR_PHASES, 0.5 * G, 15.0, 10.0, 50.0
+    )
+    description = "paper's linear range: v_x 5-25 m/s, sum-of-sines steering, |a_y| < 0.5 g"
+    return _sum_of_sines("linear", description, drive, duration)
+
+
+MULTISINE_BAND = (0.04, 1.5)
+"""Hz, the multisine drive's steering band (log-spaced components)."""
+MULTISINE_COMPONENTS = 14
+
+
+def linear_multisine(wheelbase: float, duration: float = 120.0, seed: int = 7) -> Manoeuvre:
+    """A calibration drive unlike `linear`: 14 log-spaced sines over 0.04-1.5 Hz with
+    random phases (numpy Generator `seed`), a neutral-steer 0.4 g peak, v_x sweeping
+    8..30 m/s twice."""
+    rng = np.random.default_rng(seed)
+    freqs = tuple(np.geomspace(*MULTISINE_BAND, MULTISINE_COMPONENTS).tolist())
+    phases = tuple(rng.uniform(0.0, 2 * math.pi, MULTISINE_COMPONENTS).tolist())
+    drive = _SumOfSinesDrive(
+        wheelbase, duration, freqs, phases, 0.4 * G, 19.0, 11.0, duration / 2.0
+    )
+    description = (
+        f"multisine linear drive: {MULTISINE_COMPONENTS} sines, "
+        f"{MULTISINE_BAND[0]}-{MULTISINE_BAND[1]} Hz, random phases (seed {seed}), "
+        "v_x 8-30 m/s, |a_y| up to 0.4 g"
+    )
+    return _sum_of_sines("linear-multisine", description, drive, duration)
 
 
 def fishhook(

@@ -32,6 +32,11 @@ SCENARIOS: dict[str, tuple[str, ManoeuvreFactory]] = {
         "paper's linear range: 100 s, v_x 5-25 m/s, |a_y| < 0.5 g",
         lambda wb, _sr: m.linear(wb),
     ),
+    "linear-multisine": (
+        "calibration drive: 120 s multisine 0.04-1.5 Hz, random phases, v_x 8-30 m/s, "
+        "|a_y| up to 0.4 g",
+        lambda wb, _sr: m.linear_multisine(wb),
+    ),
     "fishhook": (
         "NHTSA fishhook at 50 mph, friction x0.65: spin-out, no lift-off",
         lambda wb, sr: m.fishhook(wb, sr),

@@ -20,7 +20,14 @@ def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
     return read_truth_csv(files.truth), json.loads(files.sidecar.read_text())
 
 
-@pytest.mark.parametrize("name", [n for n in SCENARIOS if n != "rollover"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(n, marks=pytest.mark.slow) if n == "linear-multisine" else n
+        for n in SCENARIOS
+        if n != "rollover"
+    ],
+)
 def test_no_lift_off_except_in_rollover(scenario_files, name: str) -> None:
     truth, side = _load(scenario_files, name)
     assert side["ended"] == "duration" and not side["ended_at_lift_off"]
@@ -40,6 +47,21 @@ def test_rollover_ends_at_lift_off_and_says_so(scenario_files) -> None:
     at_lift = truth["t"] >= lift
     assert np.all(truth["delta_f"][at_lift] < 0)
     assert truth["phi"][at_lift][0] < 0
+
+
+@pytest.mark.slow
+def test_linear_multisine_is_a_broadband_linear_drive_over_the_speed_range(
+    scenario_files,
+) -> None:
+    truth, side = _load(scenario_files, "linear-multisine")
+    assert side["duration_s"] == pytest.approx(120.0)
+    assert 7.5 < truth["vx"].min() < 9.0 and 29.0 < truth["vx"].max() < 31.0
+    assert 0.3 * G < np.abs(truth["ay"]).max() < 0.5 * G  # calibrate's linear range
+    # broadband: a tenth of the steering's power at least below 0.2 Hz and above 0.6 Hz
+    spectrum = np.abs(np.fft.rfft(truth["delta_f"])) ** 2
+    f = np.fft.rfftfreq(len(truth["delta_f"]), 0.01)
+    for band in (f < 0.2, f > 0.6):
+        assert spectrum[band].sum() > 0.1 * spectrum.sum()
 
 
 def test_fishhook_spins_out(scenario_files) -> None:
