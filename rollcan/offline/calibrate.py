@@ -5,9 +5,15 @@
 
 From a log with a roll-rate sensor and lateral excitation within the linear range
 (|a_y,m| <= 0.5 g, v_x above a few m/s), it fits (calibration_fits):
-  (a) the 1-DOF coefficients d_r1, c_r1, c_r2 of eq. (6) and the roll-gyro bias, a_y,m -> p;
+  (a) the 1-DOF roll model of eq. (6) as roll gain K, natural frequency w_n and damping
+      ratio zeta, and the roll-gyro bias, a_y,m -> p;
   (b) the axle cornering stiffnesses C_f, C_r of the 3-DOF model and the yaw-gyro and
       accelerometer biases, (delta_f, v_x) -> (r_m, a_y,m).
+The base vehicle's values (its data sheet) are the prior for what the drive leaves open:
+an ordinary drive pins the roll gain and the yaw-rate gain; the roll resonance and the
+split between C_f and C_r it may not, and the report says which values the data set.
+The calibration is refused only when the roll gain or the yaw-rate gain itself is not
+determined, or a model does not explain the log, and the refusal says what to drive.
 The result's vehicle is the base vehicle (the config's) with those values; k_phi, c_phi and
 I_eq are reported as the 1-DOF coefficients imply them for the base M_s h_s, but are not
 written, because the 3-DOF model's physical roll parameters are a different thing (PAPER.md:
@@ -54,7 +60,8 @@ MIN_USABLE_FRACTION = 0.5
 MIN_AY_STD = 0.5
 """m/s^2: least standard deviation of the band-limited a_y,m in the fitted samples."""
 MAX_REL_STD_ERR = 0.10
-"""Largest accepted relative standard error of a fitted model parameter."""
+"""Largest accepted relative standard error, from the data alone, of the roll gain and of
+the yaw-rate gain (the quantities a drive must determine)."""
 MIN_R2 = 0.8
 """Least accepted R^2 of each fitted output."""
 CUTOFF_RANGE = (0.5, 3.0)
@@ -144,11 +151,11 @@ def calibrate(
     roll_mask, corner_mask, nonlinear = _masks(data)
     cutoff = _cutoff(data, roll_mask)
     roll = fit_roll(data.ay_m, data.roll_rate, roll_mask, data.dt, base.roll_coefficients(), cutoff)
-    _check_fit(roll.report, "roll")
+    _check_roll(roll)
     cornering = fit_cornering(
         data.delta_f, data.vx, data.yaw_rate, data.ay_m, corner_mask, data.dt, base, cutoff
     )
-    _check_fit(cornering.report, "cornering")
+    _check_cornering(cornering)
     vehicle = replace(
         base,
         name=f"calibrated from {Path(log).name} (base: {base.name})",
@@ -257,15 +264,38 @@ def _cutoff(data: CalibrationData, mask: np.ndarray) -> float:
     return cutoff
 
 
-def _check_fit(report: FitReport, what: str) -> None:
-    loose = {k: v for k, v in report.rel_std_err.items() if not v <= MAX_REL_STD_ERR}
-    if loose:
-        values = ", ".join(f"{k} +/- {100 * v:.0f} %" for k, v in loose.items())
+def _check_roll(fit: RollFit) -> None:
+    gain = fit.report.coefficients["K"]
+    if not gain.data_rel_std_err <= MAX_REL_STD_ERR:
         raise CalibrationRefused(
             "low-excitation",
-            f"the {what} fit cannot determine {values} (needs <= "
-            f"{100 * MAX_REL_STD_ERR:.0f} %): the log has too little excitation",
+            f"the drive does not determine the roll gain (+/- {_percent(gain.data_rel_std_err)} "
+            f"from the data, needs <= {100 * MAX_REL_STD_ERR:.0f} %): drive steering sweeps or "
+            "a slalom that reach 0.2-0.4 g (2-4 m/s^2) for a minute or more, with the "
+            "roll-rate sensor connected",
         )
+    _check_r2(fit.report, "roll")
+
+
+def _check_cornering(fit: CorneringFit) -> None:
+    if not fit.yaw_gain_rel_std_err <= MAX_REL_STD_ERR:
+        raise CalibrationRefused(
+            "low-excitation",
+            f"the drive does not determine the yaw-rate gain at {fit.reference_speed:.0f} m/s "
+            f"(+/- {_percent(fit.yaw_gain_rel_std_err)} from the data, needs <= "
+            f"{100 * MAX_REL_STD_ERR:.0f} %): drive the steering sweeps at two or more "
+            "speeds (for example 40 and 80 km/h) within 0.4 g",
+        )
+    _check_r2(fit.report, "cornering")
+
+
+def _percent(rel: float) -> str:
+    if not math.isfinite(rel):
+        return "unbounded"
+    return f"{100 * rel:.1f} %" if rel < 0.1 else f"{100 * rel:.0f} %"
+
+
+def _check_r2(report: FitReport, what: str) -> None:
     poor = {k: v for k, v in report.r2.items() if not v >= MIN_R2}
     if poor:
         values = ", ".join(f"{k} R^2 = {v:.2f}" for k, v in poor.items())
@@ -277,39 +307,49 @@ def _check_fit(report: FitReport, what: str) -> None:
 
 
 def format_report(result: CalibrationResult) -> str:
-    """A short human-readable report: values, nominal values, fit quality."""
-    nominal = result.base.roll_coefficients()
-    c = result.coefficients
+    """A short human-readable report: each value, its standard errors, what set it."""
     roll, corner = result.roll.report, result.cornering.report
+    c, nominal = result.coefficients, result.base.roll_coefficients()
     deg_per_g = math.degrees(G)
-
-    def se(report: FitReport, key: str) -> str:
-        return f"+/- {100 * report.rel_std_err[key]:.1f} %"
-
+    rows = (
+        ("roll gain K  deg/g", roll.coefficients["K"], deg_per_g, nominal.roll_gain),
+        ("w_n  Hz", roll.coefficients["w_n"], 1 / (2 * math.pi), math.sqrt(nominal.c_r2)),
+        (
+            "zeta  -",
+            roll.coefficients["zeta"],
+            1.0,
+            nominal.c_r1 / (2 * math.sqrt(nominal.c_r2)),
+        ),
+        ("C_f  N/rad", corner.coefficients["C_f"], 1.0, result.base.C_f),
+        ("C_r  N/rad", corner.coefficients["C_r"], 1.0, result.base.C_r),
+    )
     lines = [
         f"calibration from {result.log}: {result.duration:.1f} s of log, "
         f"{result.fitted_roll:.1f} s in the roll fit, {result.fitted_cornering:.1f} s in the "
         f"cornering fit, {result.nonlinear:.1f} s beyond 0.5 g left out, "
         f"low-pass {result.cutoff:.2f} Hz",
-        "1-DOF roll model, eq. (6)          calibrated            nominal",
-        f"  d_r1  rad/(m/s^2) / s^2   {c.d_r1:10.4g} {se(roll, 'd_r1'):>10s}  {nominal.d_r1:10.4g}",
-        f"  c_r1  1/s                 {c.c_r1:10.4g} {se(roll, 'c_r1'):>10s}  {nominal.c_r1:10.4g}",
-        f"  c_r2  1/s^2               {c.c_r2:10.4g} {se(roll, 'c_r2'):>10s}  {nominal.c_r2:10.4g}",
-        f"  roll gain  deg/g          {c.roll_gain * deg_per_g:10.4g} {'':10s}  "
-        f"{nominal.roll_gain * deg_per_g:10.4g}",
+        f"{'':22s}{'fitted':>11s}{'+/-':>8s}{'data':>8s}{'prior':>8s}  set by{'base':>11s}",
+    ]
+    for label, coef, scale, base in rows:
+        lines.append(
+            f"  {label:20s}{coef.value * scale:11.4g}{_percent(coef.rel_std_err):>8s}"
+            f"{_percent(coef.data_rel_std_err):>8s}{_percent(coef.prior_rel_std):>8s}"
+            f"  {coef.source:6s}{base * scale:11.4g}"
+        )
+    lines += [
+        f"  1-DOF coefficients, eq. (6): d_r1 {c.d_r1:.4g}, c_r1 {c.c_r1:.4g}, "
+        f"c_r2 {c.c_r2:.4g} (base {nominal.d_r1:.4g}, {nominal.c_r1:.4g}, {nominal.c_r2:.4g})",
         f"  implied for M_s h_s = {result.base.M_s * result.base.h_s:.0f} kg m: "
         f"I_eq {result.I_eq:.0f} kg m^2, k_phi {result.k_phi:.0f} N m/rad, "
         f"c_phi {result.c_phi:.0f} N m s/rad (not written)",
         f"  roll-gyro bias {math.degrees(result.roll.roll_rate_bias):+.3f} deg/s; "
         f"R^2 {roll.r2['roll_rate']:.4f}, NRMS {roll.nrms['roll_rate']:.3f}",
-        "3-DOF model: cornering stiffness    calibrated            nominal",
-        f"  C_f  N/rad                {result.cornering.C_f:10.0f} {se(corner, 'C_f'):>10s}  "
-        f"{result.base.C_f:10.0f}",
-        f"  C_r  N/rad                {result.cornering.C_r:10.0f} {se(corner, 'C_r'):>10s}  "
-        f"{result.base.C_r:10.0f}",
-        f"  yaw-gyro bias {math.degrees(result.cornering.yaw_rate_bias):+.3f} deg/s, "
-        f"accelerometer bias {result.cornering.lat_accel_bias:+.3f} m/s^2; "
+        f"  yaw-rate gain at {result.cornering.reference_speed:.0f} m/s +/- "
+        f"{_percent(result.cornering.yaw_gain_rel_std_err)} from the data; yaw-gyro bias "
+        f"{math.degrees(result.cornering.yaw_rate_bias):+.3f} deg/s, accelerometer bias "
+        f"{result.cornering.lat_accel_bias:+.3f} m/s^2; "
         f"R^2 yaw rate {corner.r2['yaw_rate']:.4f}, a_y,m {corner.r2['ay_m']:.4f}",
+        "  (+/-: data and prior together; data, prior: each alone; set by: the tighter)",
     ]
     return "\n".join(lines)
 

@@ -5,6 +5,15 @@ inputs and fit its parameters with `scipy.optimize.least_squares` to the measure
 with the sensor biases as nuisance parameters. Model parameters are fitted as logarithms,
 so they stay positive and their standard errors are relative ones.
 
+The roll model is fitted in the parametrisation a drive determines: the roll gain
+K = d_r1 / c_r2, the natural frequency w_n = sqrt(c_r2) and the damping ratio
+zeta = c_r1 / (2 w_n). A linear drive fixes K tightly; w_n and zeta only as far as it
+excites the body near its roll resonance. So the fit is a maximum a posteriori one: the
+base vehicle's values (its data sheet) are a Gaussian prior on each log-parameter
+(`PRIOR_REL_SIGMA`), and each fitted coefficient reports its standard error from the data
+alone, from data and prior together, and which of the two set it (`Coefficient`). The
+cornering stiffnesses C_f, C_r are fitted the same way.
+
 Measured and simulated signals are low-passed alike (zero phase) to the band the driving
 excites. This matters for the roll fit: its input a_y,m is itself noisy, and without the
 filter the fit shrinks the model's gain wherever that input is mostly noise (an
@@ -13,6 +22,7 @@ errors-in-variables bias: on the reference simulator d_r1 came out 45 % low).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -29,6 +39,31 @@ VX_QUANTUM = 0.1
 """m/s: the 3-DOF simulation discretises once per quantum of v_x (as E1/E3 do)."""
 VX_FLOOR = 2.0
 """m/s: v_x below this is simulated at it (the 3-DOF model degenerates as v_x -> 0)."""
+
+
+PRIOR_REL_SIGMA = {"K": 0.3, "w_n": 0.3, "zeta": 0.5, "C_f": 0.3, "C_r": 0.3}
+"""Relative 1-sigma width of the data-sheet prior on each fitted model parameter: what a
+data sheet leaves open about a real car (tyre compliance, bushings, damper spread)."""
+
+
+@dataclass(frozen=True)
+class Coefficient:
+    """One fitted model parameter.
+
+    rel_std_err: relative standard error with data and prior together (what the value is
+    known to); data_rel_std_err: from the data alone (inf when the data cannot tell);
+    prior_rel_std: the prior's relative width. `source` is "data" when the data alone pin
+    the value more tightly than the prior does, else "prior".
+    """
+
+    value: float
+    rel_std_err: float
+    data_rel_std_err: float
+    prior_rel_std: float
+
+    @property
+    def source(self) -> str:
+        return "data" if self.data_rel_std_err < self.prior_rel_std else "prior"
 
 
 @dataclass(frozen=True)
@@ -53,7 +88,8 @@ class FitReport:
     correlation_factor: float
     condition: float
     nfev: int
-    extra: dict[str, float] = field(default_factory=dict)
+    coefficients: dict[str, Coefficient] = field(default_factory=dict)
+    """The model parameters with their standard errors and what set them."""
 
 
 def lowpass(x: np.ndarray, cutoff: float, dt: float) -> np.ndarray:
@@ -99,48 +135,64 @@ def simulate_roll_rate(c: RollCoefficients, ay_m: np.ndarray, dt: float) -> np.n
     return lfilter(num[0], den, ay_m)
 
 
+def roll_coefficients_of(gain: float, w_n: float, zeta: float) -> RollCoefficients:
+    """d_r1, c_r1, c_r2 of eq. (6) from roll gain (rad per m/s^2), w_n (rad/s) and zeta."""
+    return RollCoefficients(d_r1=gain * w_n**2, c_r1=2.0 * zeta * w_n, c_r2=w_n**2)
+
+
 def fit_roll(
     ay_m: np.ndarray,
     roll_rate: np.ndarray,
     mask: np.ndarray,
     dt: float,
-    start: RollCoefficients,
+    prior: RollCoefficients,
     cutoff: float,
 ) -> RollFit:
-    """Fit d_r1, c_r1, c_r2 and the roll-gyro bias: simulated p vs measured p_m.
+    """Fit K, w_n, zeta (eq. 6) and the roll-gyro bias: simulated p vs measured p_m.
 
     ay_m m/s^2 and roll_rate rad/s per step of `dt` s; `mask` selects the fitted samples;
-    `cutoff` Hz is the common low-pass; `start` the initial guess.
+    `cutoff` Hz is the common low-pass; `prior` holds the data-sheet coefficients.
     """
     u = lowpass(ay_m, cutoff, dt)
     y = lowpass(roll_rate, cutoff, dt)[mask]
+    names = ("K", "w_n", "zeta")
+    start = (prior.roll_gain, math.sqrt(prior.c_r2), prior.c_r1 / (2.0 * math.sqrt(prior.c_r2)))
 
     def residual(theta: np.ndarray) -> np.ndarray:
-        c = RollCoefficients(*np.exp(theta[:3]))
+        c = roll_coefficients_of(*np.exp(theta[:3]))
         return simulate_roll_rate(c, u, dt)[mask] + theta[3] - y
 
-    theta0 = np.r_[np.log([start.d_r1, start.c_r1, start.c_r2]), 0.0]
-    sol = least_squares(residual, theta0, x_scale=np.array([1.0, 1.0, 1.0, 1e-3]))
-    coefficients = RollCoefficients(*(float(v) for v in np.exp(sol.x[:3])))
-    std, factor, condition = _standard_errors(sol.jac, [sol.fun])
+    fit = _map_fit(
+        residual,
+        np.r_[np.log(start), 0.0],
+        np.array([PRIOR_REL_SIGMA[n] for n in names] + [math.inf]),
+        [len(y)],
+        x_scale=np.array([1.0, 1.0, 1.0, 1e-3]),
+    )
+    gain, w_n, zeta = (float(v) for v in np.exp(fit.theta[:3]))
+    coefficients = roll_coefficients_of(gain, w_n, zeta)
     report = FitReport(
         name="1-DOF roll, eq. (6): a_y,m -> p",
         params={
+            "K": gain,
+            "w_n": w_n,
+            "zeta": zeta,
             "d_r1": coefficients.d_r1,
             "c_r1": coefficients.c_r1,
             "c_r2": coefficients.c_r2,
-            "roll_rate_bias": float(sol.x[3]),
+            "roll_rate_bias": float(fit.theta[3]),
         },
-        rel_std_err={"d_r1": std[0], "c_r1": std[1], "c_r2": std[2]},
-        abs_std_err={"roll_rate_bias": std[3]},
-        r2={"roll_rate": _r2(sol.fun, y)},
-        nrms={"roll_rate": _nrms(sol.fun, y)},
+        rel_std_err={n: fit.posterior_std[i] for i, n in enumerate(names)},
+        abs_std_err={"roll_rate_bias": fit.posterior_std[3]},
+        r2={"roll_rate": _r2(fit.residual, y)},
+        nrms={"roll_rate": _nrms(fit.residual, y)},
         n_samples=int(mask.sum()),
-        correlation_factor=factor,
-        condition=condition,
-        nfev=int(sol.nfev),
+        correlation_factor=fit.factor,
+        condition=fit.condition,
+        nfev=fit.nfev,
+        coefficients=fit.coefficients(names, np.exp(fit.theta[:3])),
     )
-    return RollFit(coefficients, float(sol.x[3]), report)
+    return RollFit(coefficients, float(fit.theta[3]), report)
 
 
 # --- 3-DOF yaw-roll model: cornering stiffnesses ----------------------------------------
@@ -156,6 +208,12 @@ class CorneringFit:
     yaw_rate_bias: float
     lat_accel_bias: float
     report: FitReport
+    reference_speed: float = math.nan
+    """m/s, the median fitted speed, at which `yaw_gain_rel_std_err` is taken."""
+    yaw_gain_rel_std_err: float = math.inf
+    """Relative standard error, from the data alone, of the steady-state yaw-rate gain
+    r / delta_f = v / (L + K_us v^2) at `reference_speed`: what a drive determines of the
+    cornering stiffnesses, whose individual values trade off against each other."""
 
 
 def simulate_yaw_roll(
@@ -219,31 +277,40 @@ def fit_cornering(
         return np.r_[(r - r_meas) / r_scale, (a - a_meas) / a_scale]
 
     # the biases only shift the outputs: perturbing them reuses the cached simulation
-    sol = least_squares(
-        residual, np.zeros(4), x_scale=np.array([0.1, 0.1, 1e-3, 1e-2]), diff_step=1e-4
-    )
     m = int(mask.sum())
-    res_r, res_a = sol.fun[:m] * r_scale, sol.fun[m:] * a_scale
-    std, factor, condition = _standard_errors(sol.jac, [sol.fun[:m], sol.fun[m:]])
-    c_f, c_r = (float(v) for v in (vehicle.C_f * np.exp(sol.x[0]), vehicle.C_r * np.exp(sol.x[1])))
+    fit = _map_fit(
+        residual,
+        np.zeros(4),
+        np.array([PRIOR_REL_SIGMA["C_f"], PRIOR_REL_SIGMA["C_r"], math.inf, math.inf]),
+        [m, m],
+        x_scale=np.array([0.1, 0.1, 1e-3, 1e-2]),
+        diff_step=1e-4,
+    )
+    res_r, res_a = fit.residual[:m] * r_scale, fit.residual[m:] * a_scale
+    c_f, c_r = (
+        float(v) for v in (vehicle.C_f * np.exp(fit.theta[0]), vehicle.C_r * np.exp(fit.theta[1]))
+    )
+    std = fit.posterior_std
     report = FitReport(
         name="3-DOF yaw-roll: delta_f, v_x -> r_m, a_y,m",
         params={
             "C_f": c_f,
             "C_r": c_r,
-            "yaw_rate_bias": float(sol.x[2]),
-            "lat_accel_bias": float(sol.x[3]),
+            "yaw_rate_bias": float(fit.theta[2]),
+            "lat_accel_bias": float(fit.theta[3]),
         },
         rel_std_err={"C_f": std[0], "C_r": std[1]},
         abs_std_err={"yaw_rate_bias": std[2], "lat_accel_bias": std[3]},
         r2={"yaw_rate": _r2(res_r, r_meas), "ay_m": _r2(res_a, a_meas)},
         nrms={"yaw_rate": _nrms(res_r, r_meas), "ay_m": _nrms(res_a, a_meas)},
         n_samples=m,
-        correlation_factor=factor,
-        condition=condition,
-        nfev=int(sol.nfev),
+        correlation_factor=fit.factor,
+        condition=fit.condition,
+        nfev=fit.nfev,
+        coefficients=fit.coefficients(("C_f", "C_r"), np.array([c_f, c_r])),
     )
-    return CorneringFit(c_f, c_r, float(sol.x[2]), float(sol.x[3]), report)
+    yaw_gain = _yaw_gain_std(vehicle, fit, float(np.median(vx[mask])))
+    return CorneringFit(c_f, c_r, float(fit.theta[2]), float(fit.theta[3]), report, *yaw_gain)
 
 
 # --- helpers ----------------------------------------------------------------------------
@@ -265,25 +332,124 @@ def _cached(
     return call
 
 
-def _standard_errors(
-    jac: np.ndarray, residuals: list[np.ndarray]
-) -> tuple[list[float], float, float]:
-    """(standard errors of the fitted parameters, correlation factor, condition number).
+@dataclass(frozen=True)
+class _MapFit:
+    """What `_map_fit` found (log-parameters and nuisances in `theta`)."""
 
-    Covariance = s^2 (J^T J)^-1 with s^2 = SSR / (N - p), times the largest correlation
-    factor of the residual channels. The condition number is that of J with unit columns.
+    theta: np.ndarray
+    residual: np.ndarray
+    posterior_std: list[float]
+    data_std: list[float]
+    prior_sigma: np.ndarray
+    factor: float
+    condition: float
+    nfev: int
+    data_cov: np.ndarray
+
+    def coefficients(self, names: tuple[str, ...], values: np.ndarray) -> dict[str, Coefficient]:
+        """The first len(names) parameters as Coefficients (they are log-parameters)."""
+        return {
+            n: Coefficient(
+                float(values[i]),
+                self.posterior_std[i],
+                self.data_std[i],
+                float(self.prior_sigma[i]),
+            )
+            for i, n in enumerate(names)
+        }
+
+
+def _map_fit(
+    residual: Callable[[np.ndarray], np.ndarray],
+    theta0: np.ndarray,
+    prior_sigma: np.ndarray,
+    channels: list[int],
+    **least_squares_options: object,
+) -> _MapFit:
+    """Maximum a posteriori fit: the data residuals plus a Gaussian prior at `theta0`.
+
+    `prior_sigma` per parameter (inf: no prior, a nuisance); `channels` the lengths of the
+    residual's channels (for their correlation factors). First a fit to the data alone
+    gives the residual's variance s^2 (and the correlation factor f of the band-limited
+    residual, see FitReport); then the data, weighted by 1 / (s sqrt f), and the prior are
+    fitted together. Standard errors: data alone s^2 f (J'J)^-1, with the prior
+    (J'J / (s^2 f) + diag(1 / sigma^2))^-1.
     """
-    n, p = jac.shape
-    ssr = float(sum(r @ r for r in residuals))
-    factor = max(_correlation_factor(r) for r in residuals)
+    has_prior = np.isfinite(prior_sigma)
+    data_only = least_squares(residual, theta0, **least_squares_options)
+    scale = _noise_scale(data_only.fun, len(theta0), channels)
+
+    def augmented(theta: np.ndarray) -> np.ndarray:
+        prior = (theta - theta0)[has_prior] / prior_sigma[has_prior]
+        return np.r_[residual(theta) / scale, prior]
+
+    sol = least_squares(augmented, data_only.x, **least_squares_options)
+    n = sum(channels)
+    fun = sol.fun[:n] * scale
+    jac = sol.jac[:n] * scale  # the data residual's own Jacobian
+    scale2 = _noise_scale(fun, len(theta0), channels) ** 2
+    information = jac.T @ jac / scale2
     norms = np.linalg.norm(jac, axis=0)
     condition = float(np.linalg.cond(jac / np.where(norms > 0, norms, 1.0)))
+    prior_information = np.diag(
+        np.where(has_prior, 1.0 / np.where(has_prior, prior_sigma, 1.0) ** 2, 0.0)
+    )
+    posterior = _inverse(information + prior_information)
+    data_cov = _inverse(information)
+    return _MapFit(
+        theta=sol.x,
+        residual=fun,
+        posterior_std=_stds(posterior),
+        data_std=_stds(data_cov),
+        prior_sigma=prior_sigma,
+        factor=max(_correlation_factor(r) for r in np.split(fun, np.cumsum(channels)[:-1])),
+        condition=condition,
+        nfev=int(data_only.nfev + sol.nfev),
+        data_cov=data_cov,
+    )
+
+
+def _noise_scale(fun: np.ndarray, p: int, channels: list[int]) -> float:
+    """s sqrt(f): the residual's standard deviation times the root of its correlation
+    factor (the largest of its channels'); 1e-12 at least."""
+    s2 = float(fun @ fun) / max(len(fun) - p, 1)
+    factor = max(_correlation_factor(r) for r in np.split(fun, np.cumsum(channels)[:-1]))
+    return max(math.sqrt(s2 * factor), 1e-12)
+
+
+def _inverse(matrix: np.ndarray) -> np.ndarray:
+    """The inverse, or inf on the diagonal where `matrix` is singular."""
     try:
-        cov = np.linalg.inv(jac.T @ jac) * ssr / max(n - p, 1) * factor
-        std = [float(s) for s in np.sqrt(np.clip(np.diag(cov), 0.0, None))]
+        inv = np.linalg.inv(matrix)
     except np.linalg.LinAlgError:
-        std = [float("inf")] * p
-    return std, factor, condition
+        return np.diag(np.full(len(matrix), np.inf))
+    if not np.all(np.isfinite(inv)) or np.any(np.diag(inv) < 0):
+        return np.diag(np.full(len(matrix), np.inf))
+    return inv
+
+
+def _stds(cov: np.ndarray) -> list[float]:
+    return [float(v) for v in np.sqrt(np.clip(np.diag(cov), 0.0, None))]
+
+
+def _yaw_gain_std(vehicle: VehicleParams, fit: _MapFit, speed: float) -> tuple[float, float]:
+    """(speed, data-alone relative standard error of the yaw-rate gain at that speed)."""
+
+    def gain(theta: np.ndarray) -> float:
+        v = replace(
+            vehicle, C_f=vehicle.C_f * math.exp(theta[0]), C_r=vehicle.C_r * math.exp(theta[1])
+        )
+        return speed / (v.wheelbase + v.understeer_gradient() * speed**2)
+
+    step = 1e-6
+    grad = np.zeros(len(fit.theta))
+    for i in (0, 1):
+        hi, lo = fit.theta.copy(), fit.theta.copy()
+        hi[i] += step
+        lo[i] -= step
+        grad[i] = (gain(hi) - gain(lo)) / (2 * step * abs(gain(fit.theta)))
+    variance = float(grad @ fit.data_cov @ grad) if np.all(np.isfinite(fit.data_cov)) else math.inf
+    return speed, math.sqrt(max(variance, 0.0))
 
 
 def _correlation_factor(r: np.ndarray) -> float:

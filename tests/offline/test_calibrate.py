@@ -29,12 +29,13 @@ from rollcan.offline.calibrate import (
     calibrate,
 )
 from rollcan.offline.calibration_data import CalibrationData
+from rollcan.offline.calibration_fits import fit_roll, roll_coefficients_of, simulate_roll_rate
 from rollcan.offline.replay import replay
 from rollcan.sim.canlog import encode_frames, write_log
 from rollcan.sim.scenarios import run_scenario
 from rollcan.sim.sensors import SensorModel, sample
 from rollcan.sim.truth import write_truth_csv
-from rollcan.vehicle import load_vehicle
+from rollcan.vehicle import VehicleParams, load_vehicle, vehicle_to_toml
 
 
 def _sim_key() -> str:
@@ -76,9 +77,17 @@ def logs(request: pytest.FixtureRequest) -> dict[str, Path]:
     return paths
 
 
+SPRINGS_ONLY = dataclasses.replace(
+    VehicleParams(), name="springs only", k_phi=129918.0, c_phi=6281.0
+)
+"""A poor data sheet: the Vanagon with its tyres' compliance left out (roll gain 20 % low,
+damping 55 % high). The calibration starts from it, so it must find the plant's values
+from the data, and the errors below compare against it."""
+
+
 @pytest.fixture(scope="session")
 def calibrated(logs: dict[str, Path]) -> CalibrationResult:
-    return calibrate(logs["linear1"])
+    return calibrate(logs["linear1"], base_vehicle=SPRINGS_ONLY)
 
 
 def _truth(log: Path) -> np.ndarray:
@@ -108,7 +117,7 @@ def errors(
     logs: dict[str, Path], calibrated: CalibrationResult, tmp_path_factory: pytest.TempPathFactory
 ) -> dict[str, dict[str, float]]:
     """Errors on the separate log (seed 2) with the nominal and the calibrated vehicle."""
-    base = load_config(None)
+    base = dataclasses.replace(load_config(None), vehicle=SPRINGS_ONLY)
     out = tmp_path_factory.mktemp("replays")
     return {
         "nominal": _rms_errors(logs["linear2"], base, out / "nominal"),
@@ -124,9 +133,10 @@ def test_roll_gain_matches_the_plants_effective_gain(
     truth = _truth(logs["linear1"])
     # the plant's effective gain: least-squares phi = g a_y,m over the noise-free truth
     gain = float(np.linalg.lstsq(truth["ay_m"][:, None], truth["phi"], rcond=None)[0][0])
-    nominal = load_config(None).vehicle.roll_coefficients().roll_gain
-    assert calibrated.coefficients.roll_gain == pytest.approx(gain, rel=0.10)
-    # and the nominal gain is not (else this test would prove nothing)
+    nominal = SPRINGS_ONLY.roll_coefficients().roll_gain
+    assert calibrated.coefficients.roll_gain == pytest.approx(gain, rel=0.05)
+    assert calibrated.roll.report.coefficients["K"].source == "data"
+    # and the base vehicle's gain is not (else this test would prove nothing)
     assert abs(nominal / gain - 1.0) > 0.15
 
 
@@ -136,6 +146,7 @@ def test_fit_quality_and_sensor_biases(calibrated: CalibrationResult) -> None:
     assert min(corner.r2.values()) > 0.95
     assert max(roll.rel_std_err.values()) < 0.05
     assert max(corner.rel_std_err.values()) < 0.05
+    assert calibrated.cornering.yaw_gain_rel_std_err < 0.05
     # the nuisance parameters find the simulated sensor biases (SensorModel defaults)
     sensors = SensorModel()
     roll_bias = math.degrees(calibrated.roll.roll_rate_bias)
@@ -166,7 +177,7 @@ def test_calibrated_roll_model_is_better_on_other_manoeuvres(
     tmp_path: Path,
 ) -> None:
     """A different drive, the fishhook well beyond the linear range the fit saw."""
-    base = load_config(None)
+    base = dataclasses.replace(load_config(None), vehicle=SPRINGS_ONLY)
     nominal = _rms_errors(logs[scenario], base, tmp_path / "nominal", skip=1.0)
     cal = _rms_errors(
         logs[scenario], dataclasses.replace(base, vehicle=calibrated.vehicle), tmp_path / "cal", 1.0
@@ -238,14 +249,18 @@ def test_cli_writes_a_vehicle_that_loads_back(
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
+    base = tmp_path / "springs-only.toml"
+    base.write_text(vehicle_to_toml(SPRINGS_ONLY))
+    config = tmp_path / "gateway.toml"
+    config.write_text(f'vehicle = "{base}"\n')
     out = tmp_path / "vehicle.toml"
-    assert main(["calibrate", str(logs["linear1"]), "-o", str(out)]) == 0
+    assert main(["calibrate", str(logs["linear1"]), "--config", str(config), "-o", str(out)]) == 0
     assert calibrated.report() in capsys.readouterr().out
     loaded = load_vehicle(out)
     assert loaded == calibrated.vehicle
     assert loaded.roll == calibrated.coefficients
     assert (loaded.C_f, loaded.C_r) == (calibrated.cornering.C_f, calibrated.cornering.C_r)
-    assert loaded.roll != load_config(None).vehicle.roll_coefficients()
+    assert loaded.roll != SPRINGS_ONLY.roll_coefficients()
 
 
 def test_cli_refusal_exits_2_with_the_reason_on_stderr(
@@ -256,3 +271,22 @@ def test_cli_refusal_exits_2_with_the_reason_on_stderr(
     err = capsys.readouterr().err
     assert "calibration refused" in err and "excitation" in err
     assert not out.exists()
+
+
+def test_a_single_frequency_drive_sets_the_gain_and_leaves_the_resonance_to_the_prior():
+    """A 0.3 Hz sine, far below the roll resonance, shows the roll gain and little else:
+    the fit takes the gain from the data and what the sine cannot tell from the prior."""
+    dt, n = 0.01, 6000
+    truth = roll_coefficients_of(0.010, 2 * math.pi * 2.5, 0.3)
+    rng = np.random.default_rng(3)
+    ay = 3.0 * np.sin(2 * np.pi * 0.3 * np.arange(n) * dt)
+    p = simulate_roll_rate(truth, ay, dt) + rng.normal(0.0, math.radians(0.2), n)
+    prior = roll_coefficients_of(0.008, 2 * math.pi * 2.2, 0.4)  # the gain 20 % off
+    settled = np.arange(n) * dt > 10.0  # the sine's start would excite the resonance
+    fit = fit_roll(ay + rng.normal(0.0, 0.08, n), p, settled, dt, prior, 1.0)
+    coefficients = fit.report.coefficients
+    assert coefficients["K"].source == "data"
+    assert fit.coefficients.roll_gain == pytest.approx(truth.roll_gain, rel=0.03)
+    assert "prior" in {coefficients["w_n"].source, coefficients["zeta"].source}
+    for name in ("w_n", "zeta"):  # reported as known no better than the prior allows
+        assert coefficients[name].rel_std_err <= coefficients[name].prior_rel_std + 1e-9
