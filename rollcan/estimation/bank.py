@@ -149,6 +149,8 @@ class EstimatorBank:
             ay_index = r_m * out.vx + G * math.sin(out.phi)
         else:
             ay_index = G * math.sin(out.phi)
+        if ay is not None and out.phi_source is Estimator.E5:
+            ay_index -= out.e5_accel_bias
         risk = self.rollover.assess(ay_index, out.phi, out.p, dt)
         out.ltr, out.time_to_rollover = risk.ltr, risk.time_to_rollover
         out.rollover_index, out.warning_level = risk.index, risk.level

@@ -1,25 +1,34 @@
 """Rollover index and warning levels from the estimated roll states.
 
-Load-transfer ratio, LTR = (F_z,right - F_z,left) / (F_z,right + F_z,left), from a
-quasi-static moment balance about the centre of the track on the ground:
+Load-transfer ratio, LTR = (F_z,right - F_z,left) / (F_z,right + F_z,left), from the
+moment balance about the centre of the track on the ground (x forward, the tyres' normal
+forces at -/+ T/2, gravity at the sprung CG, which sits h_s sin(phi) towards the right
+when the body rolls by phi, and d'Alembert's inertial forces and moment):
 
-    LTR = 2 / (T g) * (h_cg a_y + (M_s / M) h_s g sin(phi))
+    LTR = 2 / (M g T) * (M h_cg a_y + M_s g h_s sin(phi) - I_x phi'')
 
 The first term is the rigid-vehicle index of Odenthal, Buente and Ackermann ("Nonlinear
 steering and braking control for vehicle rollover avoidance", European Control
 Conference 1999); the second is the lateral shift of the sprung mass's CG when it rolls
-by phi. a_y is the true lateral acceleration, recovered from the accelerometer as
-a_y = a_y,m - g sin(phi) (cos(phi) ~ 1). |LTR| = 1 means an inner wheel lifts.
+by phi; the third is the dynamic part: while the body's roll accelerates outwards, the
+moment that accelerates it is taken from the load transfer (in a fishhook's reversal the
+quasi-static index alone is 0.1-0.3 off the tyres' true LTR on the reference vehicles).
+a_y is the true lateral acceleration, recovered from the accelerometer as
+a_y = a_y,m - g sin(phi) (cos(phi) ~ 1); phi'' comes from the 1-DOF roll model (the
+bank). |LTR| = 1 means an inner wheel lifts.
 
-Time to rollover (after Chen and Peng, "Differential-braking-based rollover prevention for
-sport utility vehicles with human-in-the-loop evaluations", Vehicle System Dynamics 36,
-2001, who predict the time until a rollover threshold is crossed): here the roll angle is
-extrapolated at its current rate to the roll angle phi_lift at which the LTR reaches 1 in
-a steady turn, TTR = (phi_lift - |phi|) / |p| when the roll is growing, else infinite.
+Prediction: the 1-DOF roll model, eq. (6), run ahead from the current (phi, p) with the
+measured a_y,m held, gives the roll, roll acceleration and so the LTR a moment ahead. A
+body rolling fast towards lift is braked by its suspension; extrapolating the roll rate
+alone ignores that and over-warns in every quick reversal. Time to rollover (after Chen
+and Peng, "Differential-braking-based rollover prevention for sport utility vehicles with
+human-in-the-loop evaluations", Vehicle System Dynamics 36, 2001, who predict the time
+until a rollover threshold is crossed): the first time within `TTR_HORIZON` at which the
+predicted |LTR| reaches 1, else infinite; predicted only once the load transfer is past
+`ltr_caution` (before that no rollover is near, and the prediction costs the step time).
 
-The rollover index is the larger of |LTR| now and the LTR predicted `lookahead` seconds
-ahead, LTR + p * lookahead / phi_lift (in a steady turn the LTR is phi / phi_lift); it
-carries the sign of the roll (+ = left turn).
+The rollover index is the larger of |LTR| now and the |LTR| predicted `lookahead` seconds
+ahead; it carries the sign of the roll (+ = left turn).
 """
 
 from __future__ import annotations
@@ -28,10 +37,17 @@ import math
 from dataclasses import dataclass
 
 from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.discretize import zoh
+from rollcan.estimation.kalman import flat
+from rollcan.estimation.roll_1dof import roll_matrices
 from rollcan.estimation.signals import WarningLevel
 from rollcan.vehicle import G, VehicleParams
 
 TTR_NOT_PREDICTED = math.inf
+TTR_HORIZON = 1.0
+"""s: how far ahead the time to rollover is looked for."""
+TTR_STEP = 0.05
+"""s between the predicted points (the reported time to rollover's resolution)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,41 +72,69 @@ class RolloverMonitor:
         self.config = config
         self._k_ay = 2.0 * vehicle.cg_height / (vehicle.track * G)
         self._k_phi = 2.0 * (vehicle.M_s / vehicle.mass) * vehicle.h_s / vehicle.track
+        self._k_roll_accel = 2.0 * vehicle.I_x / (vehicle.mass * G * vehicle.track)
         # Steady turn: phi = K a_y with K the roll gain per true lateral acceleration.
-        coeffs = vehicle.roll_coefficients()
+        coeffs = self.coefficients = vehicle.roll_coefficients()
         gain_m = coeffs.d_r1 / coeffs.c_r2  # per measured a_y,m = a_y + g phi
         gain = gain_m / (1.0 - gain_m * G)
         self.phi_lift = 1.0 / (self._k_ay / gain + self._k_phi)
+        # The roll model's transition over each prediction horizon, as plain floats.
+        A, B = roll_matrices(coeffs)
+
+        def transition(h: float) -> tuple[float, ...]:
+            Ad, Bd = zoh(A, B, h)
+            return flat(Ad) + flat(Bd)
+
+        self._ahead = transition(config.lookahead) if config.lookahead > 0 else None
+        steps = round(TTR_HORIZON / TTR_STEP)
+        self._horizon = tuple((k * TTR_STEP, transition(k * TTR_STEP)) for k in range(1, steps + 1))
         self._thresholds = (config.ltr_caution, config.ltr_warning, config.ltr_critical)
         self.level = WarningLevel.NONE
         self._below_since: float | None = None
         self._time = 0.0
 
-    def ltr(self, ay: float, phi: float) -> float:
-        """Load-transfer ratio for true lateral acceleration `ay` m/s^2 and roll `phi` rad."""
-        return self._k_ay * ay + self._k_phi * math.sin(phi)
+    def ltr(self, ay: float, phi: float, roll_accel: float = 0.0) -> float:
+        """Load-transfer ratio for true lateral acceleration `ay` m/s^2, roll `phi` rad and
+        roll acceleration `roll_accel` rad/s^2."""
+        return self._k_ay * ay + self._k_phi * math.sin(phi) - self._k_roll_accel * roll_accel
 
-    def time_to_rollover(self, phi: float, p: float) -> float:
-        """Seconds until |phi| reaches phi_lift at the current rate; inf if not growing."""
-        remaining = self.phi_lift - abs(phi)
-        if remaining <= 0.0:
+    def roll_accel(self, ay_m: float, phi: float, p: float) -> float:
+        """phi'' rad/s^2 by the roll model, eq. (5), at a_y,m m/s^2, phi rad, p rad/s."""
+        c = self.coefficients
+        return c.d_r1 * ay_m - c.c_r2 * phi - c.c_r1 * p
+
+    def predicted_ltr(
+        self, ay_m: float, phi: float, p: float, transition: tuple[float, ...]
+    ) -> float:
+        """The LTR after one of the model's transitions, a_y,m held (m/s^2, rad, rad/s)."""
+        a00, a01, a10, a11, b0, b1 = transition
+        phi_h = a00 * phi + a01 * p + b0 * ay_m
+        p_h = a10 * phi + a11 * p + b1 * ay_m
+        return self.ltr(ay_m - G * math.sin(phi_h), phi_h, self.roll_accel(ay_m, phi_h, p_h))
+
+    def time_to_rollover(self, ay_m: float, phi: float, p: float, ltr_now: float) -> float:
+        """Seconds until the predicted |LTR| reaches 1 (a_y,m held); inf if not within
+        TTR_HORIZON; 0 if it is there now."""
+        if abs(ltr_now) >= 1.0:
             return 0.0
-        if phi * p <= 0.0:
-            return TTR_NOT_PREDICTED
-        return remaining / abs(p)
+        for h, transition in self._horizon:
+            if abs(self.predicted_ltr(ay_m, phi, p, transition)) >= 1.0:
+                return h
+        return TTR_NOT_PREDICTED
 
     def assess(self, ay_m: float, phi: float, p: float, dt: float) -> RolloverAssessment:
-        """Index and level for this step from a_y,m (m/s^2), phi (rad), p (rad/s)."""
+        """Index and level for this step from a_y,m (m/s^2, accelerometer bias removed),
+        phi (rad) and p (rad/s)."""
         self._time += dt
-        ay = ay_m - G * math.sin(phi)
-        ltr_now = self.ltr(ay, phi)
-        # Ahead, the LTR grows with the roll as in a steady turn: d(LTR)/d(phi) = 1/phi_lift.
-        ltr_ahead = ltr_now + p * self.config.lookahead / self.phi_lift
-        magnitude = max(abs(ltr_now), abs(ltr_ahead))
+        ltr_now = self.ltr(ay_m - G * math.sin(phi), phi, self.roll_accel(ay_m, phi, p))
+        magnitude = abs(ltr_now)
+        if self._ahead is not None:
+            magnitude = max(magnitude, abs(self.predicted_ltr(ay_m, phi, p, self._ahead)))
         sign = 1.0 if (phi if abs(phi) > 1e-6 else ltr_now) >= 0 else -1.0
-        # A short time to rollover counts only once the load transfer is substantial: at
-        # turn-in the roll rate is high while the roll itself is still far from lift.
-        ttr = self.time_to_rollover(phi, p)
+        ttr = TTR_NOT_PREDICTED
+        if magnitude >= self.config.ltr_caution:
+            ttr = self.time_to_rollover(ay_m, phi, p, ltr_now)
+        # A short time to rollover counts only once the load transfer is substantial.
         urgent = ttr <= self.config.ttr_critical and abs(ltr_now) >= self.config.ltr_caution
         self.level = self._update_level(magnitude, urgent)
         return RolloverAssessment(ltr_now, ttr, sign * magnitude, self.level)

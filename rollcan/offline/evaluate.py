@@ -2,7 +2,13 @@
 
 Truth (SCENARIO.truth.csv, 100 Hz) is interpolated linearly onto the estimate times, which
 share its clock, so any estimator lag shows as error. Errors are reported in the paper's
-display units: roll deg, roll rate deg/s, v_y m/s, yaw rate deg/s.
+display units: roll deg, roll rate deg/s, v_y m/s, yaw rate deg/s; the load-transfer ratio
+LTR (-) against the truth's, (F_z,right - F_z,left) / (F_z,right + F_z,left) of the tyres.
+
+Warnings are judged by the true load transfer: an entry into a level is false when the
+true |LTR| stays below that level's threshold less the hysteresis for the whole of
++/- `JUDGE_WINDOW` s around it (the index may anticipate the load transfer by its
+lookahead, and the hysteresis is the margin the level itself allows).
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.signals import WarningLevel
 
 _DEG = 180.0 / math.pi
@@ -26,6 +33,16 @@ STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
     "yaw rate": ("r", _DEG, "deg/s", ("E1_r", "E3_r")),
 }
 """What is compared. The column `phi` (`p`, `vy`) is the primary estimate."""
+
+JUDGE_WINDOW = 0.2
+"""s either side of a level's entry in which the true LTR must reach the level."""
+
+
+def true_ltr(truth: dict[str, np.ndarray]) -> np.ndarray:
+    """(F_z,right - F_z,left) / total of the truth's tyre normal forces (+ left turn)."""
+    right = truth["fz_fr"] + truth["fz_rr"]
+    left = truth["fz_fl"] + truth["fz_rl"]
+    return (right - left) / (right + left)
 
 
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:
@@ -66,7 +83,19 @@ class WarningFigures:
     lead_critical: float | None
     max_level: str
     false_warnings: int
-    """Entries into WARNING or above with no wheel lift within `lift_window` s after."""
+    """Entries into any level that the true LTR does not bear out (module docs)."""
+    false_by_level: dict[str, int]
+    """The false entries per level name."""
+
+
+@dataclass(frozen=True, slots=True)
+class LtrFigures:
+    """Estimated against true load-transfer ratio: RMS error, the true peak |LTR|, and the
+    estimate's error at the time of that peak (-)."""
+
+    rms: float
+    truth_peak: float
+    error_at_peak: float
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,6 +103,8 @@ class Evaluation:
     errors: list[ErrorFigure]
     warning: WarningFigures
     duration: float
+    ltr: LtrFigures | None = None
+    """None when the estimates have no `ltr` column."""
 
     def figure(self, estimate: str) -> ErrorFigure:
         """The figure of one estimate column, e.g. 'E2_phi'."""
@@ -84,9 +115,12 @@ def evaluate(
     estimates_csv: str | Path,
     truth_csv: str | Path,
     skip: float = 0.0,
-    lift_window: float = 1.0,
+    config: EstimatorConfig | None = None,
 ) -> Evaluation:
-    """Compare estimates.csv with truth.csv; the first `skip` seconds are left out."""
+    """Compare estimates.csv with truth.csv; the first `skip` seconds are left out.
+
+    `config` gives the warning thresholds the run used (default: the defaults).
+    """
     est = read_columns(estimates_csv)
     truth = read_columns(truth_csv)
     t = est["t"]
@@ -113,11 +147,20 @@ def evaluate(
                     float(np.max(np.abs(reference))),
                 )
             )
-    return Evaluation(errors, _warning_figures(est, truth, lift_window), float(t[-1] - t[0]))
+    ltr = None
+    if "ltr" in est:
+        reference = np.interp(t[keep], truth["t"], true_ltr(truth))
+        error = est["ltr"][keep] - reference
+        peak = int(np.argmax(np.abs(reference)))
+        ltr = LtrFigures(
+            float(np.sqrt(np.mean(error**2))), float(abs(reference[peak])), float(error[peak])
+        )
+    warning = _warning_figures(est, truth, config or EstimatorConfig())
+    return Evaluation(errors, warning, float(t[-1] - t[0]), ltr)
 
 
 def _warning_figures(
-    est: dict[str, np.ndarray], truth: dict[str, np.ndarray], lift_window: float
+    est: dict[str, np.ndarray], truth: dict[str, np.ndarray], config: EstimatorConfig
 ) -> WarningFigures:
     t, level = est["t"], est["warning_level"].astype(int)
     first = {}
@@ -128,24 +171,35 @@ def _warning_figures(
         first[wl.name] = float(t[hits[0]]) if hits.size else None
     lifted = np.flatnonzero(truth.get("wheel_lift", np.zeros(1)) > 0)
     first_lift = float(truth["t"][lifted[0]]) if lifted.size else None
-    lifts = truth["t"][lifted] if lifted.size else np.array([])
 
     def lead(name: str) -> float | None:
         if first_lift is None or first[name] is None:
             return None
         return first_lift - first[name]
 
-    entries = np.flatnonzero(
-        (level >= WarningLevel.WARNING) & (np.r_[0, level[:-1]] < WarningLevel.WARNING)
-    )
-    false = sum(1 for i in entries if not np.any((lifts >= t[i]) & (lifts <= t[i] + lift_window)))
+    thresholds = {
+        WarningLevel.CAUTION: config.ltr_caution,
+        WarningLevel.WARNING: config.ltr_warning,
+        WarningLevel.CRITICAL: config.ltr_critical,
+    }
+    ltr_t, ltr = truth["t"], np.abs(true_ltr(truth))
+    false_by_level = {}
+    for wl, threshold in thresholds.items():
+        entries = np.flatnonzero((level >= wl) & (np.r_[0, level[:-1]] < wl))
+        bar = threshold - config.warning_hysteresis
+        false_by_level[wl.name] = sum(
+            1
+            for i in entries
+            if not np.any(ltr[np.abs(ltr_t - t[i]) <= JUDGE_WINDOW + 1e-9] >= bar)
+        )
     return WarningFigures(
         first_level_t=first,
         first_lift_t=first_lift,
         lead_warning=lead("WARNING"),
         lead_critical=lead("CRITICAL"),
         max_level=WarningLevel(int(level.max())).name if level.size else "NONE",
-        false_warnings=false,
+        false_warnings=sum(false_by_level.values()),
+        false_by_level=false_by_level,
     )
 
 
@@ -172,6 +226,12 @@ def format_table(evaluation: Evaluation, title: str = "") -> str:
         + ", ".join(f"first {k}: {fmt(v)}" for k, v in w.first_level_t.items()),
         f"lead of WARNING before lift: {fmt(w.lead_warning)}; of CRITICAL: "
         f"{fmt(w.lead_critical)}; highest level: {w.max_level}; "
-        f"false warnings: {w.false_warnings}",
+        f"false warnings (by the true LTR): {w.false_warnings}",
     ]
+    if evaluation.ltr is not None:
+        e = evaluation.ltr
+        lines.append(
+            f"LTR against the true load transfer: RMS error {e.rms:.3f}, true peak "
+            f"{e.truth_peak:.3f}, error at the peak {e.error_at_peak:+.3f}"
+        )
     return "\n".join(lines)

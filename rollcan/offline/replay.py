@@ -55,6 +55,7 @@ ESTIMATE_COLUMNS = (
     "p",
     "vy",
     "rollover_index",
+    "ltr",
     "warning_level",
     "phi_source",
     "vy_source",
@@ -87,6 +88,7 @@ _STATE_FIELDS = (
     "p",
     "vy",
     "rollover_index",
+    "ltr",
 )
 
 

@@ -14,14 +14,16 @@ VEHICLE = VehicleParams()
 DT = 0.01
 
 
-def test_ltr_is_the_static_moment_balance():
+def test_ltr_is_the_moment_balance_with_the_roll_inertia():
     m = RolloverMonitor(VEHICLE, EstimatorConfig())
-    ay, phi = 5.0, math.radians(3.0)
+    ay, phi, roll_accel = 5.0, math.radians(3.0), 2.0
     v = VEHICLE
-    right_minus_left = v.mass * ay * v.cg_height + v.M_s * G * v.h_s * math.sin(phi)
+    right_minus_left = (
+        v.mass * ay * v.cg_height + v.M_s * G * v.h_s * math.sin(phi) - v.I_x * roll_accel
+    )
     expected = right_minus_left / (v.track / 2) / (v.mass * G)
-    assert m.ltr(ay, phi) == pytest.approx(expected, rel=1e-12)
-    assert m.ltr(-ay, -phi) == pytest.approx(-expected, rel=1e-12)
+    assert m.ltr(ay, phi, roll_accel) == pytest.approx(expected, rel=1e-12)
+    assert m.ltr(-ay, -phi, -roll_accel) == pytest.approx(-expected, rel=1e-12)
 
 
 def test_phi_lift_is_where_a_steady_turn_reaches_ltr_one():
@@ -33,18 +35,48 @@ def test_phi_lift_is_where_a_steady_turn_reaches_ltr_one():
     assert m.ltr(ay, phi) == pytest.approx(1.0, rel=1e-3)
 
 
-def test_time_to_rollover_extrapolates_a_growing_roll_only():
+def _steady_ay_m(m: RolloverMonitor, phi: float) -> float:
+    """The a_y,m that holds a steady roll `phi` in the roll model."""
+    c = m.coefficients
+    return phi * c.c_r2 / c.d_r1
+
+
+def test_time_to_rollover_follows_the_roll_model_not_the_roll_rate():
     m = RolloverMonitor(VEHICLE, EstimatorConfig())
-    phi, p = 0.5 * m.phi_lift, 0.1
-    assert m.time_to_rollover(phi, p) == pytest.approx(0.5 * m.phi_lift / 0.1)
-    assert m.time_to_rollover(phi, -p) == math.inf
-    assert m.time_to_rollover(-phi, -p) == pytest.approx(0.5 * m.phi_lift / 0.1)
-    assert m.time_to_rollover(1.1 * m.phi_lift, 0.0) == 0.0
+
+    # a_y,m that will hold the body past lift, the body still at half of it and rolling
+    # out: the model predicts lift within the horizon
+    def now(ay: float, phi: float, p: float) -> float:
+        return m.ltr(ay - G * math.sin(phi), phi, m.roll_accel(ay, phi, p))
+
+    ay_beyond = _steady_ay_m(m, 1.3 * m.phi_lift)
+    half = 0.5 * m.phi_lift
+    assert now(ay_beyond, half, 0.2) < 1.0
+    ttr = m.time_to_rollover(ay_beyond, half, 0.2, now(ay_beyond, half, 0.2))
+    assert 0.0 < ttr <= 0.5
+    mirrored = m.time_to_rollover(-ay_beyond, -half, -0.2, now(-ay_beyond, -half, -0.2))
+    assert mirrored == ttr
+    # the same roll and roll rate with an a_y,m that holds only 60 % of lift: the
+    # suspension stops the roll first, whatever a straight extrapolation of p says
+    ay_short = _steady_ay_m(m, 0.6 * m.phi_lift)
+    assert (m.phi_lift - half) / 0.2 < 1.0  # extrapolating p would reach lift in 1 s
+    assert m.time_to_rollover(ay_short, half, 0.2, now(ay_short, half, 0.2)) == math.inf
+    assert m.time_to_rollover(0.0, 1.1 * m.phi_lift, 0.0, 1.05) == 0.0
 
 
-def ay_for_ltr(m, target):
-    # The a_y,m that gives the target LTR at zero roll (a pure rigid-body load transfer).
-    return target / m._k_ay
+def steady_turn(m: RolloverMonitor, target: float) -> tuple[float, float]:
+    """(a_y,m, phi) of a steady turn whose LTR is `target` (bisection on a_y,m)."""
+    lo, hi = 0.0, 30.0
+    for _ in range(60):
+        ay = 0.5 * (lo + hi)
+        phi = _steady_phi(m, ay)
+        lo, hi = (ay, hi) if m.ltr(ay - G * math.sin(phi), phi) < target else (lo, ay)
+    return ay, _steady_phi(m, ay)
+
+
+def _steady_phi(m: RolloverMonitor, ay_m: float) -> float:
+    c = m.coefficients
+    return ay_m * c.d_r1 / c.c_r2
 
 
 def test_levels_rise_at_their_thresholds():
@@ -56,7 +88,7 @@ def test_levels_rise_at_their_thresholds():
         (0.85, WarningLevel.WARNING),
         (0.97, WarningLevel.CRITICAL),
     ):
-        assert m.assess(ay_for_ltr(m, target), 0.0, 0.0, DT).level is level
+        assert m.assess(*steady_turn(m, target), 0.0, DT).level is level
 
 
 def test_level_does_not_chatter_around_a_threshold():
@@ -65,7 +97,7 @@ def test_level_does_not_chatter_around_a_threshold():
     levels = []
     for k in range(500):  # the index dithers +-0.03 around the caution threshold
         target = config.ltr_caution + (0.03 if k % 2 else -0.03)
-        levels.append(m.assess(ay_for_ltr(m, target), 0.0, 0.0, DT).level)
+        levels.append(m.assess(*steady_turn(m, target), 0.0, DT).level)
     changes = sum(1 for a, b in itertools.pairwise(levels) if a != b)
     assert levels[-1] is WarningLevel.CAUTION
     assert changes == 1  # entered on the first high sample, then held
@@ -74,20 +106,22 @@ def test_level_does_not_chatter_around_a_threshold():
 def test_level_falls_after_the_hold_time_once_below_the_band():
     config = EstimatorConfig(warning_hold=0.5)
     m = RolloverMonitor(VEHICLE, config)
-    m.assess(ay_for_ltr(m, 0.9), 0.0, 0.0, DT)
+    m.assess(*steady_turn(m, 0.9), 0.0, DT)
     steps_to_drop = None
     for k in range(200):
-        if m.assess(ay_for_ltr(m, 0.2), 0.0, 0.0, DT).level is WarningLevel.NONE:
+        if m.assess(*steady_turn(m, 0.2), 0.0, DT).level is WarningLevel.NONE:
             steps_to_drop = k + 1
             break
     assert steps_to_drop == pytest.approx(config.warning_hold / DT, abs=1)
 
 
-def test_fast_growing_roll_raises_the_index_ahead_of_the_ltr():
+def test_roll_on_its_way_to_lift_raises_the_index_ahead_of_the_ltr():
     m = RolloverMonitor(VEHICLE, EstimatorConfig())
-    phi = 0.4 * m.phi_lift
-    calm = m.assess(0.0, phi, 0.0, DT)
+    ay = _steady_ay_m(m, 1.3 * m.phi_lift)
+    phi = 0.5 * m.phi_lift
+    settled = m.assess(_steady_ay_m(m, phi), phi, 0.0, DT)  # a steady turn at that roll
     m.reset()
-    rolling = m.assess(0.0, phi, 1.0, DT)
-    assert rolling.index > calm.index
+    rolling = m.assess(ay, phi, 0.0, DT)  # the same roll, the body still rolling out
+    assert rolling.index > settled.index
+    assert abs(rolling.index) > abs(rolling.ltr)
     assert rolling.time_to_rollover < 1.0

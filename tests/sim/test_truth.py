@@ -64,3 +64,28 @@ def test_normal_forces_carry_the_weight(linear) -> None:
 
     total = linear["fz_fl"] + linear["fz_fr"] + linear["fz_rl"] + linear["fz_rr"]
     assert np.mean(total) == pytest.approx(Plant().p.m * G, rel=2e-3)
+
+
+@pytest.mark.parametrize("name", ["fishhook", "dlc"])
+def test_the_rollover_index_ltr_is_the_plants_load_transfer(scenario_files, name):
+    """The moment balance of rollcan.estimation.rollover, fed the plant's true a_y, roll
+    and roll acceleration, gives the tyres' true LTR; without the roll-inertia term it is
+    several times further off in these quick reversals."""
+    from rollcan.estimation.config import EstimatorConfig
+    from rollcan.estimation.rollover import RolloverMonitor
+    from rollcan.offline.evaluate import true_ltr
+    from rollcan.vehicle import VehicleParams
+
+    truth = read_truth_csv(scenario_files(name).truth)
+    monitor = RolloverMonitor(VehicleParams(), EstimatorConfig())
+    roll_accel = np.gradient(truth["p"], truth["t"])
+    states = list(zip(truth["ay"], truth["phi"], roll_accel, strict=True))
+    dynamic = np.array([monitor.ltr(a, f, pd) for a, f, pd in states])
+    static = np.array([monitor.ltr(a, f) for a, f, _ in states])
+    reference = true_ltr(truth)
+
+    def rms(x):
+        return float(np.sqrt(np.mean((x - reference) ** 2)))
+
+    assert rms(dynamic) < 0.035  # 0.027 (fishhook) seen
+    assert rms(static) > 2.0 * rms(dynamic)
