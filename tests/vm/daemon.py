@@ -1,8 +1,7 @@
-"""`rollcan run` as a child process on vcan0, and its health lines as numbers."""
+"""`rollcan run` as a child process on vcan0, and its stats file as numbers."""
 
 from __future__ import annotations
 
-import re
 import signal
 import subprocess
 import sys
@@ -13,33 +12,17 @@ from pathlib import Path
 
 import can
 
+from rollcan.gateway.stats import read_stats
 from tests.vm.canbus import CHANNEL, open_bus
 
 STATE_ID, WARNING_ID = 0x3A0, 0x3A1
 
-_RATES = {name: re.compile(rf"\b{name} ([\d.]+)/s") for name in ("rx", "tx", "steps")}
-_TOTALS = {
-    name: re.compile(rf"\b{name} (\d+)\b")
-    for name in (
-        "decoded",
-        "ignored",
-        "error_frames",
-        "overruns",
-        "send_errors",
-        "send_skipped",
-        "bus_errors",
-        "reopens",
-    )
-}
-_REJECTED = re.compile(r"\brejected (\S+)")
-"""Fields of the daemon's health line (rollcan.gateway.counts.summary), each on its own:
-the line is for people and gains fields, so nothing here depends on their order."""
-
 
 @dataclass(frozen=True)
 class Health:
-    """One health line of the daemon's log: rates per s, totals since start."""
+    """One write of the daemon's stats file (rollcan.gateway.stats): rates per s, totals."""
 
+    writes: int
     rx: float
     tx: float
     steps: float
@@ -54,40 +37,37 @@ class Health:
     reopens: int
 
     @classmethod
-    def parse(cls, line: str) -> Health | None:
-        """The health figures in `line`, or None if it is not a health line.
-
-        Raises ValueError for a health line that lacks a field this suite reads.
-        """
-        if "health: " not in line:
-            return None
-        line = line.split("health: ", 1)[1]
-        found = {}
-        for name, pattern in {**_RATES, **_TOTALS, "rejected": _REJECTED}.items():
-            m = pattern.search(line)
-            if m is None:
-                raise ValueError(f"health line without {name!r}: {line}")
-            found[name] = m[1]
-        rejected: Counter[str] = Counter()
-        reasons = found.pop("rejected")
-        if reasons != "0":
-            for item in reasons.split(","):
-                reason, count = item.split("=")
-                rejected[reason] = int(count)
-        rates = {k: float(found.pop(k)) for k in _RATES}
-        return cls(rejected=rejected, **rates, **{k: int(v) for k, v in found.items()})
+    def from_stats(cls, stats: dict) -> Health:
+        """The figures this suite reads, from a parsed stats file."""
+        c, rates = stats["counts"], stats["rates"]
+        return cls(
+            writes=stats["writes"],
+            rx=rates["rx"],
+            tx=rates["tx"],
+            steps=rates["steps"],
+            decoded=c["decoded"],
+            ignored=c["ignored"],
+            error_frames=c["error_frames"],
+            rejected=Counter(c["rejected"]),
+            overruns=c["overruns"],
+            send_errors=c["send_errors"],
+            send_skipped=c["send_skipped"],
+            bus_errors=c["bus_errors"],
+            reopens=c["bus_reopens"],
+        )
 
 
 class Daemon:
-    """`python -m rollcan run --interface socketcan --channel vcan0 --config FILE`."""
+    """`python -m rollcan run --interface socketcan --channel vcan0 --config FILE`.
 
-    def __init__(self, config: Path, log: Path) -> None:
+    Its figures come from the stats file the config names (`stats`), never its log.
+    """
+
+    def __init__(self, config: Path, log: Path, stats: Path) -> None:
         self.config = config
         self.log = log
+        self.stats = stats
         self.process: subprocess.Popen | None = None
-        self._read = 0
-        self._partial = ""
-        self._health: list[Health] = []
 
     def start(self, timeout: float = 240.0) -> None:
         """Start it and wait until its ROLLCAN_STATE frames are on the bus."""
@@ -113,31 +93,29 @@ class Daemon:
         """The last lines of its log."""
         return "\n".join(self.log.read_text(errors="replace").splitlines()[-lines:])
 
-    def health_lines(self) -> list[Health]:
-        """Every health line so far (reads only what was added since the last call)."""
-        with self.log.open(errors="replace") as f:
-            f.seek(self._read)
-            text = self._partial + f.read()
-            self._read = f.tell()
-        *lines, self._partial = text.split("\n")
-        self._health += [h for line in lines if (h := Health.parse(line)) is not None]
-        return list(self._health)
+    def health(self) -> Health | None:
+        """The stats file's figures now, or None before its first write."""
+        try:
+            return Health.from_stats(read_stats(self.stats))
+        except FileNotFoundError:
+            return None
 
-    def next_health(self, after: int | None = None, timeout: float = 30.0) -> Health:
-        """A health line written after the `after`-th (default: after the ones so far).
+    def next_health(self, timeout: float = 30.0) -> Health:
+        """The figures of a write that began after this call (two writes from now).
 
-        The line's totals include everything up to a moment after this call.
+        Its totals include everything up to a moment after this call.
         """
-        seen = len(self.health_lines()) if after is None else after
+        now = self.health()
+        seen = 0 if now is None else now.writes
         deadline = time.monotonic() + timeout
-        # Two more lines: the first may have been half-way through its interval.
-        while len(lines := self.health_lines()) < seen + 2:
+        # Two more writes: the first may have been half-way through its interval.
+        while (h := self.health()) is None or h.writes < seen + 2:
             if not self.alive():
                 raise RuntimeError(f"rollcan run exited:\n{self.tail()}")
             if time.monotonic() > deadline:
-                raise TimeoutError(f"no new health line within {timeout} s:\n{self.tail()}")
+                raise TimeoutError(f"no new stats within {timeout} s:\n{self.tail()}")
             time.sleep(0.25)
-        return lines[-1]
+        return h
 
     def terminate(self, timeout: float) -> tuple[int | None, float]:
         """SIGTERM; (exit status or None if still running after `timeout`, seconds taken)."""

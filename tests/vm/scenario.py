@@ -45,11 +45,20 @@ def _toml_value(value: object) -> str:
 
 
 def write_gateway_config(
-    path: Path, rate_hz: float, health_interval: float, factor: float = SLOWDOWN
+    path: Path,
+    rate_hz: float,
+    health_interval: float,
+    factor: float = SLOWDOWN,
+    stats_file: Path | None = None,
 ) -> Path:
-    """A gateway TOML: the built-in mapping with every message period times `factor`."""
+    """A gateway TOML: the built-in mapping with every message period times `factor`.
+
+    stats_file: where the daemon writes its stats (default: stats.json beside `path`).
+    """
     db = cantools.database.load_file(str(project_dbc_path()))
-    lines = [f"rate_hz = {rate_hz!r}", f"health_interval = {health_interval!r}", ""]
+    stats = stats_file or path.with_name("stats.json")
+    lines = [f"rate_hz = {rate_hz!r}", f"health_interval = {health_interval!r}"]
+    lines += [f"stats_file = {_toml_value(stats)}", ""]
     for name, table in sorted(project_mapping_tables().items()):
         message = db.get_message_by_name(table["message"])
         assert message.cycle_time, f"{message.name} has no GenMsgCycleTime"

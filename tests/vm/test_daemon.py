@@ -78,12 +78,14 @@ def scenario(workdir: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def config_file(workdir: Path) -> Path:
-    return write_gateway_config(workdir / "gateway.toml", RATE_HZ, health_interval=0.5)
+    return write_gateway_config(
+        workdir / "gateway.toml", RATE_HZ, health_interval=0.5, stats_file=workdir / "stats.json"
+    )
 
 
 @pytest.fixture(scope="module")
 def daemon(workdir: Path, config_file: Path) -> Iterator[Daemon]:
-    proc = Daemon(config_file, workdir / "rollcan-run.log")
+    proc = Daemon(config_file, workdir / "rollcan-run.log", workdir / "stats.json")
     try:
         proc.start()
         yield proc
@@ -216,7 +218,7 @@ def test_malformed_and_bad_crc_frames_are_counted_and_ignored(
     assert after.decoded == before.decoded, "a rejected frame was decoded"
     assert daemon.alive()
     sent_after = [f for f in outputs(recorded) if f.timestamp > injected]
-    # It keeps stepping and sending: at least half its rate over the health interval.
+    # It keeps stepping and sending: at least half its rate over the stats interval.
     assert len(sent_after) >= RATE_HZ * 0.5, f"{len(sent_after)} frames after the injection"
 
 
