@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
 _SUBCOMMANDS: list = []
 
 
-# --- gateway: run, check-config (issue 4) -----------------------------------------------
+# --- gateway: run, check-config --------------------------------------------------------
 
 
 def _add_run(subparsers: argparse._SubParsersAction) -> None:
@@ -90,7 +90,7 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
 _SUBCOMMANDS += [_add_run, _add_check_config]
 
 
-# --- simulator: simulate (issue 3) ------------------------------------------------------
+# --- simulator: simulate ---------------------------------------------------------------
 
 
 def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
@@ -134,7 +134,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 _SUBCOMMANDS.append(_add_simulate)
 
 
-# --- offline: replay, evaluate (issue 5) ------------------------------------------------
+# --- offline: replay, evaluate ---------------------------------------------------------
 
 
 def _add_replay(subparsers: argparse._SubParsersAction) -> None:
@@ -192,7 +192,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 _SUBCOMMANDS += [_add_replay, _add_evaluate]
 
 
-# --- offline: calibrate (issue 5, calibration) ------------------------------------------
+# --- offline: calibrate ----------------------------------------------------------------
 
 
 def _add_calibrate(subparsers: argparse._SubParsersAction) -> None:
@@ -266,7 +266,7 @@ def _cmd_vehicle_from_spec(args: argparse.Namespace) -> int:
 _SUBCOMMANDS.append(_add_vehicle_from_spec)
 
 
-# --- demo: the main job on the embedded default (issue 5) --------------------------------
+# --- demo: the main job on the embedded default -----------------------------------------
 
 
 def _add_demo(subparsers: argparse._SubParsersAction) -> None:

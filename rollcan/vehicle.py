@@ -117,7 +117,7 @@ class VehicleParams:
     def roll_coefficients(self) -> RollCoefficients:
         """The 1-DOF coefficients: calibrated if given, else from the physical parameters.
 
-        With the accelerometer on the sprung mass at its CG (PAPER.md), the exact inertia is
+        With the accelerometer on the sprung mass at its CG (docs/paper.md), the exact inertia is
         I_x alone, not I_x + M_s h_s^2: a_y,m already contains the -h_s dp/dt term.
         """
         if self.roll is not None:

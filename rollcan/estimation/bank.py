@@ -42,7 +42,7 @@ from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
 from rollcan.vehicle import G, VehicleParams
 
 _USED_BY_BANK = int(ALL_INPUTS & ~Input.LONG_ACCEL)  # a_x,m is decoded, no estimator uses it
-# Plain-int bits for the hot path: IntFlag operators cost about 1 us each.
+# Plain-int bits for the hot path: IntFlag operators are slow.
 _AY, _R, _P, _STEER = (
     int(f) for f in (Input.LAT_ACCEL, Input.YAW_RATE, Input.ROLL_RATE, Input.STEER)
 )

@@ -1,10 +1,9 @@
 """Lean linear Kalman filters on Python floats, numerically the same as filterpy's.
 
-filterpy 2.0's KalmanFilter is the reference: its predict plus update costs about 20 us
-for 2 to 4 states on the development machine, most of it per-call bookkeeping and numpy
-overhead on tiny matrices. The filters here write out the same equations (Joseph-form
-update included) and cost a few us (docs/performance.md). tests/perf/test_float_kalman.py
-checks them against filterpy to 1e-9.
+filterpy 2.0's KalmanFilter is the reference: for 2 to 4 states most of its predict plus
+update is per-call bookkeeping and numpy overhead on tiny matrices. The filters here write
+out the same equations (Joseph-form update included) at a fraction of the cost
+(docs/performance.md). tests/perf/test_float_kalman.py checks them against filterpy to 1e-9.
 """
 
 from __future__ import annotations
@@ -18,9 +17,10 @@ import numpy as np
 T = TypeVar("T")
 
 
-# Plain-float filters for the bank's hot path. numpy costs about 1 us per call on 2x2..4x4
-# matrices, so a 4-state predict plus two updates is some 20 calls and 15-20 us; the same
-# arithmetic written out on Python floats takes a few us. Covariances are stored packed
+# Plain-float filters for the bank's hot path. Each numpy call on a 2x2..4x4 matrix costs
+# far more than its arithmetic, and a 4-state predict plus two updates is some 20 calls;
+# the same arithmetic written out on Python floats is several times cheaper
+# (docs/performance.md). Covariances are stored packed
 # (upper triangle, row by row) and kept exactly symmetric. Measurements are scalar: the
 # bank's noise covariances are diagonal, so sequential scalar updates give the batch
 # update's result. Each update is filterpy's Joseph form, written out for a scalar z.
@@ -193,7 +193,7 @@ def dt_bin(dt: float) -> int:
 
     A live loop's dt wobbles (float rounding of monotonic deadlines, a caller's measured
     time): keyed on the exact float, or even on whole nanoseconds, each step of +-1 us
-    jitter missed the cache and redid scipy's expm (190 us a bank step instead of 35).
+    jitter missed the cache and redid scipy's expm, several times a cached step's cost.
     """
     return round(math.log(dt) / _LOG_BIN)
 

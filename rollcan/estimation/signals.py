@@ -55,7 +55,7 @@ class Inputs:
 
     def usable_set(self) -> Input:
         """The inputs marked valid whose values are finite and physically plausible."""
-        valid = int(self.valid)  # plain ints: IntFlag operators cost ~1 us each
+        valid = int(self.valid)  # plain ints: IntFlag operators are slow
         usable = 0
         for bit, name, limit in _CHECKS:
             # abs() <= limit is False for NaN and for +-inf.
@@ -110,7 +110,7 @@ class WarningLevel(IntEnum):
 class States:
     """Every estimator's output for one step, plus one primary value per state.
 
-    Angles rad, rates rad/s, velocities m/s. Prefixes name the estimator (PAPER.md).
+    Angles rad, rates rad/s, velocities m/s. Prefixes name the estimator (docs/paper.md).
     """
 
     e1_vy: float = 0.0

@@ -5,7 +5,7 @@
 
 With d_v1 = 0 (the default) it is a plain second-order low-pass that rejects wheel-slip
 spikes but lags a speed ramp by 2 zeta / w; with d_v1 = c_v1 it follows a ramp without
-lag but passes short spikes almost unattenuated. The choice is vehicle dependent (PAPER.md).
+lag but passes short spikes almost unattenuated. The choice is vehicle dependent.
 """
 
 from __future__ import annotations

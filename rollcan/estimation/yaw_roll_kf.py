@@ -1,6 +1,6 @@
 """E1 and E3: Kalman filters on the 3-DOF yaw-roll model, scheduled on v_x.
 
-E1 measures yaw rate and roll rate, E3 yaw rate only (PAPER.md). The model is
+E1 measures yaw rate and roll rate, E3 yaw rate only (docs/paper.md). The model is
 discretised exactly (zero-order hold) for the loop step whenever v_x moves to another
 `vx_quantum`; discretisations are cached, so a drive revisits them for free. Below
 `min_speed` (or reversing) the model degenerates: the filter is not stepped, its state is
@@ -26,8 +26,8 @@ class YawRollDiscretisations:
     """The 3-DOF model discretised per (v_x quantum, step size), made on first use.
 
     E1 and E3 run the same model with the same noises, so the bank gives both one
-    instance: each new speed quantum costs one discretisation (scipy expm; 0.07 ms warm,
-    about 0.4 ms in the live daemon on the bench machine), not two.
+    instance: each new speed quantum costs one discretisation (a scipy expm, the dearest
+    thing a step can do; docs/performance.md), not two.
     """
 
     def __init__(self, vehicle: VehicleParams, config: EstimatorConfig) -> None:

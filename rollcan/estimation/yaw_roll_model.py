@@ -1,4 +1,4 @@
-"""The 3-DOF yaw-roll linear model (PAPER.md), x = [v_y, r, phi, p], input delta_f.
+"""The 3-DOF yaw-roll linear model (docs/paper.md), x = [v_y, r, phi, p], input delta_f.
 
     lateral:  M (dv_y/dt + r v_x) - M_s h_s dp/dt = F_yf + F_yr
     yaw:      I_z dr/dt - I_xz dp/dt = a F_yf - b F_yr

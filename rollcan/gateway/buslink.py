@@ -4,8 +4,8 @@ The loop thread does all the bus I/O of a running link: `drain(now)` right befor
 step takes every frame pending on the bus without blocking, then the step's frames are
 sent. A link thread only opens the bus (and reopens it after a failure, with back-off);
 while the bus is up it sleeps on an Event and costs nothing. (A receive thread blocked in
-recv woke once per frame, ~2,000 times a second on the bench's virtual bus, taking the
-GIL from the loop each time: 4-6 % of a core for a hand-over the step does not need.)
+recv would wake once per frame and take the GIL from the loop each time, for a hand-over
+the step does not need; docs/performance.md has what it cost.)
 
 A bus error (python-can error on recv or send, interface down, bus-off, a failed open)
 never ends the daemon unless `exit_on_error`: the link closes the bus, tells the
@@ -39,10 +39,11 @@ STABLE_AFTER = 0.5
 DRAIN_MAX = 500
 """Frames taken off the bus by one `drain` at most (those the filters drop included).
 
-So a flood cannot starve the step: 500 mapped frames take about 3.5 ms to decode, a third
-of a 100 Hz period. It is 6 periods of a saturated 1 Mbit/s bus (8,000 frames/s), so a
-backlog after a stall is caught up within a few steps. What is left stays queued on the
-bus for the next drain (nothing is lost; `drains_capped` counts such drains).
+So a flood cannot starve the step: decoding them takes a fraction of a 100 Hz period, and
+they are several periods of a saturated 1 Mbit/s bus (8,000 frames/s), so a backlog after a
+stall is caught up within a few steps (docs/performance.md, "Receive buffer"). What is
+left stays queued on the bus for the next drain (nothing is lost; `drains_capped` counts
+such drains).
 """
 
 HOLD_MAX = 1.0
@@ -152,16 +153,11 @@ class BusLink:
         counts as received at the next one, up to one period late, so an input that
         stops goes stale at most one step later than a replay of the same log shows.
 
-        Between two drains the frames wait in the interface's receive queue. On SocketCAN
-        that is the socket's receive buffer, net.core.rmem_default (212,992 bytes by
-        default): roughly 270 frames, each charged its sk_buff's truesize of about 770
-        bytes (an estimate from the kernel's accounting; a frame that does not fit is
-        dropped by the kernel, uncounted by python-can). It holds only the mapped IDs
-        (kernel filters): one period is 3.5 frames at 100 Hz on the bench bus (350 mapped
-        frames/s), about 5 in the VM test (10 Hz, 45 frames/s), and 80 on a saturated
-        1 Mbit/s bus of nothing but mapped frames; a 150 ms stall of the loop leaves
-        about 50 on the bench bus. The default buffer holds 0.75 s of its mapped traffic.
-        python-can's virtual bus queues without limit.
+        Between two drains the frames wait in the interface's receive queue (on SocketCAN
+        the socket's receive buffer, holding only the mapped IDs; python-can's virtual bus
+        queues without limit). The kernel's default buffer holds a few hundred frames,
+        many periods of a busy bus's mapped traffic; what a stall can fill is worked out
+        in docs/performance.md ("Receive buffer").
 
         A receive error closes the bus, marks FaultBus and counts a bus error; the link
         thread reopens it after the back-off (or the link ends if exit_on_error).

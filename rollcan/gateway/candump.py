@@ -1,7 +1,7 @@
 """A faster reader of candump -L .log files, giving python-can's LogReader's messages.
 
-python-can's CanutilsLogReader parses each payload byte with its own int() call: about
-4 us a frame on the bench machine, 28 s of a one-hour log at 2,000 frames/s. This reader
+python-can's CanutilsLogReader parses each payload byte with its own int() call, which
+dominates a long replay (docs/performance.md, "Notes"). This reader
 parses a line by the same rules but the payload with bytearray.fromhex, and yields equal
 can.Message objects (tests/perf/test_candump.py compares every field with python-can's on
 files python-can wrote: standard, extended, remote, error and CAN FD frames, R/T

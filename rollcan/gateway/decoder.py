@@ -7,7 +7,7 @@ units: rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's valid bit clear
 
 Decoding reads the signals the mapping uses straight from the payload bits (`Unpacker`:
 int.from_bytes, shift, mask, raw * scale + offset, cantools' own formula), not through
-cantools' Message.decode, whose per-signal Python work costs about 2 us a frame;
+cantools' Message.decode, whose per-signal Python work dominates a frame's cost;
 tests/perf/test_input_unpacker.py checks the values equal cantools' on random payloads.
 A message it does not cover (multiplexed, container, IEEE float signals) is decoded by
 cantools.

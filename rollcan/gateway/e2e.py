@@ -16,7 +16,7 @@ from crccheck.crc import Crc8Autosar, Crc8Base, Crc8SaeJ1850
 class TableCrc8:
     """A crccheck CRC-8 class as a 256-entry table, one lookup per byte.
 
-    crccheck's calc shifts bit by bit in Python: 5-8 us for an 8-byte frame, paid for
+    crccheck's calc shifts bit by bit in Python (docs/performance.md, "Notes"), paid for
     every mapped frame received and every frame sent. The table is built from the class's
     own polynomial, initial value and output XOR, so the values are crccheck's
     (tests/perf/test_e2e_crc.py checks every algorithm against crccheck).

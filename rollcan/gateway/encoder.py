@@ -5,16 +5,15 @@ byte 0 over the other bytes and the data ID (frame ID & 0xFF). Angles go out in 
 A value outside its DBC range is clipped and counted; a NaN/inf goes out as 0 with its
 valid bit clear and is counted.
 
-`encode` runs every step, and cantools' Message.encode costs about 8 us a frame in
-Python (a dict of raws, a conversion call per signal, two bitstruct packs).
+`encode` runs every step, and cantools' Message.encode does a lot of Python work a frame
+(a dict of raws, a conversion call per signal, two bitstruct packs; docs/performance.md).
 `_PackedOutput` reads each signal's layout from the cantools Message once (scale, offset,
 range, bit position, length, signedness, byte order) and ORs the raw integers of a step
 into one int that becomes the payload: the same bytes (tests/perf/test_output_encoder.py
 compares them with cantools' for thousands of States, on the project DBC and on a
 Motorola-order one). A message it does not cover (container, multiplexed, float signals,
 overlapping signals, a signal the encoder does not fill, a value range whose raws could
-overflow the field) goes through cantools' encode (`_CantoolsOutput`), as every message
-did before.
+overflow the field) goes through cantools' encode (`_CantoolsOutput`).
 """
 
 from __future__ import annotations
@@ -45,7 +44,7 @@ FAULT_SIGNALS: dict[Input, str] = {
 }
 """Fault bit of each input in the warning frame."""
 
-# Plain-int bits for the per-step loop: an IntFlag `&` costs about 1 us, nine of them a step.
+# Plain-int bits for the per-step loop: IntFlag operators are slow (nine `&` a step).
 _FAULT_BITS = tuple((int(flag), name) for flag, name in FAULT_SIGNALS.items())
 
 STATE_VALUES = ("RollAngle", "RollRate", "LatVelocity", "LongVelocity")

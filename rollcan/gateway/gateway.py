@@ -146,7 +146,7 @@ class Gateway:
         self._last_step = now
         with self._lock:
             inputs, stale = self.store.snapshot(now)
-            # Plain ints: IntFlag operators cost about 1 us each (DESIGN: the hot path).
+            # Plain ints: IntFlag operators are slow on the per-step path.
             rejected = 0
             for name in self.decoder.take_rejected():
                 rejected |= self._bit_of[name]

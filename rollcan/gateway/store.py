@@ -46,7 +46,7 @@ class SignalStore:
         came); unmapped inputs are never valid and not reported as stale.
         """
         inputs = Inputs()
-        # Plain ints while collecting: each IntFlag `|` costs about 1 us, up to 18 a step.
+        # Plain ints while collecting: IntFlag `|` is slow, and there are up to 18 a step.
         stale = valid = 0
         for name, bit, slot in self._entries:
             is_stale = not now - slot.stamp <= slot.timeout  # a NaN time is stale too

@@ -16,7 +16,7 @@ The calibration is refused only when the roll gain or the yaw-rate gain itself i
 determined, or a model does not explain the log, and the refusal says what to drive.
 The result's vehicle is the base vehicle (the config's) with those values; k_phi, c_phi and
 I_eq are reported as the 1-DOF coefficients imply them for the base M_s h_s, but are not
-written, because the 3-DOF model's physical roll parameters are a different thing (PAPER.md:
+written, because the 3-DOF model's physical roll parameters are a different thing (paper.md:
 the effective 1-DOF values include tyre compliance and the accelerometer's location).
 Samples beyond the linear range or with a faulty input are left out of the fits (with a
 guard interval); the calibration is refused when what remains cannot determine them.

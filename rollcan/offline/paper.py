@@ -261,7 +261,7 @@ def findings(rows: list[Row]) -> list[tuple[str, bool, str]]:
 
 
 def targets(rows: list[Row]) -> list[tuple[str, bool, str]]:
-    """Issue 5's targets, each checked on the computed figures: (target, met, figure)."""
+    """The accuracy targets, each checked on the computed figures: (target, met, figure)."""
     by = {(r.scenario, r.gyro): r for r in rows}
     out = []
     lin, lin_ng = by[("linear", True)], by[("linear", False)]

@@ -3,7 +3,7 @@
 The step is `rollcan.gateway.gateway.run_frames` over python-can's `LogReader` (or, for
 candump -L .log files, rollcan.gateway.candump's reader of the same messages, which
 builds only the mapped IDs' and counts the rest as the gateway would), the very code the
-daemon runs (DESIGN.md, "one path for live and replay"). Writes, into DIR:
+daemon runs (docs/design.md, "One path for live and replay"). Writes, into DIR:
 - estimates.csv: one row per loop step (ESTIMATE_COLUMNS; SI units, ISO 8855 axes);
 - output.<format of the input>: the frames rollcan would have sent, stamped at their step;
 - summary.json: frames read, decoded, ignored and rejected by reason, steps, the

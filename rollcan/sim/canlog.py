@@ -1,7 +1,6 @@
 """Encoding sensor samples into CAN frames with the project's DBC, and writing the log.
 
-All encoding lives here so that it can switch to the gateway's codec once that exists
-(issue 3: cantools `Message.encode` until then). Each input message carries an alive
+All encoding lives here, with cantools' `Message.encode`. Each input message carries an alive
 counter (+1 per frame, modulo 16) and a CRC-8 SAE J1850 in byte 0 over the other bytes
 and the data ID (frame ID & 0xFF), as the DBC's comments define; validity bits are 1.
 Values are clipped to the signal's DBC range and rounded to its scale (quantisation).

@@ -28,7 +28,7 @@ KMH_PER_MPS = 3.6
 @dataclass(frozen=True, slots=True)
 class SensorModel:
     """Sensor rates, noise (rms) and biases. Defaults are the ones the accuracy targets are
-    judged with (issue 3). Angles in deg, rates deg/s, accelerations m/s^2, speeds km/h,
+    judged with. Angles in deg, rates deg/s, accelerations m/s^2, speeds km/h,
     periods and phases s, jitter s (half-width of a uniform distribution)."""
 
     steering_ratio: float = 16.0

@@ -6,7 +6,7 @@ of a copy of `vehicle_dynamics_mb` so that its tyre calls go to the fixed tyre f
 below; the library module itself is left untouched. `LIBRARY_SOURCE_SHA256` pins the
 source of every library function these fixes depend on, and a test fails if it changes.
 
-The traps (issue 3), and what is done about each:
+The traps, and what is done about each:
 
 1. `formula_lateral` adds ``sign(camber)`` offset terms (p_hy1, p_vy1) that jump at zero
    camber; straight driving then oscillates by itself. Fix: `continuous_formula_lateral`

@@ -25,7 +25,7 @@ def test_every_algorithm_matches_crccheck(name):
 
 
 @pytest.mark.parametrize("name", sorted(e2e.CRC_ALGORITHMS))
-def test_compute_crc_skips_the_crc_byte_and_appends_the_data_id_as_before(name):
+def test_compute_crc_skips_the_crc_byte_and_appends_the_data_id(name):
     rng = random.Random(7)
     library = LIBRARY[name]
     for _ in range(3000):

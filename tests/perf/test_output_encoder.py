@@ -1,7 +1,7 @@
 """The output encoder's packer writes cantools' bytes and counts what cantools' path counts.
 
 `OutputEncoder` packs payloads itself (`_PackedOutput`); with `packed = False` (or strict)
-every frame goes through cantools' `Message.encode` as before, which is the reference here:
+every frame goes through cantools' `Message.encode`, which is the reference here:
 random States, every DBC boundary and its neighbours, NaN/inf, every fault pattern, every
 warning level and source value (and ones outside the ranges), on the project DBC and on a
 Motorola/mixed-order one with offsets and integer scales.

@@ -6,7 +6,7 @@ then malformed frames, unrelated traffic, a link outage, and SIGTERM last. The V
 than 100 Hz, and canplayer replays the simulator's fishhook 8x slower than recorded
 (tests/vm/scenario.py: about 45 instead of 350 frames/s, message periods and timeouts
 stretched to match). Comparisons are of function (values, levels, counts), never of
-host-speed timing, except the two the issue fixes: sending resumes within 1 s of the link
+host-speed timing, except two promises of the daemon: sending resumes within 1 s of the link
 returning, and SIGTERM ends the daemon within 1 s.
 """
 
