@@ -106,7 +106,7 @@ def encode_figures(bank: EstimatorBank, inputs: list[Inputs], repeats: int) -> l
     )
     ours.note = "vs cantools Message.encode (same frames, same run)"
     ours.extra["peer_us"] = peer.median
-    peer.note = "OutputEncoder, packed=False: each frame through cantools, as before"
+    peer.note = "OutputEncoder, packed=False: each frame through cantools"
     return [ours, peer]
 
 

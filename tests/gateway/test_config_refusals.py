@@ -108,7 +108,7 @@ def test_a_vehicle_file_that_is_not_utf8_is_refused(tmp_path) -> None:
 
 
 def test_an_unknown_interface_on_the_command_line_exits_2_at_once() -> None:
-    """It used to retry opening for ever; now it is a config error."""
+    """A config error at once, not a bus that is retried for ever."""
     proc = subprocess.run(
         [sys.executable, "-m", "rollcan", "run", "--interface", "nosuch"],
         cwd=ROOT,
