@@ -141,7 +141,9 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "replay", help="run a recorded CAN log through the gateway's step on log time"
     )
-    p.add_argument("log", help="any log python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
+    p.add_argument(
+        "log", help="a CAN log: .log (candump -L) .asc .blf .csv .trc, .mf4 (asammdf), .gz"
+    )
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="output directory")
     p.set_defaults(func=_cmd_replay)
@@ -149,7 +151,7 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from rollcan.gateway.config import load_config
-    from rollcan.offline.replay import replay
+    from rollcan.offline.replay import output_suffix, replay
     from rollcan.vehicle import ConfigError
 
     try:
@@ -158,13 +160,46 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     d = summary.as_dict()
+    _report_replay(args.log, d)
     print(
         f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
         f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
         f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
-        f"wrote {args.output}/estimates.csv, output{Path(args.log).suffix}, summary.json"
+        f"wrote {args.output}/estimates.csv, output{output_suffix(Path(args.log))}, "
+        "summary.json"
     )
-    return 0
+    return 0 if summary.complete else 1
+
+
+def _report_replay(log: str, summary: dict, shown: int = 10) -> None:
+    """What was lost of the log and what its clock did, on stderr (all of it: summary.json)."""
+    damage = summary["log_file"]["damage"]
+    for d in damage[:shown]:
+        print(f"warning: {log}: {d['position']}: {d['what']} (lost: {d['lost']})", file=sys.stderr)
+    more = len(damage) - shown + summary["log_file"]["damage_not_listed"]
+    if more > 0:
+        print(f"warning: {log}: {more} more damaged places (summary.json)", file=sys.stderr)
+    if not summary["log_file"]["complete"]:
+        unread = summary["log_file"]["bytes_unread"]
+        lines = summary["log_file"]["lines_not_read"]
+        print(
+            f"warning: {log}: the log is damaged; its valid part was replayed"
+            + (f"; {unread:,d} bytes not read" if unread else "")
+            + (f"; {lines:,d} lines not read as frames" if lines else ""),
+            file=sys.stderr,
+        )
+    anomalies = summary["time"]["anomalies"]
+    for a in anomalies[:shown]:
+        print(
+            f"note: {log}: {a['position'] or 'frame ' + str(a['frame'])}: time {a['kind']} "
+            f"(stamp {a['stamp']}, {a['jump']} s from the frame before): {a['action']}",
+            file=sys.stderr,
+        )
+    if len(anomalies) > shown:
+        print(
+            f"note: {log}: {len(anomalies) - shown} more time anomalies (summary.json)",
+            file=sys.stderr,
+        )
 
 
 def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:

@@ -13,15 +13,20 @@ replay's step clock starts and ends on them). Every other line is still checked 
 the candump -L grammar, by one regular expression over a block of lines, and counted in
 `skipped`; a block holding any line the expression does not take (blank, CAN FD, odd
 spacing, a typo) is read line by line by the full parser, so nothing is skipped that
-would not have parsed, and a bad line raises ValueError wherever it is.
+would not have parsed, and a bad line raises ValueError (naming the file and the line)
+wherever it is; with `on_bad_line`, it is reported there instead and skipped, and the
+rest of the file is read. `line_of_last()` gives the line of the last message yielded.
+A .log.gz file is read through gzip the same way.
 
-`open_log` picks this reader for plain .log files and python-can's LogReader otherwise.
+`open_log` picks this reader for .log and .log.gz files and python-can's LogReader
+otherwise.
 """
 
 from __future__ import annotations
 
+import gzip
 import re
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
 from typing import BinaryIO
 
@@ -83,8 +88,24 @@ def _message(stamp: str, channel: str, frame: str, is_rx: bool, where: str) -> c
     )
 
 
+BadLine = Callable[[int, str, str], None]
+"""Told of a line that is not a candump -L frame: (line number, the line, what is wrong)."""
+
+
 def parse_line(line: str, where: str = "candump log") -> can.Message | None:
-    """The message of one candump -L line; None for a blank line; ValueError if malformed."""
+    """The message of one candump -L line; None for a blank line; ValueError if malformed.
+
+    The error names `where` (the file and line) and the line itself.
+    """
+    try:
+        return _parse_line(line, where)
+    except ValueError as exc:
+        if str(exc).startswith(where):
+            raise
+        raise ValueError(f"{where}: {exc}: {line.strip()!r}") from None
+
+
+def _parse_line(line: str, where: str) -> can.Message | None:
     temp = line.strip()
     if not temp:
         return None
@@ -100,13 +121,19 @@ def parse_line(line: str, where: str = "candump log") -> can.Message | None:
     return _message(stamp, channel, frame, is_rx, where)
 
 
-def read_candump(path: str | Path) -> Iterator[can.Message]:
-    """Every frame of a candump -L .log file, as python-can's LogReader yields them."""
-    with open(path) as file:
-        for line in file:
-            msg = parse_line(line, str(path))
-            if msg is not None:
-                yield msg
+def read_candump(path: str | Path, on_bad_line: BadLine | None = None) -> Iterator[can.Message]:
+    """Every frame of a candump -L .log file, as python-can's LogReader yields them.
+
+    A malformed line raises ValueError, or with `on_bad_line` is reported and skipped.
+    """
+    return iter(CandumpLog(path, on_bad_line=on_bad_line))
+
+
+def _open_binary(path: Path) -> BinaryIO:
+    """The file's bytes; decompressed if it is a .gz file."""
+    if path.suffix.lower() == ".gz":
+        return gzip.open(path, "rb")  # type: ignore[return-value]
+    return open(path, "rb")
 
 
 def _wanted_lines(only: Collection[tuple[int, bool]]) -> re.Pattern[bytes]:
@@ -122,28 +149,38 @@ def _wanted_lines(only: Collection[tuple[int, bool]]) -> re.Pattern[bytes]:
     return re.compile(pattern.encode())
 
 
-def _blocks(file: BinaryIO, size: int) -> Iterator[tuple[bytes, bool]]:
-    """(whole lines, is the last block) of a file, about `size` bytes at a time.
+def _blocks(file: BinaryIO, size: int) -> Iterator[tuple[bytes, bool, bool]]:
+    """(whole lines, is the last block, its last line had no line end) of a file, about
+    `size` bytes at a time.
 
     A block of nothing but whitespace joins the one before, so the last block holds
-    the file's last frame.
+    the file's last frame. A read that fails ends the blocks: the ones before it are
+    yielded (the last of them as the last), then its error is raised.
     """
     tail = b""
     block = file.read(size)
+    error: Exception | None = None
     while block:
-        following = file.read(size)
-        while following and not following.strip():
-            block += following
+        try:
             following = file.read(size)
+            while following and not following.strip():
+                block += following
+                following = file.read(size)
+        except Exception as exc:  # a damaged (gzip) stream: its blocks so far go first
+            error, following = exc, b""
         text = tail + block
+        cut_short = False
         if following:
             cut = text.rfind(b"\n") + 1
             text, tail = text[:cut], text[cut:]
         elif not text.endswith(b"\n"):
             text += b"\n"  # the last line need not end in a newline
+            cut_short = True
         if text:
-            yield text, not following
+            yield text, not following, cut_short
         block = following
+    if error is not None:
+        raise error
 
 
 class CandumpLog:
@@ -151,6 +188,7 @@ class CandumpLog:
 
     With `only`, messages are built for those (arbitration ID, extended) pairs only (see
     the module docstring); `skipped` counts the frames read but not yielded so far.
+    `opener` opens the file as bytes (default: open, or gzip.open for .gz).
     """
 
     def __init__(
@@ -158,12 +196,20 @@ class CandumpLog:
         path: str | Path,
         only: Collection[tuple[int, bool]] | None = None,
         block_bytes: int = BLOCK_BYTES,
+        on_bad_line: BadLine | None = None,
+        opener: Callable[[Path], BinaryIO] | None = None,
     ) -> None:
         self.path = Path(path)
         self.skipped = 0
+        self.cut_short = False
+        """True once the file's last line turned out to have no line end."""
         self._only = frozenset(only) if only is not None else None
         self._wanted = _wanted_lines(only) if only is not None else None
         self._block_bytes = block_bytes
+        self._on_bad_line = on_bad_line
+        self._open = opener or _open_binary
+        self._lines_before = 0  # lines in the blocks before the current one
+        self._at: tuple[int, bytes, int] = (0, b"", 0)  # (lines before, block, offset)
 
     def __enter__(self) -> CandumpLog:
         return self
@@ -173,53 +219,106 @@ class CandumpLog:
 
     def __iter__(self) -> Iterator[can.Message]:
         if self._wanted is None:
-            return read_candump(self.path)
+            return self._every()
         return self._selective(self._wanted)
+
+    def _every(self) -> Iterator[can.Message]:
+        """Every message, line by line (no `only`)."""
+        with self._open(self.path) as file:
+            number = 0
+            for number, raw in enumerate(file, 1):
+                self.cut_short = not raw.endswith(b"\n")
+                for msg, _ in self._lines(raw + b"\n" if self.cut_short else raw, number - 1):
+                    self._at = (number - 1, b"", 0)
+                    yield msg
+
+    def line_of_last(self) -> int:
+        """The line number (1-based) of the last message yielded (with `only`)."""
+        base, text, offset = self._at
+        return base + text.count(b"\n", 0, offset) + 1
 
     def _selective(self, wanted: re.Pattern[bytes]) -> Iterator[can.Message]:
         where = str(self.path)
         first = True
-        with open(self.path, "rb") as file:
-            for text, last in _blocks(file, self._block_bytes):
+        with self._open(self.path) as file:
+            for text, last, cut in _blocks(file, self._block_bytes):
+                self.cut_short = cut
+                base = self._lines_before
                 rest, lines = _LINES.subn(b"", text)
                 if rest:  # something unusual in this block: the full parser, line by line
-                    yield from self._parsed(text, first, last)
+                    yield from self._parsed(text, base, first, last)
                     first = first and not text.strip()
+                    self._lines_before += text.count(b"\n")
                     continue
                 start, end = 0, len(text)
                 built = 0
                 if first:
                     start = text.index(b"\n") + 1
-                    yield parse_line(text[:start].decode(), where)
+                    self._at = (base, text, 0)
+                    yield parse_line(text[:start].decode(), f"{where}: line {base + 1}")
                     built += 1
                     first = False
                 if last and start < end:
                     end = text.rfind(b"\n", 0, end - 1) + 1
-                for stamp, channel, frame, direction in wanted.findall(text, start, end):
+                for m in wanted.finditer(text, start, end):
+                    stamp, channel, frame, direction = m.groups()
                     is_rx = direction not in (b"T", b"t")
+                    self._at = (base, text, m.start())
                     yield _message(stamp, channel.decode(), frame.decode(), is_rx, where)
                     built += 1
                 if last and end < len(text):
-                    yield parse_line(text[end:].decode(), where)
+                    self._at = (base, text, end)
+                    yield parse_line(text[end:].decode(), f"{where}: line {self.line_of_last()}")
                     built += 1
                 self.skipped += lines - built
+                self._lines_before += lines
 
-    def _parsed(self, text: bytes, first: bool, last: bool) -> Iterator[can.Message]:
-        """The kept messages of a block read by the full parser (ValueError if malformed)."""
+    def _lines(self, text: bytes, base: int) -> Iterator[tuple[can.Message, int]]:
+        """(message, line number) of a block's lines; bad lines raise or are reported."""
         where = str(self.path)
-        lines = (parse_line(line, where) for line in text.decode(errors="replace").splitlines())
-        messages = [msg for msg in lines if msg is not None]
+        lines = text.split(b"\n")[:-1]  # the block ends in a line end
+        for number, raw in enumerate(lines, base + 1):
+            line = raw.decode(errors="replace")
+            try:
+                msg = parse_line(line, f"{where}: line {number}")
+            except ValueError as exc:
+                if self._on_bad_line is None:
+                    raise
+                self._on_bad_line(number, line, str(exc))
+                continue
+            if msg is not None:
+                yield msg, number
+
+    def _parsed(self, text: bytes, base: int, first: bool, last: bool) -> Iterator[can.Message]:
+        """The kept messages of a block read by the full parser, one line at a time.
+
+        One message is held back: the block's last one is kept if it is the file's last.
+        """
         only = self._only
-        for i, msg in enumerate(messages):
-            if (
-                (msg.arbitration_id, msg.is_extended_id) in only
-                or msg.is_error_frame
-                or (first and i == 0)
-                or (last and i == len(messages) - 1)
-            ):
-                yield msg
-            else:
-                self.skipped += 1
+        held: tuple[can.Message, int] | None = None
+        index = 0
+        for item in self._lines(text, base):
+            if held is not None:
+                yield from self._keep(held, only, first and index == 0, False)
+                index += 1
+            held = item
+        if held is not None:
+            yield from self._keep(held, only, first and index == 0, last)
+
+    def _keep(
+        self, item: tuple[can.Message, int], only, is_first: bool, is_last: bool
+    ) -> Iterator[can.Message]:
+        msg, number = item
+        if (
+            (msg.arbitration_id, msg.is_extended_id) in only
+            or msg.is_error_frame
+            or is_first
+            or is_last
+        ):
+            self._at = (number - 1, b"", 0)
+            yield msg
+        else:
+            self.skipped += 1
 
 
 def open_log(
@@ -231,6 +330,6 @@ def open_log(
     rest in its `skipped`; python-can's readers yield every frame.
     """
     path = Path(path)
-    if path.suffix.lower() == ".log":
+    if path.suffix.lower() == ".log" or "".join(path.suffixes[-2:]).lower() == ".log.gz":
         return CandumpLog(path, only)
     return can.LogReader(path)

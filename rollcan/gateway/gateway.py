@@ -25,6 +25,7 @@ from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.decoder import InputDecoder
 from rollcan.gateway.encoder import OutputEncoder
+from rollcan.gateway.log_time import RESTART, SAME, LogClock, gap_limit
 from rollcan.gateway.store import SignalStore
 from rollcan.vehicle import VehicleParams
 
@@ -171,24 +172,36 @@ class Gateway:
 
 
 def run_frames(
-    gateway: Gateway, frames: Iterable[can.Message], rate_hz: float | None = None
+    gateway: Gateway,
+    frames: Iterable[can.Message],
+    rate_hz: float | None = None,
+    clock: LogClock | None = None,
 ) -> Iterator[StepResult]:
     """Step `gateway` over recorded frames on the log's own clock.
 
-    Step k runs at t0 + k / rate_hz (t0 = the first frame's timestamp, rate_hz defaults
-    to the config's), after every frame stamped at or before it has been fed with its own
-    timestamp as arrival time. Stops at the first step at or after the last frame.
+    Step k runs at t0 + k / rate_hz (t0 = the first frame's time, rate_hz defaults to the
+    config's), after every frame that arrived at or before it has been fed with its
+    arrival time. Arrival times follow the replay time rule of rollcan.gateway.log_time
+    (`clock`, made here if not given; its report says what it did): for a log whose clock
+    runs forward they are the frames' own timestamps. A restart (a gap in the log) resets
+    the gateway and starts the steps anew at the frame after the gap. Stops at the first
+    step at or after the last frame.
     """
     period = 1.0 / (rate_hz or gateway.config.rate_hz)
-    t0: float | None = None
+    if clock is None:
+        clock = LogClock(period, gap_limit(m.timeout for m in gateway.config.inputs))
+    t0 = 0.0
     k = 0
-    for msg in frames:
-        if t0 is None:
-            t0 = msg.timestamp
+    started = False
+    for msg, t, kind in clock.arrivals(frames):
+        if kind != SAME:
+            if kind == RESTART:
+                gateway.reset()
+            t0, k, started = t, 0, True
         # Deadlines are t0 + k * period, never a running sum, so long logs do not drift.
-        while t0 + k * period < msg.timestamp:
+        while t0 + k * period < t:
             yield gateway.step(t0 + k * period, period)
             k += 1
-        gateway.on_frame(msg, msg.timestamp)
-    if t0 is not None:
+        gateway.on_frame(msg, t)
+    if started:
         yield gateway.step(t0 + k * period, period)

@@ -1,18 +1,25 @@
 """`rollcan replay`: a recorded CAN log through the gateway's own step, on log time.
 
-The step is `rollcan.gateway.gateway.run_frames` over python-can's `LogReader` (or, for
-candump -L .log files, rollcan.gateway.candump's reader of the same messages, which
-builds only the mapped IDs' and counts the rest as the gateway would), the very code the
-daemon runs (docs/design.md, "One path for live and replay"). Writes, into DIR:
+The step is `rollcan.gateway.gateway.run_frames` over the log's frames
+(rollcan.offline.logfile: python-can's readers, or for candump -L .log files
+rollcan.gateway.candump's reader of the same messages, which builds only the mapped IDs'
+and counts the rest as the gateway would), the very code the daemon runs
+(docs/design.md, "One path for live and replay"), on the log's time by the replay time rule
+(rollcan.gateway.log_time, docs/replay.md). Writes, into DIR:
 - estimates.csv: one row per loop step (ESTIMATE_COLUMNS; SI units, ISO 8855 axes);
 - output.<format of the input>: the frames rollcan would have sent, stamped at their step;
 - summary.json: frames read, decoded, ignored and rejected by reason, steps, the
-  intervals during which each input was faulty, and each warning level change with its time.
+  intervals during which each input was faulty, each warning level change with its time,
+  what the time rule did ("time": every anomaly with its time and position) and what
+  was read of the file ("log_file": damage with positions, bytes and lines lost).
+A log that cannot be read at all, or holds no frame, raises LogError before anything is
+written.
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import operator
 import sys
@@ -25,9 +32,10 @@ from typing import Any, TextIO
 import can
 
 from rollcan.estimation.signals import Input, States, WarningLevel
-from rollcan.gateway.candump import CandumpLog, open_log
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.gateway import Gateway, StepResult, run_frames
+from rollcan.gateway.log_time import LogClock, gap_limit
+from rollcan.offline.logfile import LogError, LogFile
 
 ESTIMATE_COLUMNS = (
     "t",
@@ -125,6 +133,15 @@ class ReplaySummary:
     fault_intervals: dict[str, list[list[float]]] = field(default_factory=dict)
     warnings: list[dict[str, Any]] = field(default_factory=list)
     wall_seconds: float = 0.0
+    time: dict[str, Any] = field(default_factory=dict)
+    """What the replay time rule did (rollcan.gateway.log_time.TimeReport)."""
+    log_file: dict[str, Any] = field(default_factory=dict)
+    """What was read of the file and what was lost (rollcan.offline.logfile.LogFile)."""
+
+    @property
+    def complete(self) -> bool:
+        """True if the whole log file was read and nothing in it was lost."""
+        return bool(self.log_file.get("complete", True))
 
     def as_dict(self) -> dict[str, Any]:
         log_seconds = (self.last_t - self.first_t) if self.first_t is not None else 0.0
@@ -139,6 +156,8 @@ class ReplaySummary:
             **self.counts,
             "fault_intervals": self.fault_intervals,
             "warnings": self.warnings,
+            "time": self.time,
+            "log_file": self.log_file,
         }
 
 
@@ -172,9 +191,6 @@ class _FaultTracker:
 def _counted(frames: Iterable[can.Message], summary: ReplaySummary) -> Iterator[can.Message]:
     for msg in frames:
         summary.frames_read += 1
-        if summary.first_t is None:
-            summary.first_t = msg.timestamp
-        summary.last_t = msg.timestamp
         yield msg
 
 
@@ -213,16 +229,27 @@ def log_suffix(path: Path) -> str:
     return "".join(path.suffixes[-2:]) if path.suffix == ".gz" else path.suffix
 
 
+def output_suffix(path: Path) -> str:
+    """The output log's suffix: the input's, but python-can writes no .blf.gz."""
+    suffix = log_suffix(path).lower()
+    return ".blf" if suffix == ".blf.gz" else suffix
+
+
 def steps(log: str | Path, config: GatewayConfig | None = None) -> Iterator[StepResult]:
     """The gateway's steps over a log file, on log time (no files written)."""
     gateway = Gateway(config or load_config(None))
-    with open_log(Path(log), only=gateway.mapped_ids()) as reader:
-        yield from run_frames(gateway, reader)
+    with LogFile(Path(log), only=gateway.mapped_ids()) as reader:
+        yield from run_frames(gateway, reader, clock=_clock(gateway.config, reader))
 
 
-def _skipped(reader: object) -> int:
-    """Frames a reader counted but did not build (CandumpLog with `only`), so far."""
-    return reader.skipped if isinstance(reader, CandumpLog) else 0
+def _clock(config: GatewayConfig, reader: LogFile) -> LogClock:
+    return LogClock(config.period, gap_limit(m.timeout for m in config.inputs), reader.position)
+
+
+def _no_frames(reader: LogFile) -> str:
+    damage = reader.report()["damage"]
+    why = f"; first problem at {damage[0]['position']}: {damage[0]['what']}" if damage else ""
+    return f"{reader.path}: no CAN frames in it{why}"
 
 
 def replay(
@@ -232,53 +259,84 @@ def replay(
     progress: TextIO | None = sys.stderr,
     on_step: Callable[[StepResult], None] | None = None,
 ) -> ReplaySummary:
-    """Replay `log` (any format python-can's LogReader reads, .gz too) into `out_dir`."""
+    """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
+
+    LogError if the log cannot be read at all or holds no frame (nothing written then).
+    """
     log, out_dir = Path(log), Path(out_dir)
-    if not log.is_file():
-        raise FileNotFoundError(f"no such log file: {log}")
     config = config or load_config(None)
-    out_dir.mkdir(parents=True, exist_ok=True)
     gateway = Gateway(config)
     summary = ReplaySummary(log=str(log))
-    faults = _FaultTracker()
-    level = WarningLevel.NONE
     bar = _Progress(progress) if progress is not None else None
     started = time.perf_counter()
-    output_path = out_dir / ("output" + log_suffix(log))
-    with (
-        open_log(log, only=gateway.mapped_ids()) as reader,
-        can.Logger(output_path) as writer,
-        (out_dir / "estimates.csv").open("w", newline="") as csv_file,
-    ):
-        csv.writer(csv_file).writerow(ESTIMATE_COLUMNS)
-        write_row = csv_file.write
-        last_now = 0.0
-        for result in run_frames(gateway, _counted(reader, summary)):
-            summary.steps += 1
-            write_row(estimate_line(result))
-            for frame in result.frames:
-                writer.on_message_received(frame)
-            summary.frames_written += len(result.frames)
-            faults.update(result.faults, result.now)
-            if result.states.warning_level != level:
-                level = result.states.warning_level
-                summary.warnings.append({"t": result.now, "level": level.name})
-            last_now = result.now
-            if on_step is not None:
-                on_step(result)
-            if bar is not None and summary.steps % 100 == 0:
-                bar.update(summary, _skipped(reader))
+    output_path = out_dir / ("output" + output_suffix(log))
+    with LogFile(log, only=gateway.mapped_ids()) as reader:
+        frames = iter(reader)
+        first = next(frames, None)  # a log without a frame is refused before any output
+        if first is None:
+            raise LogError(_no_frames(reader))
+        clock = _clock(config, reader)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with (
+            can.Logger(output_path) as writer,
+            (out_dir / "estimates.csv").open("w", newline="") as csv_file,
+        ):
+            outputs = _Outputs(summary, writer, csv_file, bar, on_step, reader)
+            frames = _counted(itertools.chain([first], frames), summary)
+            for result in run_frames(gateway, frames, clock=clock):
+                outputs.write(result)
         # Frames the reader counted without building them: unmapped, so ignored.
-        skipped = _skipped(reader)
+        skipped = reader.skipped
         summary.frames_read += skipped
         gateway.count_skipped(skipped)
+        summary.log_file = reader.report()
     if bar is not None:
         bar.done()
     summary.wall_seconds = time.perf_counter() - started
-    summary.fault_intervals = faults.close(last_now)
+    summary.fault_intervals = outputs.faults.close(summary.last_t or 0.0)
     summary.counts = _counts_dict(gateway)
+    summary.time = clock.report.as_dict()
     (out_dir / "summary.json").write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
     return summary
+
+
+class _Outputs:
+    """Writes each step's estimates line and frames; tracks faults, warnings, progress."""
+
+    def __init__(
+        self,
+        summary: ReplaySummary,
+        writer: can.Listener,
+        csv_file: TextIO,
+        bar: _Progress | None,
+        on_step: Callable[[StepResult], None] | None,
+        reader: LogFile,
+    ) -> None:
+        self.summary, self.writer, self.bar, self.on_step = summary, writer, bar, on_step
+        self.reader = reader
+        self.faults = _FaultTracker()
+        self.level = WarningLevel.NONE
+        csv.writer(csv_file).writerow(ESTIMATE_COLUMNS)
+        self.write_row = csv_file.write
+
+    def write(self, result: StepResult) -> None:
+        summary = self.summary
+        if summary.first_t is None:
+            summary.first_t = result.now
+        summary.last_t = result.now
+        summary.steps += 1
+        self.write_row(estimate_line(result))
+        for frame in result.frames:
+            self.writer.on_message_received(frame)
+        summary.frames_written += len(result.frames)
+        self.faults.update(result.faults, result.now)
+        if result.states.warning_level != self.level:
+            self.level = result.states.warning_level
+            summary.warnings.append({"t": result.now, "level": self.level.name})
+        if self.on_step is not None:
+            self.on_step(result)
+        if self.bar is not None and summary.steps % 100 == 0:
+            self.bar.update(summary, self.reader.skipped)
 
 
 def _counts_dict(gateway: Gateway) -> dict[str, Any]:
@@ -294,5 +352,6 @@ def _counts_dict(gateway: Gateway) -> dict[str, Any]:
         },
         "decoded_by_message": dict(sorted(c.decoded_by_message.items())),
         "went_stale": dict(sorted(c.went_stale.items())),
+        "estimator_restarts": c.estimator_restarts,
         "output_clipped": dict(sorted(c.clipped.items())),
     }

@@ -49,6 +49,9 @@ def test_daemon_writes_its_stats_while_running_and_at_stop(
         health_interval=0.2,
         stats_file=stats_file,
         prometheus_file=prom_file,
+        # Inputs fresh for longer than a write interval: the first write after the last
+        # frame (up to 0.2 s and a loaded machine's stall later) still sees them valid.
+        inputs=tuple(dataclasses.replace(m, timeout=0.5) for m in project_config.inputs),
     )
     log = synthesise(config, left_turn, 2.0)
     daemon = Daemon(config, notifier=SystemdNotifier({}))
