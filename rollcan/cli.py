@@ -104,12 +104,21 @@ def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
     p.add_argument("--format", choices=("log", "asc", "blf"), default="log", help="log format")
     p.add_argument("--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)")
+    p.add_argument(
+        "--sensors",
+        choices=("default", "production"),
+        default="default",
+        help="sensor profile: default (fine steps, roll-rate gyro) or production (a "
+        "production chassis bus: coarse steps, 50 Hz wheel speeds, no roll-rate gyro)",
+    )
     p.set_defaults(func=_cmd_simulate)
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from rollcan.sim.scenarios import SCENARIOS, generate
-    from rollcan.sim.sensors import SensorModel
+    from rollcan.sim.sensors import PROFILES
 
     if args.list:
         for name, (description, _factory) in SCENARIOS.items():
@@ -125,7 +134,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         fmt=args.format,
         vehicle=args.vehicle,
-        sensors=SensorModel(roll_rate=not args.no_roll_rate),
+        sensors=replace(
+            PROFILES[args.sensors],
+            roll_rate=PROFILES[args.sensors].roll_rate and not args.no_roll_rate,
+        ),
     )
     print(f"{files.log}\n{files.truth}\n{files.sidecar}\n({files.seconds:.1f} s)")
     return 0

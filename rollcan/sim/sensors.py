@@ -11,6 +11,8 @@ the same frames.
   yaw rate   = body z rate, r cos(phi) (pitch neglected), + bias + noise
   lat accel  = ay_m (truth) + bias + noise;  long accel = ax_m + bias + noise
   roll rate  = p + bias + noise (+ right side down); optional
+Each value is then quantised to its step, if the model has one (a production ECU sends
+coarse steps: `PRODUCTION`).
 """
 
 from __future__ import annotations
@@ -47,6 +49,11 @@ class SensorModel:
     roll_bias: float = 0.2
     roll_noise: float = 0.2
     jitter: float = 0.0003
+    # quantisation steps of the values sent (0: as fine as the project DBC carries them)
+    steer_step: float = 0.0  # deg handwheel
+    yaw_step: float = 0.0  # deg/s
+    lat_step: float = 0.0  # m/s^2
+    long_step: float = 0.0  # m/s^2
     # phases within the period, s: spread so frames do not share a timestamp
     steer_phase: float = 0.0
     imu_phase: float = 0.002
@@ -56,6 +63,26 @@ class SensorModel:
     def summary(self) -> dict[str, object]:
         """The parameters, for the JSON sidecar."""
         return asdict(self)
+
+
+PRODUCTION = SensorModel(
+    roll_rate=False,
+    steer_step=1.5,
+    yaw_step=0.244,
+    lat_step=0.036,
+    long_step=0.036,
+    wheel_period=0.020,
+)
+"""A production chassis bus: no roll-rate sensor, and the steps of one maker's DBC as
+opendbc ships it (a 10-bit yaw rate of 0.244 deg/s, lateral and longitudinal acceleration
+of 0.036 m/s^2, a handwheel angle of 1.5 deg per bit); wheel speeds at 50 Hz."""
+
+PROFILES = {"default": SensorModel(), "production": PRODUCTION}
+"""Named sensor models (`rollcan simulate --sensors NAME`)."""
+
+
+def _quantised(values: np.ndarray, step: float) -> np.ndarray:
+    return np.round(values / step) * step if step > 0 else values
 
 
 @dataclass
@@ -95,7 +122,7 @@ def sample(truth: Truth, model: SensorModel, seed: int) -> dict[str, Samples]:
     idx = _grid(truth, model.steer_period, model.steer_phase)
     t, ts = stamps(idx)
     hw = np.degrees(truth.delta_f[idx]) * model.steering_ratio + noise(len(idx), model.steer_noise)
-    out["STEERING"] = Samples(t, ts, {"SteeringWheelAngle": hw})
+    out["STEERING"] = Samples(t, ts, {"SteeringWheelAngle": _quantised(hw, model.steer_step)})
 
     idx = _grid(truth, model.imu_period, model.imu_phase)
     t, ts = stamps(idx)
@@ -105,9 +132,13 @@ def sample(truth: Truth, model: SensorModel, seed: int) -> dict[str, Samples]:
         t,
         ts,
         {
-            "YawRate": yaw + model.yaw_bias + noise(n, model.yaw_noise),
-            "LatAccel": truth.ay_m[idx] + model.lat_bias + noise(n, model.lat_noise),
-            "LongAccel": truth.ax_m[idx] + model.long_bias + noise(n, model.long_noise),
+            "YawRate": _quantised(yaw + model.yaw_bias + noise(n, model.yaw_noise), model.yaw_step),
+            "LatAccel": _quantised(
+                truth.ay_m[idx] + model.lat_bias + noise(n, model.lat_noise), model.lat_step
+            ),
+            "LongAccel": _quantised(
+                truth.ax_m[idx] + model.long_bias + noise(n, model.long_noise), model.long_step
+            ),
         },
     )
 

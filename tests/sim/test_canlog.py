@@ -153,3 +153,40 @@ def test_no_roll_rate_omits_imu_roll(tmp_path) -> None:
     ids = {f.arbitration_id for f in _read(files.log)}
     assert DB.get_message_by_name("IMU_ROLL").frame_id not in ids
     assert DB.get_message_by_name("IMU_YAW_ACCEL").frame_id in ids
+
+
+def test_production_profile_quantises_and_has_no_roll_gyro(tmp_path) -> None:
+    """The production profile's frames carry the coarse steps and no IMU_ROLL message."""
+    import cantools
+
+    from rollcan.gateway.config import project_dbc_path
+    from rollcan.sim.sensors import PRODUCTION
+
+    files = generate("dlc", tmp_path, seed=1, sensors=PRODUCTION)
+    db = cantools.database.load_file(project_dbc_path())
+    frames = list(can.LogReader(str(files.log)))
+    names = {db.get_message_by_frame_id(f.arbitration_id).name for f in frames}
+    assert "IMU_ROLL" not in names
+    for message, signal, step in (
+        ("STEERING", "SteeringWheelAngle", PRODUCTION.steer_step),
+        ("IMU_YAW_ACCEL", "YawRate", PRODUCTION.yaw_step),
+        ("IMU_YAW_ACCEL", "LatAccel", PRODUCTION.lat_step),
+    ):
+        frame_id = db.get_message_by_name(message).frame_id
+        values = np.array(
+            [
+                db.decode_message(f.arbitration_id, f.data)[signal]
+                for f in frames
+                if f.arbitration_id == frame_id
+            ]
+        )
+        dbc_step = db.get_message_by_name(message).get_signal_by_name(signal).scale
+        # on the step's grid, to the DBC's own resolution
+        assert np.max(np.abs(values / step - np.round(values / step))) * step <= dbc_step
+        assert len(np.unique(values)) > 10
+    wheels = [
+        f.timestamp
+        for f in frames
+        if db.get_message_by_frame_id(f.arbitration_id).name == "WHEEL_SPEEDS"
+    ]
+    assert np.median(np.diff(wheels)) == pytest.approx(0.020, abs=0.001)
