@@ -324,13 +324,19 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", metavar="DIR", default="rollcan-demo", help="output dir")
     p.add_argument("--scenario", default="fishhook", help="scenario (rollcan simulate --list)")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time")
+    p.add_argument(
+        "--vehicle",
+        choices=("calibrated", "nominal"),
+        default="calibrated",
+        help="the plant's calibrated vehicle file (default) or its data sheet alone",
+    )
     p.set_defaults(func=_cmd_demo)
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from rollcan.offline.demo import run_demo
 
-    run_demo(args.output, args.scenario, args.speed)
+    run_demo(args.output, args.scenario, args.speed, vehicle=args.vehicle)
     return 0
 
 

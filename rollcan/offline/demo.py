@@ -1,7 +1,10 @@
 """`rollcan demo`: the whole product on one machine, no CAN hardware and no config.
 
 1. The reference simulator writes a fishhook: a CAN log and its truth.
-2. The daemon (`rollcan run`'s own Daemon) runs on python-can's virtual bus.
+2. The daemon (`rollcan run`'s own Daemon) runs on python-can's virtual bus with the
+   default configuration and the plant's vehicle file as a user would have it: calibrated
+   by `rollcan calibrate` on a multisine drive (shipped with the package), or with
+   `vehicle="nominal"` the data-sheet vehicle (the default vehicle).
 3. A player sends the log onto that bus in real time; a listener decodes rollcan's frames
    and shows the roll angle and the warning level live.
 4. At the end: the live outputs against truth, the offline replay of the same log
@@ -15,7 +18,7 @@ import os
 import sys
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TextIO
 
@@ -28,8 +31,28 @@ from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
 from rollcan.offline.evaluate import evaluate, format_table, read_columns
 from rollcan.offline.replay import replay
+from rollcan.resources import package_data
+from rollcan.vehicle import VehicleParams, load_vehicle
 
 _LEVEL_NAMES = ("NONE", "CAUTION", "WARNING", "CRITICAL")
+CALIBRATED_VEHICLE = "vehicles/vw-vanagon.calibrated.toml"
+"""The demo plant's (CommonRoad vehicle 3) calibrated vehicle file, in package data."""
+VEHICLE_CHOICES = ("calibrated", "nominal")
+
+
+def demo_vehicle(choice: str) -> tuple[VehicleParams, str]:
+    """The vehicle the demo runs with, and a line that says which it is."""
+    if choice == "calibrated":
+        path = package_data() / CALIBRATED_VEHICLE
+        return load_vehicle(path), (
+            f"vehicle: the VW Vanagon calibrated by rollcan calibrate on a multisine drive "
+            f"({path}); --vehicle nominal for its data sheet alone"
+        )
+    if choice == "nominal":
+        return VehicleParams(), (
+            "vehicle: the VW Vanagon from its data sheet, uncalibrated (the default vehicle)"
+        )
+    raise ValueError(f"vehicle {choice!r}: must be one of {VEHICLE_CHOICES}")
 
 
 @dataclass
@@ -72,16 +95,21 @@ def run_demo(
     speed: float = 1.0,
     stream: TextIO | None = None,
     seed: int = 1,
+    vehicle: str = "calibrated",
 ) -> dict[str, object]:
     """Run the demo; returns the figures it printed (for tests)."""
     from rollcan.sim.scenarios import generate  # the `sim` extra
 
     stream = stream or sys.stdout
     out = Path(out_dir)
+    params, vehicle_line = demo_vehicle(vehicle)
     print(f"simulating {scenario} (CommonRoad multi-body VW Vanagon) ...", file=stream)
     files = generate(scenario, out, seed=seed, fmt="log")
+    print(vehicle_line, file=stream)
     channel = f"rollcan-demo-{os.getpid()}"
-    config: GatewayConfig = with_bus(default_config(), interface="virtual", channel=channel)
+    config: GatewayConfig = replace(
+        with_bus(default_config(), interface="virtual", channel=channel), vehicle=params
+    )
     daemon = Daemon(config, notifier=SystemdNotifier({}))
     daemon_thread = threading.Thread(target=daemon.run, name="rollcan-daemon", daemon=True)
     daemon_thread.start()
@@ -168,13 +196,18 @@ def run_demo(
         )
     replay_dir = out / "replay"
     replay(files.log, replay_dir, config, progress=None)
-    result = evaluate(replay_dir / "estimates.csv", files.truth, skip=0.5)
+    result = evaluate(replay_dir / "estimates.csv", files.truth, skip=0.5, config=config.estimator)
     print("\noffline replay of the same log, every estimator against truth:\n", file=stream)
     print(format_table(result, scenario), file=stream)
     try:
-        from rollcan.offline.plots import plot_run
+        from rollcan.offline.plots import plot_primary
 
-        png = plot_run(replay_dir / "estimates.csv", files.truth, out / f"{scenario}.png", scenario)
+        png = plot_primary(
+            replay_dir / "estimates.csv",
+            files.truth,
+            out / f"{scenario}.png",
+            f"{scenario}: rollcan's outputs against truth ({vehicle} vehicle)",
+        )
         print(f"\nplot: {png}", file=stream)
         figures["plot"] = str(png)
     except ImportError:

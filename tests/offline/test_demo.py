@@ -21,3 +21,20 @@ def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path):
     assert figures["roll_rms_deg"] < 0.3 * offline.truth_peak
     assert (tmp_path / "fishhook.png").stat().st_size > 10_000
     assert "| roll (deg) | E2_phi |" in text
+
+
+def test_demo_runs_on_the_calibrated_vehicle_by_default_and_says_so(tmp_path):
+    out = io.StringIO()
+    figures = run_demo(tmp_path / "calibrated", "fishhook", speed=4.0, stream=out)
+    text = out.getvalue()
+    assert "calibrated by rollcan calibrate" in text
+    evaluation = figures["evaluation"]
+    assert evaluation.figure("phi").rms <= 0.10  # the fishhook target, calibrated vehicle
+    assert evaluation.warning.false_warnings == 0
+    assert evaluation.ltr.rms <= 0.05
+    nominal = io.StringIO()
+    figures = run_demo(
+        tmp_path / "nominal", "fishhook", speed=4.0, stream=nominal, vehicle="nominal"
+    )
+    assert "from its data sheet, uncalibrated" in nominal.getvalue()
+    assert figures["evaluation"].figure("phi").rms > evaluation.figure("phi").rms

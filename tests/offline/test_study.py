@@ -1,0 +1,115 @@
+"""The accuracy study on three vehicles: every figure computed here from the simulator's
+truth, every target asserted (the ones rollcan misses are pinned at their measured figure,
+so they cannot get worse unnoticed, and listed in docs/results.md)."""
+
+from __future__ import annotations
+
+import pytest
+
+from rollcan.offline.study import SCENARIOS, VEHICLES, run_study
+from rollcan.offline.study_checks import findings, targets
+from rollcan.offline.study_report import results_markdown, write_results
+from rollcan.vehicle import load_vehicle
+
+pytestmark = pytest.mark.slow
+
+MISSED = {
+    # (vehicle, target): the figure measured when it was pinned (RMS in deg or deg/s, a
+    # ratio, or s of warning lead).
+    # Roll rate in the limit manoeuvres: the gyro sample a step uses is on average 6 ms
+    # old, which at a reversal's roll accelerations is about 0.3 deg/s RMS by itself.
+    (1, "fishhook, calibrated, gyro: roll rate <= 0.3 deg/s"): 0.493,
+    (1, "dlc, calibrated, gyro: roll rate <= 0.3 deg/s"): 0.329,
+    (1, "sine-dwell, calibrated, gyro: roll rate <= 0.3 deg/s"): 0.455,
+    (2, "fishhook (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.375,
+    (2, "sine-dwell (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.347,
+    (3, "fishhook (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.315,
+    (3, "sine-dwell (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.304,
+    # Roll beyond 0.7 g on the small cars: the linear 1-DOF model, calibrated to 0.4 g,
+    # reads a sustained limit turn's roll 2-3 % low.
+    (1, "fishhook, calibrated, gyro: roll <= 0.1 deg"): 0.107,
+    (1, "j-turn, calibrated, gyro: roll <= 0.1 deg"): 0.142,
+    (2, "fishhook (spin-out), calibrated, gyro: roll <= 0.1 deg"): 0.107,
+    (2, "j-turn, calibrated, gyro: roll <= 0.1 deg"): 0.123,
+    # The double lane change without a roll gyro: the open-loop model's phase in the quick
+    # reversals (E5 without the gyro is the 1-DOF model with its bias removed).
+    (1, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.67,
+    (1, "dlc, data sheet: roll without gyro <= 1.5x with"): 1.52,
+    (2, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.73,
+    (2, "dlc, data sheet: roll without gyro <= 1.5x with"): 1.55,
+    (3, "dlc, data sheet: roll without gyro <= 1.5x with"): 1.53,
+    # The BMW 320i's rollover: its first turn peaks at a true LTR of 0.79, just under
+    # WARNING's 0.8. With the gyro and the calibrated vehicle the estimate reaches 0.80
+    # there (WARNING 0.80 s before the lift at 1.61 s); otherwise the WARNING comes in the
+    # counter-steer, 0.26-0.28 s before it. The LTR error is mostly in the last 0.3 s
+    # before the run ends (0.10 RMS there, 0.035 before), where the tyres leave the
+    # linear range; the rollover log has only 0.7 s after the skipped first second.
+    (2, "calibrated, no gyro: LTR RMS <= 0.05 in every scenario"): 0.062,
+    (2, "calibrated, no gyro: WARNING >= 0.3 s before the first wheel lift"): 0.27,
+    (2, "calibrated, production: LTR RMS <= 0.05 in every scenario"): 0.062,
+    (2, "calibrated, production: WARNING >= 0.3 s before the first wheel lift"): 0.27,
+    (2, "data sheet, gyro: LTR RMS <= 0.05 in every scenario"): 0.052,
+    (2, "data sheet, gyro: WARNING >= 0.3 s before the first wheel lift"): 0.28,
+    (2, "data sheet, no gyro: LTR RMS <= 0.05 in every scenario"): 0.067,
+    (2, "data sheet, no gyro: WARNING >= 0.3 s before the first wheel lift"): 0.26,
+    (2, "data sheet, production: LTR RMS <= 0.05 in every scenario"): 0.067,
+    (2, "data sheet, production: WARNING >= 0.3 s before the first wheel lift"): 0.27,
+    # The same LTR error near lift-off on the van without a gyro (0.07 RMS in the last
+    # 0.3 s, 0.033 before).
+    (3, "data sheet, no gyro: LTR RMS <= 0.05 in every scenario"): 0.055,
+    (3, "data sheet, production: LTR RMS <= 0.05 in every scenario"): 0.056,
+}
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    return run_study(tmp_path_factory.mktemp("study"), log=lambda _text: None)
+
+
+def test_every_target_is_met_or_pinned_at_its_measured_figure(study):
+    checked = targets(study)
+    assert {t.vehicle for t in checked} == set(VEHICLES)
+    missed = {(t.vehicle, t.name): t for t in checked if not t.met}
+    unexpected = {k: t.figure for k, t in missed.items() if k not in MISSED}
+    assert not unexpected, unexpected
+    for key, pinned in MISSED.items():
+        if key in missed:  # a missed target may not get more than 10 % worse
+            t = missed[key]
+            worse = t.value < 0.9 * pinned if t.at_least else t.value > 1.1 * pinned
+            assert not worse, (key, t.figure)
+
+
+def test_the_papers_six_findings_hold(study):
+    checked = findings(study)
+    assert len(checked) == 6
+    assert not [(claim, why) for claim, holds, why in checked if not holds]
+
+
+def test_calibration_accepts_the_multisine_drive_on_every_vehicle(study):
+    for vehicle in VEHICLES:
+        report = study.calibration_reports[vehicle]
+        assert "roll gain K" in report
+        calibrated = study.vehicles[(vehicle, "calibrated")]
+        assert calibrated.roll is not None
+        assert calibrated != study.vehicles[(vehicle, "data sheet")]
+
+
+def test_the_shipped_calibrated_vehicles_are_what_the_study_calibrates(study, tmp_path):
+    """rollcan/data/vehicles/*.calibrated.toml (the demo's vehicle among them) come from
+    this study: regenerated here, they agree with the shipped ones."""
+    from rollcan.resources import package_data
+
+    for path in write_results(study, tmp_path / "docs", tmp_path / "vehicles"):
+        assert path.stat().st_size > 0
+        if path.suffix == ".toml":
+            shipped = load_vehicle(package_data() / "vehicles" / path.name)
+            fresh = load_vehicle(path)
+            assert shipped.roll.d_r1 == pytest.approx(fresh.roll.d_r1, rel=1e-6)
+            assert shipped.roll.c_r2 == pytest.approx(fresh.roll.c_r2, rel=1e-6)
+            assert shipped.C_f == pytest.approx(fresh.C_f, rel=1e-6)
+    text = (tmp_path / "docs" / "results.md").read_text()
+    assert text == results_markdown(study)
+    for name in ("## Headline", "## Targets", "## The paper's findings"):
+        assert name in text
+    for scenario in SCENARIOS:
+        assert (tmp_path / "docs" / "figures" / f"{scenario}.png").stat().st_size > 10_000
