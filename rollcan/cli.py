@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -29,6 +30,56 @@ def build_parser() -> argparse.ArgumentParser:
     for add in _SUBCOMMANDS:
         add(subparsers)
     return parser
+
+
+# --- argument checks ----------------------------------------------------------------------
+
+
+def _non_negative(text: str) -> float:
+    """An argparse type: a finite number >= 0."""
+    value = float(text)
+    if not (value >= 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number >= 0")
+    return value
+
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number > 0."""
+    value = float(text)
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number > 0")
+    return value
+
+
+class UsageError(Exception):
+    """A command-line value that cannot work; main() prints it and exits with status 2."""
+
+
+def output_dir(path: str) -> Path:
+    """`-o DIR`, made if missing; UsageError if it is a file, or cannot be made or written."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"-o {path}: exists and is not a directory")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"-o {path}: cannot make the directory: {exc.strerror or exc}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"-o {path}: the directory is not writable")
+    return folder
+
+
+def output_file(path: str) -> Path:
+    """`-o FILE`, checked before any work: its folder must exist and be writable."""
+    file = Path(path)
+    if file.is_dir():
+        raise UsageError(f"-o {path}: is a directory, not a file")
+    parent = file.parent
+    if not parent.is_dir():
+        raise UsageError(f"-o {path}: no such directory {parent}")
+    if not os.access(parent, os.W_OK | os.X_OK) or (file.exists() and not os.access(file, os.W_OK)):
+        raise UsageError(f"-o {path}: not writable")
+    return file
 
 
 # --- subcommands ------------------------------------------------------------------------
@@ -130,7 +181,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         return 2
     files = generate(
         args.scenario,
-        args.output,
+        output_dir(args.output),
         seed=args.seed,
         fmt=args.format,
         vehicle=args.vehicle,
@@ -167,7 +218,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from rollcan.vehicle import ConfigError
 
     try:
-        summary = replay(args.log, args.output, load_config(args.config))
+        summary = replay(args.log, output_dir(args.output), load_config(args.config))
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -220,7 +271,9 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("replay_dir", metavar="DIR", help="output directory of `rollcan replay`")
     p.add_argument("truth", metavar="TRUTH.csv", help="truth CSV of `rollcan simulate`")
-    p.add_argument("--skip", type=float, default=1.0, help="seconds left out at the start")
+    p.add_argument(
+        "--skip", type=_non_negative, default=1.0, help="seconds left out at the start (>= 0)"
+    )
     p.set_defaults(func=_cmd_evaluate)
 
 
@@ -263,6 +316,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     )
     from rollcan.vehicle import ConfigError
 
+    output = output_file(args.output) if args.output else None  # before the fit, not after
     try:
         if not Path(args.log).is_file():
             raise FileNotFoundError(f"no such log file: {args.log}")
@@ -274,8 +328,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(format_report(result))
-    if args.output:
-        print(f"wrote {write_vehicle(result, args.output)}")
+    if output is not None:
+        print(f"wrote {write_vehicle(result, output)}")
     return 0
 
 
@@ -303,7 +357,7 @@ def _cmd_vehicle_from_spec(args: argparse.Namespace) -> int:
         return 2
     text = f"# derived from {args.spec} by rollcan vehicle-from-spec\n{vehicle_to_toml(vehicle)}"
     if args.output:
-        Path(args.output).write_text(text)
+        output_file(args.output).write_text(text)
         print(f"wrote {args.output}")
     else:
         print(text, end="")
@@ -323,7 +377,7 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("-o", "--output", metavar="DIR", default="rollcan-demo", help="output dir")
     p.add_argument("--scenario", default="fishhook", help="scenario (rollcan simulate --list)")
-    p.add_argument("--speed", type=float, default=1.0, help="playback speed, x real time")
+    p.add_argument("--speed", type=_positive, default=1.0, help="playback speed, x real time (> 0)")
     p.add_argument(
         "--vehicle",
         choices=("calibrated", "nominal"),
@@ -335,8 +389,13 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from rollcan.offline.demo import run_demo
+    from rollcan.sim.scenarios import SCENARIOS
 
-    run_demo(args.output, args.scenario, args.speed, vehicle=args.vehicle)
+    if args.scenario not in SCENARIOS:
+        raise UsageError(
+            f"--scenario {args.scenario!r}: no such scenario; known: {', '.join(SCENARIOS)}"
+        )
+    run_demo(output_dir(args.output), args.scenario, args.speed, vehicle=args.vehicle)
     return 0
 
 
@@ -422,9 +481,9 @@ def _add_monitor(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", help="python-can interface, overrides [bus] interface")
     p.add_argument("--channel", help="bus channel, overrides [bus] channel")
     p.add_argument("--bitrate", type=int, help="bit rate, bit/s, overrides [bus] bitrate")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
     p.add_argument("--once", action="store_true", help="print one view once both frames came")
-    p.add_argument("--refresh", type=float, metavar="S", help="s between redraws or lines")
+    p.add_argument("--refresh", type=_positive, metavar="S", help="s between redraws or lines")
     p.set_defaults(func=_cmd_monitor)
 
 
@@ -476,14 +535,49 @@ def main(argv: Sequence[str] | None = None) -> int:
         stream=sys.stderr,
     )
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # here, where a closed pipe is caught, not at interpreter exit
+        return status
+    except BrokenPipeError:
+        # The reader went away (`rollcan check-config | head`): stop quietly, and keep
+        # Python from failing again on flushing stdout at exit.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # as a shell reports a command ended by SIGPIPE
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
     except ModuleNotFoundError as exc:
         extra = _EXTRAS.get((exc.name or "").partition(".")[0])
         if extra is None:
-            raise
+            return _internal_error(args.command, exc)
         print(
             f"error: rollcan {args.command} needs the {extra!r} extra: "
             f'pip install "rollcan[{extra}]"',
             file=sys.stderr,
         )
         return 2
+    except (OSError, ValueError) as exc:  # a file that cannot be written, a bad input file
+        logging.getLogger("rollcan").debug("rollcan %s failed", args.command, exc_info=True)
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # a bug: said in one line (the daemon logs its traceback)
+        return _internal_error(args.command, exc)
+
+
+def _internal_error(command: str, exc: BaseException) -> int:
+    """Exit status 1 for an unexpected exception: one line, the traceback in the debug log
+    (`-v`), or in the log at once for the daemon, whose log is what an operator reads."""
+    logger = logging.getLogger("rollcan")
+    if command == "run":
+        logger.error("rollcan run failed", exc_info=exc)
+    else:
+        logger.debug("rollcan %s failed", command, exc_info=exc)
+    print(
+        f"error: internal error in rollcan {command}: {type(exc).__name__}: {exc} "
+        "(rollcan -v shows the traceback)",
+        file=sys.stderr,
+    )
+    return 1

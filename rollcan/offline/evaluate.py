@@ -14,6 +14,7 @@ lookahead, and the hysteresis is the margin the level itself allows).
 from __future__ import annotations
 
 import csv
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -49,7 +50,9 @@ def read_columns(path: str | Path) -> dict[str, np.ndarray]:
     """A CSV file with a header row as {column: array}; non-numeric columns are skipped."""
     with Path(path).open(newline="") as f:
         reader = csv.reader(f)
-        header = next(reader)
+        header = next(reader, None)
+        if header is None:
+            raise ValueError(f"{path}: empty, no header row")
         rows = list(reader)
     columns: dict[str, np.ndarray] = {}
     for i, name in enumerate(header):
@@ -111,6 +114,88 @@ class Evaluation:
         return next(e for e in self.errors if e.estimate == estimate)
 
 
+_TRUTH_NEEDS = ("t", "vx", "vy", "r", "phi", "p")
+MIN_OVERLAP = 0.5
+"""Least share of the truth's time span the estimates must cover."""
+MAX_VX_MISMATCH = (3.0, 0.15)
+"""(m/s, share of the mean speed): estimated v_x further than the larger of the two (RMS)
+from the truth's is another drive's. The reference scenarios against their own truth stay
+below it (wheel speed leaves v_x by up to 1.8 m/s RMS when wheels lift or spin); drives at
+other speeds or on other paths are far above it. Two runs of the same speed and length
+(the fishhook and the j-turn) are told apart by their sidecars instead."""
+
+
+def _sidecar(path: Path) -> dict | None:
+    """The JSON sidecar `rollcan simulate` wrote beside a log or truth file, if any."""
+    name = path.name
+    for suffix in (".truth.csv", *(s for s in path.suffixes[::-1])):
+        name = name.removesuffix(suffix)
+    try:
+        return json.loads((path.parent / f"{name}.json").read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _run_sidecar(estimates_csv: Path) -> dict | None:
+    """The sidecar of the log that a replay directory's summary.json names."""
+    try:
+        log = json.loads((estimates_csv.parent / "summary.json").read_text())["log"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return _sidecar(Path(log))
+
+
+def check_pair(
+    est: dict[str, np.ndarray], truth: dict[str, np.ndarray], est_path: object, truth_path: object
+) -> None:
+    """ValueError unless `truth` is a truth CSV of the drive `est` (estimates.csv) replayed.
+
+    Catches an estimates.csv given as truth, a header-only file, and a run evaluated
+    against another scenario's truth (time spans that barely overlap, or a v_x that is
+    not the one the wheel speeds of the run gave).
+    """
+    missing = [c for c in _TRUTH_NEEDS if c not in truth]
+    if missing or "E1_phi" in truth:
+        what = "an estimates.csv" if "E1_phi" in truth else f"missing columns {missing}"
+        raise ValueError(f"{truth_path}: not a truth CSV of `rollcan simulate` ({what})")
+    if "t" not in est or "phi" not in est:
+        raise ValueError(f"{est_path}: not an estimates.csv of `rollcan replay`")
+    for path, table in ((truth_path, truth), (est_path, est)):
+        if len(table["t"]) < 2:
+            raise ValueError(f"{path}: no data rows (header only?)")
+    t, tt = est["t"], truth["t"]
+    overlap = min(t[-1], tt[-1]) - max(t[0], tt[0])
+    if overlap < MIN_OVERLAP * (tt[-1] - tt[0]):
+        raise ValueError(
+            f"{est_path} covers {t[0]:.2f}..{t[-1]:.2f} s, {truth_path} "
+            f"{tt[0]:.2f}..{tt[-1]:.2f} s: too little overlap for the same drive"
+        )
+    keep = (t >= max(t[0], tt[0])) & (t <= min(t[-1], tt[-1]))
+    if "vx" in est and keep.any():
+        reference = np.interp(t[keep], tt, truth["vx"])
+        rms = float(np.sqrt(np.mean((est["vx"][keep] - reference) ** 2)))
+        absolute, share = MAX_VX_MISMATCH
+        if not rms <= max(absolute, share * float(np.mean(np.abs(reference)))):
+            raise ValueError(
+                f"{est_path} is not a replay of the drive in {truth_path}: v_x differs by "
+                f"{rms:.2f} m/s RMS (another scenario's truth?)"
+            )
+    ran, true = _run_sidecar(Path(str(est_path))), _sidecar(Path(str(truth_path)))
+    if (
+        ran
+        and true
+        and (ran.get("scenario"), ran.get("seed"))
+        != (
+            true.get("scenario"),
+            true.get("seed"),
+        )
+    ):
+        raise ValueError(
+            f"{est_path} replays {ran.get('scenario')} (seed {ran.get('seed')}), {truth_path} "
+            f"is the truth of {true.get('scenario')} (seed {true.get('seed')})"
+        )
+
+
 def evaluate(
     estimates_csv: str | Path,
     truth_csv: str | Path,
@@ -123,6 +208,7 @@ def evaluate(
     """
     est = read_columns(estimates_csv)
     truth = read_columns(truth_csv)
+    check_pair(est, truth, estimates_csv, truth_csv)
     t = est["t"]
     keep = (t >= truth["t"][0] + skip) & (t <= truth["t"][-1])
     if not keep.any():

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TextIO
+from typing import Any, Literal, TextIO
 
 import can
 
@@ -256,7 +256,7 @@ def replay(
     log: str | Path,
     out_dir: str | Path,
     config: GatewayConfig | None = None,
-    progress: TextIO | None = sys.stderr,
+    progress: TextIO | Literal["stderr"] | None = "stderr",
     on_step: Callable[[StepResult], None] | None = None,
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
@@ -267,7 +267,9 @@ def replay(
     config = config or load_config(None)
     gateway = Gateway(config)
     summary = ReplaySummary(log=str(log))
-    bar = _Progress(progress) if progress is not None else None
+    # sys.stderr as it is now, not as it was at import (a test's capture may have ended).
+    stream = sys.stderr if progress == "stderr" else progress
+    bar = _Progress(stream) if stream is not None else None
     started = time.perf_counter()
     output_path = out_dir / ("output" + output_suffix(log))
     with LogFile(log, only=gateway.mapped_ids()) as reader:
