@@ -1,8 +1,9 @@
-"""The gateway configuration: TOML in, frozen dataclasses out, validated against the DBC.
+"""The gateway configuration's loader: TOML in, `rollcan.gateway.schema` dataclasses out.
 
 Every error is a `ConfigError` naming the file, the key and the allowed range. With no
 file at all, `default_config()` runs on python-can's `virtual` interface with the
-project DBC, the default vehicle and the built-in mapping for the project DBC.
+project DBC, the default vehicle and the built-in mapping for the project DBC
+(rollcan/data/mappings/rollcan.toml, a config file like any car's).
 
 A config file (all keys optional; see docs/gateway.md for a complete example)::
 
@@ -12,141 +13,82 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
     stats_file = "stats.json"     # default $RUNTIME_DIRECTORY/stats.json; false: none
     prometheus_file = "rollcan.prom"  # node_exporter textfile collector; default none
     vehicle = "vehicle.toml"      # or an inline [vehicle] table
-    [bus]        interface, channel, bitrate, exit_on_error, reopen_min, reopen_max, [bus.kwargs]
+    [bus]        interface, channel, bitrate, fd, exit_on_error, reopen_min, reopen_max,
+                 [bus.kwargs]; no interface: python-can's own configuration, else virtual
+    [output_bus] the same keys: where the output frames go (default: [bus])
     [estimator]  rollcan.estimation.EstimatorConfig fields (estimator_config_from_dict)
-    [output]     dbc, state_message, warning_message
+    [output]     dbc, state_message, warning_message, source_address, priority,
+                 state_pgn, warning_pgn
     [inputs.<name>]  one table per estimator input (see `InputMapping`); a file that has an
                      [inputs] table maps exactly the inputs it lists.
-    [messages.<name>]  period, timeout, counter_signal, crc_signal, crc_algorithm, data_id
-                     shared by every input read from that message (an input may override).
+    [messages.<name>]  period, timeout, counter_signal, max_delta_counter, crc_signal,
+                     crc_algorithm, data_id, j1939, source_address shared by every input
+                     read from that message (an input may override).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+import tomllib
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import can.interfaces
+import can.util
 import cantools
 from cantools.database.can import Database, Message
 
-from rollcan.estimation import EstimatorConfig, estimator_config_from_dict
-from rollcan.estimation.signals import INPUT_OF_FIELD, Input
-from rollcan.gateway.e2e import CRC_ALGORITHMS
+from rollcan.estimation import estimator_config_from_dict
+from rollcan.gateway.checksums import ALGORITHMS, DataId, Field, data_id_kind
+from rollcan.gateway.layout import lsb_shift
+from rollcan.gateway.schema import (
+    DEFAULT_TIMEOUT_PERIODS,
+    INPUT_FLAGS,
+    STATE_MESSAGE,
+    UNITS,
+    WARNING_MESSAGE,
+    BusConfig,
+    GatewayConfig,
+    InputMapping,
+    OutputConfig,
+)
 from rollcan.gateway.stats import paths_from_config
-from rollcan.resources import project_dbc_path
+from rollcan.resources import package_data, project_dbc_path
 from rollcan.vehicle import (
     ConfigError,
-    G,
     VehicleParams,
     load_vehicle,
     read_toml,
     vehicle_from_dict,
 )
 
-INPUT_FLAGS: dict[str, Input] = INPUT_OF_FIELD
-"""Estimator input name (an `Inputs` field) -> its validity bit."""
+__all__ = [
+    "DEFAULT_TIMEOUT_PERIODS",
+    "INPUT_FLAGS",
+    "STATE_MESSAGE",
+    "UNITS",
+    "WARNING_MESSAGE",
+    "BusConfig",
+    "ConfigError",
+    "GatewayConfig",
+    "InputMapping",
+    "OutputConfig",
+    "check_interface",
+    "checksum_field",
+    "config_from_dict",
+    "crc_byte_index",
+    "default_config",
+    "describe",
+    "load_config",
+    "load_database",
+    "project_mapping",
+    "project_mapping_tables",
+    "with_bus",
+]
 
-UNITS: dict[str, float] = {
-    "": 1.0,
-    "rad": 1.0,
-    "rad/s": 1.0,
-    "m/s": 1.0,
-    "m/s^2": 1.0,
-    "deg": math.pi / 180.0,
-    "deg/s": math.pi / 180.0,
-    "km/h": 1.0 / 3.6,
-    "mph": 0.44704,
-    "g": G,
-}
-"""Unit names a mapping may convert from, with the factor to SI."""
-
-DEFAULT_TIMEOUT_PERIODS = 5.0
-"""A signal is stale after this many expected periods without a good frame (default)."""
-
-STATE_MESSAGE = "ROLLCAN_STATE"
-WARNING_MESSAGE = "ROLLCAN_WARNING"
-
-
-@dataclass(frozen=True, slots=True)
-class BusConfig:
-    """Which python-can bus to open, and what to do when it fails.
-
-    reopen_min / reopen_max: exponential back-off bounds between reopen attempts, s.
-    exit_on_error: exit with status 1 on a bus error instead of reopening.
-    """
-
-    interface: str = "virtual"
-    channel: str | int = "rollcan"  # some interfaces (kvaser, ixxat) number their channels
-    bitrate: int | None = None
-    kwargs: dict[str, Any] = field(default_factory=dict)
-    reopen_min: float = 0.1
-    reopen_max: float = 10.0
-    exit_on_error: bool = False
-
-
-@dataclass(frozen=True, slots=True)
-class InputMapping:
-    """Where one estimator input comes from, and how to convert it to SI.
-
-    SI value = DBC physical value * scale + offset (scale already holds `unit` and, for
-    `per_steering_ratio`, 1 / steering ratio). period, timeout: s. The checks (valid
-    signal: nonzero = valid; alive counter; CRC byte with a named algorithm and data ID)
-    are per message: inputs that share a message must agree on them.
-    """
-
-    name: str
-    message: str
-    signal: str
-    scale: float = 1.0
-    offset: float = 0.0
-    period: float = 0.01
-    timeout: float = 0.05
-    valid_signal: str | None = None
-    counter_signal: str | None = None
-    crc_signal: str | None = None
-    crc_algorithm: str | None = None
-    data_id: int | None = None
-
-    @property
-    def flag(self) -> Input:
-        """This input's bit in `Inputs.valid`."""
-        return INPUT_FLAGS[self.name]
-
-
-@dataclass(frozen=True, slots=True)
-class OutputConfig:
-    """The DBC and message names rollcan encodes its own frames with."""
-
-    dbc: Path = field(default_factory=project_dbc_path)
-    state_message: str = STATE_MESSAGE
-    warning_message: str = WARNING_MESSAGE
-
-
-@dataclass(frozen=True, slots=True)
-class GatewayConfig:
-    """Everything `rollcan run` needs, resolved and validated. rate_hz in Hz, intervals in s."""
-
-    source: str = "<defaults>"
-    dbc: Path = field(default_factory=project_dbc_path)
-    bus: BusConfig = field(default_factory=BusConfig)
-    rate_hz: float = 100.0
-    health_interval: float = 60.0
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    output: OutputConfig = field(default_factory=OutputConfig)
-    inputs: tuple[InputMapping, ...] = ()
-    stats_file: Path | None = None
-    """The daemon's JSON stats (rollcan.gateway.stats); None: not written."""
-    prometheus_file: Path | None = None
-
-    @property
-    def period(self) -> float:
-        """Loop period, s."""
-        return 1.0 / self.rate_hz
-
+PROJECT_MAPPING = "mappings/rollcan.toml"
+"""The built-in mapping for the project DBC, under rollcan/data/."""
 
 _TOP_KEYS = {
     "dbc",
@@ -154,6 +96,7 @@ _TOP_KEYS = {
     "health_interval",
     "vehicle",
     "bus",
+    "output_bus",
     "estimator",
     "output",
     "inputs",
@@ -165,45 +108,64 @@ _MESSAGE_KEYS = {
     "period",
     "timeout",
     "counter_signal",
+    "max_delta_counter",
     "crc_signal",
     "crc_algorithm",
     "data_id",
+    "j1939",
+    "source_address",
 }
 _BUS_KEYS = {
     "interface",
     "channel",
     "bitrate",
+    "fd",
     "kwargs",
     "reopen_min",
     "reopen_max",
     "exit_on_error",
 }
-_OUTPUT_KEYS = {"dbc", "state_message", "warning_message"}
-_INPUT_KEYS = {
+_OUTPUT_KEYS = {
+    "dbc",
+    "state_message",
+    "warning_message",
+    "source_address",
+    "priority",
+    "state_pgn",
+    "warning_pgn",
+}
+_INPUT_KEYS = _MESSAGE_KEYS | {
     "message",
     "signal",
     "scale",
     "offset",
     "unit",
     "per_steering_ratio",
-    "period",
-    "timeout",
     "valid_signal",
-    "counter_signal",
-    "crc_signal",
-    "crc_algorithm",
-    "data_id",
+    "mux",
+    "range_check",
 }
 
 
-def load_database(path: Path, source: str = "dbc") -> Database:
-    """Parse a DBC (or any format cantools reads), as a ConfigError if it cannot."""
+def load_database(path: Path, source: str = "dbc", notes: list[str] | None = None) -> Database:
+    """Parse a DBC (or any format cantools reads), as a ConfigError if it cannot.
+
+    Strictly first; real cars' DBCs often have overlapping signals in messages rollcan
+    never reads, so a file that fails only the strict checks is loaded without them
+    (what they found is appended to `notes`) and the mapped messages are checked one by
+    one (`config_from_dict`).
+    """
     try:
         db = cantools.database.load_file(str(path), strict=True)
     except FileNotFoundError:
         raise ConfigError(f"{source}: {path}: no such file") from None
-    except Exception as exc:  # cantools raises several parser types; all mean "bad file"
-        raise ConfigError(f"{source}: {path}: cannot parse: {exc}") from None
+    except Exception as strict_error:  # cantools raises several parser types
+        try:
+            db = cantools.database.load_file(str(path), strict=False)
+        except Exception as exc:
+            raise ConfigError(f"{source}: {path}: cannot parse: {exc}") from None
+        if notes is not None:
+            notes.append(f"{path}: loaded without cantools' strict checks: {strict_error}")
     if not isinstance(db, Database):
         raise ConfigError(f"{source}: {path}: not a CAN database")
     return db
@@ -222,11 +184,28 @@ def load_config(path: str | Path | None) -> GatewayConfig:
     return config_from_dict(read_toml(path), str(path), base_dir=path.parent)
 
 
+def project_mapping() -> dict[str, Any]:
+    """The built-in mapping for the project DBC: its [messages] and [inputs] tables."""
+    with open(package_data() / PROJECT_MAPPING, "rb") as f:
+        return tomllib.load(f)
+
+
+def project_mapping_tables() -> dict[str, dict[str, Any]]:
+    """The built-in [inputs] tables for the project DBC, each with its message's checks."""
+    mapping = project_mapping()
+    shared = mapping.get("messages", {})
+    return {
+        name: {**shared.get(table["message"], {}), **table}
+        for name, table in mapping["inputs"].items()
+    }
+
+
 def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> GatewayConfig:
     """Build and validate a config from a parsed TOML document (paths relative to base_dir)."""
     _check_keys(data, _TOP_KEYS, source, "")
     dbc = _path(data.get("dbc"), base_dir, source, "dbc") or project_dbc_path()
-    db = load_database(dbc, f"{source}: dbc")
+    notes: list[str] = []
+    db = load_database(dbc, f"{source}: dbc", notes)
     rate_hz = _number(data, "rate_hz", 100.0, source, "", lo=1.0, hi=1000.0)
     health = _number(data, "health_interval", 60.0, source, "", lo=0.1, hi=86400.0)
     vehicle = _vehicle(data.get("vehicle"), base_dir, source)
@@ -239,8 +218,10 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
             f"{source}: estimator.max_dt = {estimator.max_dt!r}: must be at least the loop "
             f"period 1 / rate_hz = {1.0 / rate_hz:g} s, or every step restarts the estimators"
         )
-    bus = _bus(data.get("bus", {}), source)
-    output = _output(data.get("output", {}), base_dir, source)
+    output, output_db = _output(data.get("output", {}), base_dir, source)
+    shared = data.get("messages", {})
+    if not isinstance(shared, dict) or not all(isinstance(t, dict) for t in shared.values()):
+        raise ConfigError(f"{source}: messages: must be a table of tables")
     if "inputs" in data:
         tables = data["inputs"]
         if not isinstance(tables, dict):
@@ -250,12 +231,11 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
                 f"{source}: inputs: maps no input; map at least one of {', '.join(INPUT_FLAGS)}"
             )
     elif dbc.resolve() == project_dbc_path().resolve():
-        tables = project_mapping_tables()
+        mapping = project_mapping()
+        tables = mapping["inputs"]
+        shared = {**mapping.get("messages", {}), **shared}
     else:
         raise ConfigError(f"{source}: inputs: required when dbc is not the project DBC")
-    shared = data.get("messages", {})
-    if not isinstance(shared, dict) or not all(isinstance(t, dict) for t in shared.values()):
-        raise ConfigError(f"{source}: messages: must be a table of tables")
     for name, table in shared.items():
         _message(db, name, source, f"messages.{name}")
         _check_keys(table, _MESSAGE_KEYS, source, f"messages.{name}")
@@ -267,6 +247,15 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
     )
     _check_shared_checks(inputs, source)
     _check_one_input_per_signal(inputs, source)
+    _check_strictly(db, {m.message for m in inputs}, source)
+    fd_used = any(_is_fd(db.get_message_by_name(m.message)) for m in inputs) or any(
+        _is_fd(output_db.get_message_by_name(name))
+        for name in (output.state_message, output.warning_message)
+    )
+    bus = _bus(data.get("bus", {}), source, "bus", fd_used)
+    output_bus = None
+    if "output_bus" in data:
+        output_bus = _bus(data["output_bus"], source, "output_bus", fd_used)
     stats_file, prometheus_file = paths_from_config(data, base_dir, source)
     return GatewayConfig(
         source=source,
@@ -280,54 +269,14 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         inputs=inputs,
         stats_file=stats_file,
         prometheus_file=prometheus_file,
+        output_bus=output_bus,
+        dbc_notes=tuple(notes),
     )
 
 
-def project_mapping_tables() -> dict[str, dict[str, Any]]:
-    """The built-in [inputs] tables for the project DBC (dbc/rollcan.dbc)."""
-
-    def e2e(message: str) -> dict[str, Any]:
-        return {
-            "message": message,
-            "counter_signal": f"{message}_COUNTER",
-            "crc_signal": f"{message}_CRC",
-            "crc_algorithm": "crc8_sae_j1850",
-        }
-
-    def wheel(corner: str) -> dict[str, Any]:
-        return {**e2e("WHEEL_SPEEDS"), "signal": f"WheelSpeed{corner}", "unit": "km/h"}
-
-    return {
-        "delta_f": {
-            **e2e("STEERING"),
-            "signal": "SteeringWheelAngle",
-            "unit": "deg",
-            "per_steering_ratio": True,
-            "valid_signal": "SteeringAngleValid",
-        },
-        "wheel_fl": wheel("FL"),
-        "wheel_fr": wheel("FR"),
-        "wheel_rl": wheel("RL"),
-        "wheel_rr": wheel("RR"),
-        "yaw_rate": {
-            **e2e("IMU_YAW_ACCEL"),
-            "signal": "YawRate",
-            "unit": "deg/s",
-            "valid_signal": "YawRateValid",
-        },
-        "ay_m": {**e2e("IMU_YAW_ACCEL"), "signal": "LatAccel", "valid_signal": "LatAccelValid"},
-        "ax_m": {
-            **e2e("IMU_YAW_ACCEL"),
-            "signal": "LongAccel",
-            "valid_signal": "LongAccelValid",
-        },
-        "roll_rate": {
-            **e2e("IMU_ROLL"),
-            "signal": "RollRate",
-            "unit": "deg/s",
-            "valid_signal": "RollRateValid",
-        },
-    }
+def _is_fd(message: Message) -> bool:
+    """A CAN FD message: marked so in the DBC, or longer than a classical frame."""
+    return bool(message.is_fd) or message.length > 8
 
 
 def with_bus(config: GatewayConfig, **overrides: Any) -> GatewayConfig:
@@ -335,6 +284,8 @@ def with_bus(config: GatewayConfig, **overrides: Any) -> GatewayConfig:
     changes = {k: v for k, v in overrides.items() if v is not None}
     if "interface" in changes:
         check_interface(changes["interface"], "--interface")
+    if "interface" in changes or "channel" in changes:
+        changes["origin"] = "command line"
     return replace(config, bus=replace(config.bus, **changes))
 
 
@@ -350,19 +301,33 @@ def check_interface(name: str, where: str) -> None:
         )
 
 
+def _describe_bus(label: str, bus: BusConfig) -> str:
+    return (
+        f"{label:<8} interface={bus.interface} channel={bus.channel} bitrate={bus.bitrate} "
+        f"fd={bus.fd} kwargs={bus.kwargs} exit_on_error={bus.exit_on_error} "
+        f"(from {bus.origin})"
+    )
+
+
 def describe(config: GatewayConfig) -> str:
     """A human-readable summary of the resolved config, as `rollcan check-config` prints."""
-    bus = config.bus
+    out = config.output
+    j1939 = ""
+    if out.j1939:
+        j1939 = (
+            f" as J1939 source_address={out.source_address} priority={out.priority} "
+            f"state_pgn={out.state_pgn} warning_pgn={out.warning_pgn}"
+        )
     lines = [
         f"config   {config.source}",
         f"dbc      {config.dbc}",
-        f"bus      interface={bus.interface} channel={bus.channel} bitrate={bus.bitrate} "
-        f"kwargs={bus.kwargs} exit_on_error={bus.exit_on_error}",
+        *(f"note     {note}" for note in config.dbc_notes),
+        _describe_bus("bus", config.bus),
+        _describe_bus("out bus", config.output_bus) if config.output_bus else "out bus  = bus",
         f"loop     {config.rate_hz:g} Hz, health line every {config.health_interval:g} s",
         f"stats    {config.stats_file or 'none'}, prometheus {config.prometheus_file or 'none'}",
         f"vehicle  {config.vehicle.name} (steering ratio {config.vehicle.steering_ratio:g})",
-        f"output   {config.output.state_message}, {config.output.warning_message} "
-        f"from {config.output.dbc}",
+        f"output   {out.state_message}, {out.warning_message} from {out.dbc}{j1939}",
         "inputs   SI = value * scale + offset",
     ]
     mapped = {m.name: m for m in config.inputs}
@@ -371,10 +336,20 @@ def describe(config: GatewayConfig) -> str:
         if m is None:
             lines.append(f"  {name:<9} (not mapped: never valid)")
             continue
+        did = m.data_id
+        did_text = (
+            "none" if did is None else ",".join(map(str, did)) if isinstance(did, tuple) else did
+        )
         checks = [
+            f"mux={m.mux}" if m.mux is not None else "",
+            "j1939" if m.j1939 else "",
+            f"source_address={m.source_address}" if m.source_address is not None else "",
             f"valid={m.valid_signal}" if m.valid_signal else "",
-            f"counter={m.counter_signal}" if m.counter_signal else "",
-            f"crc={m.crc_signal}:{m.crc_algorithm}:data_id={m.data_id}" if m.crc_signal else "",
+            f"counter={m.counter_signal}:max_delta={m.max_delta_counter}"
+            if m.counter_signal
+            else "",
+            f"crc={m.crc_signal}:{m.crc_algorithm}:data_id={did_text}" if m.crc_signal else "",
+            "range_check=false" if not m.range_check else "",
         ]
         line = (
             f"  {name:<9} {m.message}.{m.signal} scale={m.scale:.9g} offset={m.offset:g} "
@@ -415,6 +390,26 @@ def _number(
     return float(value)
 
 
+def _integer(
+    table: dict[str, Any], key: str, source: str, prefix: str, lo: int, hi: int
+) -> int | None:
+    value = table.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ConfigError(
+            f"{source}: {prefix}.{key} = {value!r}: must be an integer in [{lo}, {hi}]"
+        )
+    return value
+
+
+def _bool(table: dict[str, Any], key: str, default: bool | None, source: str, prefix: str):
+    value = table.get(key, default)
+    if value is not None and not isinstance(value, bool):
+        raise ConfigError(f"{source}: {prefix}.{key} = {value!r}: must be true/false")
+    return value
+
+
 def _string(table: dict[str, Any], key: str, source: str, prefix: str) -> str | None:
     value = table.get(key)
     if value is not None and not (isinstance(value, str) and value):
@@ -443,32 +438,54 @@ def _vehicle(value: Any, base_dir: Path, source: str) -> VehicleParams:
     return load_vehicle(path)
 
 
-def _bus(table: Any, source: str) -> BusConfig:
+def python_can_settings() -> dict[str, Any]:
+    """python-can's own configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, can.ini)."""
+    try:
+        return dict(can.util.load_config())
+    except Exception:  # a malformed can.ini: python-can would refuse it the same way
+        return {}
+
+
+def _bus(table: Any, source: str, key: str, fd_used: bool) -> BusConfig:
     if not isinstance(table, dict):
-        raise ConfigError(f"{source}: bus: must be a table")
-    _check_keys(table, _BUS_KEYS, source, "bus")
-    interface = _string(table, "interface", source, "bus") or "virtual"
-    check_interface(interface, f"{source}: bus.interface")
-    channel = table.get("channel", "rollcan")
-    if not isinstance(channel, str | int) or isinstance(channel, bool):
-        raise ConfigError(f"{source}: bus.channel = {channel!r}: must be a string or integer")
+        raise ConfigError(f"{source}: {key}: must be a table")
+    _check_keys(table, _BUS_KEYS, source, key)
+    interface = _string(table, "interface", source, key)
+    channel = table.get("channel")
     bitrate = table.get("bitrate")
+    origin = "config"
+    if interface is None:
+        # rollcan's config names no interface: python-can's own configuration decides,
+        # as it would for any python-can tool; without one, the virtual bus.
+        settings = python_can_settings()
+        if settings.get("interface"):
+            interface, origin = str(settings["interface"]), "python-can"
+            channel = settings.get("channel") if channel is None else channel
+            bitrate = settings.get("bitrate") if bitrate is None else bitrate
+        else:
+            interface, origin = "virtual", "default"
+    check_interface(interface, f"{source}: {key}.interface")
+    if channel is None:
+        channel = "rollcan"
+    if not isinstance(channel, str | int) or isinstance(channel, bool):
+        raise ConfigError(f"{source}: {key}.channel = {channel!r}: must be a string or integer")
     if bitrate is not None and (
         isinstance(bitrate, bool) or not isinstance(bitrate, int) or not 1 <= bitrate <= 8_000_000
     ):
-        raise ConfigError(f"{source}: bus.bitrate = {bitrate!r}: must be an integer in [1, 8e6]")
+        raise ConfigError(f"{source}: {key}.bitrate = {bitrate!r}: must be an integer in [1, 8e6]")
     kwargs = table.get("kwargs", {})
     if not isinstance(kwargs, dict):
-        raise ConfigError(f"{source}: bus.kwargs: must be a table")
-    lo = _number(table, "reopen_min", 0.1, source, "bus", lo=0.001, hi=60.0)
-    hi = _number(table, "reopen_max", 10.0, source, "bus", lo=lo, hi=3600.0)
-    exit_on_error = table.get("exit_on_error", False)
-    if not isinstance(exit_on_error, bool):
-        raise ConfigError(f"{source}: bus.exit_on_error = {exit_on_error!r}: must be true/false")
-    return BusConfig(interface, channel, bitrate, dict(kwargs), lo, hi, exit_on_error)
+        raise ConfigError(f"{source}: {key}.kwargs: must be a table")
+    lo = _number(table, "reopen_min", 0.1, source, key, lo=0.001, hi=60.0)
+    hi = _number(table, "reopen_max", 10.0, source, key, lo=lo, hi=3600.0)
+    exit_on_error = _bool(table, "exit_on_error", False, source, key)
+    fd = _bool(table, "fd", None, source, key)
+    if fd is None and fd_used:
+        fd = True
+    return BusConfig(interface, channel, bitrate, dict(kwargs), lo, hi, exit_on_error, fd, origin)
 
 
-def _output(table: Any, base_dir: Path, source: str) -> OutputConfig:
+def _output(table: Any, base_dir: Path, source: str) -> tuple[OutputConfig, Database]:
     if not isinstance(table, dict):
         raise ConfigError(f"{source}: output: must be a table")
     _check_keys(table, _OUTPUT_KEYS, source, "output")
@@ -488,7 +505,13 @@ def _output(table: Any, base_dir: Path, source: str) -> OutputConfig:
         missing = sorted(needed - {s.name for s in message.signals})
         if missing:
             raise ConfigError(f"{source}: output.{key} = {name!r}: lacks signals {missing}")
-    return OutputConfig(dbc, state, warning)
+    j1939 = {
+        "source_address": _integer(table, "source_address", source, "output", 0, 253),
+        "priority": _integer(table, "priority", source, "output", 0, 7),
+        "state_pgn": _integer(table, "state_pgn", source, "output", 0, 0x3FFFF),
+        "warning_pgn": _integer(table, "warning_pgn", source, "output", 0, 0x3FFFF),
+    }
+    return OutputConfig(dbc, state, warning, **j1939), db
 
 
 def _message(db: Database, name: Any, source: str, key: str) -> Message:
@@ -513,6 +536,106 @@ def _signal_name(message: Message, table: dict[str, Any], key: str, source: str,
     return name
 
 
+def _mux(
+    message: Message, signal: str, table: dict[str, Any], source: str, prefix: str
+) -> int | None:
+    """The multiplexer value that carries `signal` (None: the message is not multiplexed)."""
+    mux = _integer(table, "mux", source, prefix, 0, 2**32 - 1)
+    sig = message.get_signal_by_name(signal)
+    ids = sig.multiplexer_ids
+    if not message.is_multiplexed() or not ids:
+        if mux is not None:
+            raise ConfigError(
+                f"{source}: {prefix}.mux = {mux}: {message.name}.{signal} is not multiplexed"
+            )
+        return None
+    if message.get_signal_by_name(sig.multiplexer_signal).multiplexer_ids:
+        raise ConfigError(
+            f"{source}: {prefix}.signal = {signal!r}: nested multiplexing is not supported"
+        )
+    if mux is None or mux not in ids:
+        raise ConfigError(
+            f"{source}: {prefix}.mux = {mux!r}: {message.name}.{signal} is sent with "
+            f"multiplexer {sig.multiplexer_signal} in {sorted(ids)}; name one"
+        )
+    return mux
+
+
+def _data_id(value: Any, message: Message, algorithm: str, source: str, prefix: str) -> DataId:
+    spec = ALGORITHMS[algorithm]
+    allowed = sorted(spec.data_id)
+    where = f"{source}: {prefix}.data_id = {value!r}"
+    if value is None:
+        if spec.default_data_id == "frame":
+            return message.frame_id & 0xFF  # the project's convention (see e2e.py)
+        if "none" in spec.data_id:
+            return None
+        raise ConfigError(f"{where}: {algorithm} needs a data ID ({', '.join(allowed)})")
+    if value == "none":
+        result: DataId = None
+    elif isinstance(value, list):
+        if len(value) != 16 or not all(
+            isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 255 for v in value
+        ):
+            raise ConfigError(f"{where}: a list must hold 16 integers in [0, 255]")
+        result = tuple(value)
+    elif isinstance(value, int) and not isinstance(value, bool) and 0 <= value <= 0xFFFF:
+        result = value
+    else:
+        raise ConfigError(f'{where}: must be "none", an integer or a list of 16 integers')
+    kind = data_id_kind(result)
+    if kind == "byte" and "word" in spec.data_id:
+        kind = "word"
+    if kind not in spec.data_id:
+        raise ConfigError(f"{where}: {algorithm} takes a data ID of kind {', '.join(allowed)}")
+    return result
+
+
+def checksum_field(message: Message, crc_signal: str) -> Field:
+    """Where `crc_signal` sits in the payload, for rollcan.gateway.checksums."""
+    sig = message.get_signal_by_name(crc_signal)
+    return Field(
+        lsb_shift(sig, message.length), sig.length, sig.byte_order == "big_endian", message.length
+    )
+
+
+def _checksum(
+    message: Message, table: dict[str, Any], counter: str | None, source: str, prefix: str
+) -> tuple[str | None, str | None, DataId]:
+    crc = _signal_name(message, table, "crc_signal", source, prefix)
+    algorithm = table.get("crc_algorithm")
+    if crc is None:
+        if algorithm is not None or table.get("data_id") is not None:
+            raise ConfigError(f"{source}: {prefix}: crc_algorithm/data_id need crc_signal")
+        return None, None, None
+    if algorithm is None:
+        algorithm = "crc8_sae_j1850"
+    if not isinstance(algorithm, str) or algorithm not in ALGORITHMS:
+        raise ConfigError(
+            f"{source}: {prefix}.crc_algorithm = {algorithm!r}: must be one of "
+            f"{', '.join(sorted(ALGORITHMS))}"
+        )
+    spec = ALGORITHMS[algorithm]
+    sig = message.get_signal_by_name(crc)
+    field = checksum_field(message, crc)
+    if sig.is_signed or sig.length != spec.bits or (spec.whole_bytes and field.byte_range is None):
+        whole = " of whole bytes" if spec.whole_bytes else ""
+        raise ConfigError(
+            f"{source}: {prefix}.crc_signal = {crc!r}: {algorithm} needs an unsigned "
+            f"{spec.bits}-bit field{whole}"
+        )
+    if field.shift < 0 or field.shift + field.bits > 8 * message.length:
+        raise ConfigError(f"{source}: {prefix}.crc_signal = {crc!r}: not inside the payload")
+    data_id = _data_id(table.get("data_id"), message, algorithm, source, prefix)
+    needs_counter = spec.needs_counter or isinstance(data_id, tuple)
+    if needs_counter and counter is None:
+        raise ConfigError(
+            f"{source}: {prefix}.crc_algorithm = {algorithm!r}: with this data ID it reads "
+            "the alive counter: counter_signal is required"
+        )
+    return crc, algorithm, data_id
+
+
 def _input(
     name: str, table: Any, db: Database, vehicle: VehicleParams, source: str
 ) -> InputMapping:
@@ -527,6 +650,8 @@ def _input(
             raise ConfigError(f"{source}: {prefix}.{key}: required")
     message = _message(db, table["message"], source, f"{prefix}.message")
     signal = _signal_name(message, table, "signal", source, prefix)
+    if signal is None:
+        raise ConfigError(f"{source}: {prefix}.signal: required")
     unit = table.get("unit", "")
     if not isinstance(unit, str) or unit not in UNITS:
         raise ConfigError(
@@ -552,6 +677,7 @@ def _input(
         table, "timeout", DEFAULT_TIMEOUT_PERIODS * period, source, prefix, lo=period, hi=600.0
     )
     counter = _signal_name(message, table, "counter_signal", source, prefix)
+    max_delta = 1
     if counter is not None:
         sig = message.get_signal_by_name(counter)
         if sig.is_signed or sig.scale != 1 or sig.offset != 0 or not 1 <= sig.length <= 16:
@@ -559,24 +685,30 @@ def _input(
                 f"{source}: {prefix}.counter_signal = {counter!r}: must be an unsigned raw "
                 "integer of 1..16 bits"
             )
-    crc = _signal_name(message, table, "crc_signal", source, prefix)
-    algorithm = table.get("crc_algorithm")
-    data_id = table.get("data_id")
-    if crc is not None:
-        crc_byte_index(message, crc, source, prefix)
-        if algorithm is None:
-            algorithm = "crc8_sae_j1850"
-        if not isinstance(algorithm, str) or algorithm not in CRC_ALGORITHMS:
+        modulo = 1 << sig.length
+        max_delta = _integer(table, "max_delta_counter", source, prefix, 1, modulo - 1) or 1
+    elif "max_delta_counter" in table:
+        raise ConfigError(f"{source}: {prefix}: max_delta_counter needs counter_signal")
+    crc, algorithm, data_id = _checksum(message, table, counter, source, prefix)
+    mux = _mux(message, signal, table, source, prefix)
+    valid = _signal_name(message, table, "valid_signal", source, prefix)
+    for key, other in (("valid_signal", valid), ("counter_signal", counter), ("crc_signal", crc)):
+        ids = message.get_signal_by_name(other).multiplexer_ids if other else None
+        if ids and mux not in ids:
             raise ConfigError(
-                f"{source}: {prefix}.crc_algorithm = {algorithm!r}: must be one of "
-                f"{', '.join(sorted(CRC_ALGORITHMS))}"
+                f"{source}: {prefix}.{key} = {other!r}: sent only with multiplexer values "
+                f"{sorted(ids)}, not with this input's mux = {mux}"
             )
-        if data_id is None:
-            data_id = message.frame_id & 0xFF  # the project's convention (see e2e.py)
-        if isinstance(data_id, bool) or not isinstance(data_id, int) or not 0 <= data_id <= 255:
-            raise ConfigError(f"{source}: {prefix}.data_id = {data_id!r}: must be in [0, 255]")
-    elif algorithm is not None or data_id is not None:
-        raise ConfigError(f"{source}: {prefix}: crc_algorithm/data_id need crc_signal")
+    source_address = _integer(table, "source_address", source, prefix, 0, 253)
+    j1939 = _bool(table, "j1939", None, source, prefix)
+    if j1939 is None:
+        j1939 = source_address is not None or message.protocol == "j1939"
+    if j1939 and not message.is_extended_frame:
+        raise ConfigError(
+            f"{source}: {prefix}: j1939 needs a 29-bit message, {message.name} is not"
+        )
+    if source_address is not None and not j1939:
+        raise ConfigError(f"{source}: {prefix}.source_address: needs j1939 = true")
     return InputMapping(
         name=name,
         message=message.name,
@@ -585,11 +717,16 @@ def _input(
         offset=offset,
         period=period,
         timeout=timeout,
-        valid_signal=_signal_name(message, table, "valid_signal", source, prefix),
+        valid_signal=valid,
         counter_signal=counter,
         crc_signal=crc,
         crc_algorithm=algorithm,
         data_id=data_id,
+        max_delta_counter=max_delta,
+        mux=mux,
+        j1939=bool(j1939),
+        source_address=source_address,
+        range_check=bool(_bool(table, "range_check", True, source, prefix)),
     )
 
 
@@ -609,12 +746,10 @@ def _check_shared_checks(inputs: tuple[InputMapping, ...], source: str) -> None:
     first: dict[str, InputMapping] = {}
     for m in inputs:
         other = first.setdefault(m.message, m)
-        mine = (m.counter_signal, m.crc_signal, m.crc_algorithm, m.data_id)
-        theirs = (other.counter_signal, other.crc_signal, other.crc_algorithm, other.data_id)
-        if mine != theirs:
+        if m.checks != other.checks:
             raise ConfigError(
                 f"{source}: inputs.{m.name} and inputs.{other.name} read message {m.message} "
-                f"with different counter/CRC settings {mine} vs {theirs}"
+                f"with different counter/CRC/J1939 settings {m.checks} vs {other.checks}"
             )
 
 
@@ -628,3 +763,14 @@ def _check_one_input_per_signal(inputs: tuple[InputMapping, ...], source: str) -
                 f"{source}: inputs.{m.name}.signal = {m.signal!r}: {m.message}.{m.signal} is "
                 f"already read by inputs.{other}; each signal can feed one input only"
             )
+
+
+def _check_strictly(db: Database, names: set[str], source: str) -> None:
+    """cantools' strict checks (overlapping signals, signals outside the payload) on the
+    mapped messages, whatever the rest of the DBC holds."""
+    for name in sorted(names):
+        message = db.get_message_by_name(name)
+        try:
+            message.refresh(strict=True)
+        except Exception as exc:  # cantools raises its own Error types here
+            raise ConfigError(f"{source}: messages.{name}: {exc}") from None

@@ -1,7 +1,8 @@
 """What the gateway counts: every frame in, every frame out, every rejection by reason.
 
 Nothing is dropped silently: a received frame is exactly one of decoded, ignored
-(unmapped ID), error frame or rejected (one reason); a decoded frame can still reject
+(unmapped ID, or a multiplexer value no input reads), error frame or rejected (one
+reason); a decoded frame can still reject
 single signals (out of range, not finite, the sensor's own valid bit clear).
 """
 
@@ -18,7 +19,8 @@ class Reject(StrEnum):
 
     DLC = "dlc"  # payload length differs from the DBC's
     CRC = "crc"
-    COUNTER = "counter"  # alive counter repeated or skipped
+    COUNTER = "counter"  # alive counter jumped by more than max_delta_counter
+    COUNTER_REPEATED = "counter_repeated"  # alive counter the same as the frame before
     DECODE = "decode"  # cantools could not decode the payload
     FD_NOT_MAPPED = "fd_not_mapped"  # a CAN FD frame on the ID of a classical message
     TIME = "time"  # its arrival time is not a finite number
@@ -32,6 +34,7 @@ FRAME_REASONS = (
     Reject.DLC,
     Reject.CRC,
     Reject.COUNTER,
+    Reject.COUNTER_REPEATED,
     Reject.DECODE,
     Reject.FD_NOT_MAPPED,
     Reject.TIME,
@@ -52,6 +55,12 @@ class Counts:
     signal_rejected: Counter[tuple[str, Reject]] = field(default_factory=Counter)
     """Signals of decoded frames rejected, by (input name, reason)."""
     decoded_by_message: Counter[str] = field(default_factory=Counter)
+    ignored_mux: Counter[str] = field(default_factory=Counter)
+    """Frames of a mapped multiplexed message whose multiplexer value no input reads, by
+    message (they count in `ignored` too, after passing the message's checks)."""
+    counter_jumps: Counter[str] = field(default_factory=Counter)
+    """Frames accepted after their alive counter jumped by 2..max_delta_counter (frames
+    lost in between), by message."""
     went_stale: Counter[str] = field(default_factory=Counter)
     """How often each input turned stale (fresh -> stale transitions)."""
     steps: int = 0

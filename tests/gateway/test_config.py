@@ -68,12 +68,12 @@ def _write(tmp_path: Path, text: str) -> Path:
         (
             "[inputs.ay_m]\nmessage = 'IMU_YAW_ACCEL'\nsignal = 'LatAccel'\n"
             "crc_signal = 'LatAccel'",
-            "inputs.ay_m.crc_signal = 'LatAccel': must be one whole unsigned byte",
+            "inputs.ay_m.crc_signal = 'LatAccel': crc8_sae_j1850 needs an unsigned 8-bit field",
         ),
         (
             "[inputs.ay_m]\nmessage = 'IMU_YAW_ACCEL'\nsignal = 'LatAccel'\n"
             "crc_signal = 'IMU_YAW_ACCEL_CRC'\ncrc_algorithm = 'md5'",
-            "inputs.ay_m.crc_algorithm = 'md5': must be one of crc8_autosar, crc8_sae_j1850",
+            "inputs.ay_m.crc_algorithm = 'md5': must be one of autosar_p01, autosar_p01_alt",
         ),
         (
             "[inputs.ay_m]\nmessage = 'IMU_YAW_ACCEL'\nsignal = 'LatAccel'\n"

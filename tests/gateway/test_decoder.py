@@ -81,11 +81,11 @@ def test_counter_skip_and_repeat_rejected_then_resynchronised(gw, encoder) -> No
     gw.on_frame(frames[2], 0.01)  # skipped one: rejected
     gw.on_frame(frames[3], 0.02)  # follows the one seen: accepted
     gw.on_frame(frames[3], 0.03)  # repeated: rejected
-    assert gw.counts.rejected == {Reject.COUNTER: 2}
+    assert gw.counts.rejected == {Reject.COUNTER: 1, Reject.COUNTER_REPEATED: 1}
     assert gw.counts.decoded == 2
     # After a silence longer than the timeout, any counter value restarts the sequence.
     gw.on_frame(frames[0], 1.0)
-    assert gw.counts.rejected == {Reject.COUNTER: 2}
+    assert gw.counts.rejected == {Reject.COUNTER: 1, Reject.COUNTER_REPEATED: 1}
     assert gw.counts.decoded == 3
 
 

@@ -1,0 +1,168 @@
+"""One mapped message's receive state: how it is parsed, checked and followed in time.
+
+A `MessageState` holds, for one message, every rule a frame of it must pass and the state
+those rules need: the payload length and CAN FD flag, the checksum (a
+rollcan.gateway.checksums.Protection), the alive counter (AUTOSAR semantics: a step of 1
+to `max_delta_counter` is accepted, a repeated value or a larger jump is not; a message
+silent for longer than its shortest input timeout may restart its counter anywhere), the
+multiplexer value that selects which inputs a frame carries, and the decoder of its
+signals. `receive` applies them in order and says what the frame is.
+"""
+
+from __future__ import annotations
+
+import math
+
+from cantools.database.can import Message
+
+from rollcan.estimation.signals import PLAUSIBLE_LIMIT
+from rollcan.gateway.checksums import bind
+from rollcan.gateway.config import checksum_field
+from rollcan.gateway.counts import Counts, Reject
+from rollcan.gateway.schema import InputMapping
+from rollcan.gateway.unpacker import Unpacker
+
+InputRule = tuple
+"""(input name, signal, DBC min, DBC max, valid signal, scale, offset, plausible limit)."""
+
+J1939_PDU1_LIMIT = 240
+"""PDU format values below it are PDU1: the PDU-specific byte is a destination address."""
+
+
+def j1939_pgn(frame_id: int) -> int:
+    """The PGN of a 29-bit J1939 ID (a PDU1 message's destination address masked out)."""
+    pgn = (frame_id >> 8) & 0x3FFFF
+    if (pgn >> 8) & 0xFF < J1939_PDU1_LIMIT:
+        pgn &= 0x3FF00
+    return pgn
+
+
+def j1939_filter(pgn: int, source_address: int | None) -> dict[str, int | bool]:
+    """A python-can filter for `pgn` from any priority (and any source unless given)."""
+    mask = 0x3FFFF00 if (pgn >> 8) & 0xFF >= J1939_PDU1_LIMIT else 0x3FF0000
+    can_id = pgn << 8
+    if source_address is not None:
+        mask |= 0xFF
+        can_id |= source_address
+    return {"can_id": can_id, "can_mask": mask, "extended": True}
+
+
+def is_fd_message(message: Message) -> bool:
+    """A CAN FD message: marked so in the DBC, or longer than a classical frame."""
+    return bool(message.is_fd) or message.length > 8
+
+
+class MessageState:
+    """Receive state and rules of one mapped message (built once at start)."""
+
+    def __init__(self, message: Message, mappings: list[InputMapping], counts: Counts) -> None:
+        self.message = message
+        self.name = message.name
+        self.length = message.length
+        self.is_fd = is_fd_message(message)
+        self.mappings = mappings
+        self.counts = counts
+        first = mappings[0]  # config guarantees all inputs of a message share the checks
+        self.j1939 = first.j1939
+        self.source_address = first.source_address
+        self.protection = None
+        if first.crc_signal is not None and first.crc_algorithm is not None:
+            field = checksum_field(message, first.crc_signal)
+            self.protection = bind(first.crc_algorithm, message.frame_id, field, first.data_id)
+        prot = self.protection
+        self.crc_compute = prot.compute if prot is not None else None
+        self.crc_byte = prot.byte if prot is not None else None
+        self.crc_read = prot.read if prot is not None else None
+        self.counter = first.counter_signal
+        self.counter_modulo = 1
+        if self.counter is not None:
+            self.counter_modulo = 1 << message.get_signal_by_name(self.counter).length
+        self.max_delta = first.max_delta_counter
+        # Resynchronise the counter after a gap: a message silent for longer than its
+        # shortest timeout may restart anywhere (ECU reset), which is not a fault.
+        self.resync_after = min(m.timeout for m in mappings)
+        self.last_counter: int | None = None
+        self.last_stamp = -math.inf
+        self.mux_signal = None
+        if any(m.mux is not None for m in mappings):
+            signal = message.get_signal_by_name(
+                next(m.signal for m in mappings if m.mux is not None)
+            )
+            self.mux_signal = signal.multiplexer_signal
+        # Per input, what decode needs, unpacked once: attribute lookups cost per frame.
+        rules: dict[int | None, list[InputRule]] = {}
+        for m in mappings:
+            sig = message.get_signal_by_name(m.signal)
+            lo, hi = (sig.minimum, sig.maximum) if m.range_check else (None, None)
+            rule = (m.name, m.signal, lo, hi, m.valid_signal, m.scale, m.offset)
+            rules.setdefault(m.mux, []).append((*rule, PLAUSIBLE_LIMIT[m.name]))
+        always = tuple(rules.pop(None, ()))
+        self.inputs = always
+        """The rules of the inputs every frame carries (all of them without a multiplexer)."""
+        self.by_mux = {value: always + tuple(group) for value, group in rules.items()}
+        """Multiplexer value -> the rules of the inputs its frames carry."""
+        needed = [m.signal for m in mappings] + [m.valid_signal for m in mappings]
+        needed += [self.counter, self.mux_signal]
+        needed = [name for name in needed if name is not None]
+        problem = Unpacker.problem(message, needed)
+        self.unpack = Unpacker(message, needed) if problem is None else None
+        """The fast decoder, or None: cantools' Message.decode (`problem` says why)."""
+        self.unpack_problem = problem
+
+    def decode(self, data: bytes) -> dict[str, int | float]:
+        """The needed signals of a payload of the right length (cantools may raise)."""
+        if self.unpack is not None:
+            return self.unpack(data)
+        return self.message.decode(data, decode_choices=False, scaling=True)
+
+    def check_counter(self, value: int, now: float) -> Reject | None:
+        """Judge the alive counter `value` of a frame received at `now` (s)."""
+        previous = self.last_counter if now - self.last_stamp <= self.resync_after else None
+        # Remember even a bad value: the next frame is judged against the last one seen,
+        # so a glitch costs two frames (itself and the next), not every frame until the
+        # counter wraps.
+        self.last_counter, self.last_stamp = value, now
+        if previous is None:
+            return None
+        delta = (value - previous) % self.counter_modulo
+        if delta == 1:
+            return None
+        if delta == 0:
+            return Reject.COUNTER_REPEATED
+        if delta > self.max_delta:
+            return Reject.COUNTER
+        self.counts.counter_jumps[self.name] += 1  # accepted: frames were lost between
+        return None
+
+    def accepts(self, msg_is_fd: bool, data: bytes, now: float) -> tuple[Reject | None, dict]:
+        """(reason, decoded): the first rule `data` fails (None: it passed) and its signals."""
+        if msg_is_fd and not self.is_fd:
+            return Reject.FD_NOT_MAPPED, {}
+        if len(data) != self.length:
+            return Reject.DLC, {}
+        try:
+            decoded = self.decode(data)
+        except Exception:  # cantools raises DecodeError and struct/bitstruct errors
+            return Reject.DECODE, {}
+        counter = self.counter
+        value = int(decoded[counter]) if counter is not None else 0
+        prot = self.protection
+        if prot is not None:
+            byte = prot.byte
+            carried = data[byte] if byte is not None else prot.binding.field.read(data)
+            if carried != prot.compute(data, value):
+                return Reject.CRC, decoded
+        if counter is not None:
+            reason = self.check_counter(value, now)
+            if reason is not None:
+                return reason, decoded
+        return None, decoded
+
+    def rules_for(self, decoded: dict) -> tuple[InputRule, ...] | None:
+        """The inputs this frame carries; None if its multiplexer value carries none."""
+        if self.mux_signal is None:
+            return self.inputs
+        rules = self.by_mux.get(int(decoded[self.mux_signal]))
+        if rules is None:
+            return self.inputs or None
+        return rules
