@@ -65,9 +65,11 @@ def test_signal_ends_the_daemon_within_one_step(tmp_path, signum) -> None:
     stderr = proc.stderr.read()
     assert status == 0, stderr
     # The loop ends at the next step (10 ms), the link thread at once (it waits on an
-    # Event). The process then still has to unload numpy and scipy.
+    # Event); the process then unloads numpy and scipy. The promise: gone within 1 s of
+    # the signal, with status 0 (tests/vm sizes its own bound to the emulated guest).
+    print(f"signal {signum!r}: STOPPING=1 after {stopping:.3f} s, exited after {exited:.3f} s")
     assert stopping < 0.5, stopping
-    assert exited < 3.0, exited
+    assert exited < 1.0, exited
     assert "rollcan running: virtual" in stderr
 
 
