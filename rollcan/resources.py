@@ -18,7 +18,7 @@ from pathlib import Path
 
 SHIPPED = {
     "dbc": ("*.dbc",),
-    "examples": ("**/*.toml", "**/*.dbc"),
+    "examples": ("**/*.toml", "**/*.dbc", "**/LICENSE.*"),
     "systemd": ("*.service", "*.network", "*.netdev", "*.toml"),
     "docs": ("*.md", "*.toml"),
 }

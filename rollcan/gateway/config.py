@@ -144,6 +144,7 @@ _INPUT_KEYS = _MESSAGE_KEYS | {
     "valid_signal",
     "mux",
     "range_check",
+    "sign_signal",
 }
 
 
@@ -350,6 +351,7 @@ def describe(config: GatewayConfig) -> str:
             else "",
             f"crc={m.crc_signal}:{m.crc_algorithm}:data_id={did_text}" if m.crc_signal else "",
             "range_check=false" if not m.range_check else "",
+            f"sign={m.sign_signal}" if m.sign_signal else "",
         ]
         line = (
             f"  {name:<9} {m.message}.{m.signal} scale={m.scale:.9g} offset={m.offset:g} "
@@ -692,7 +694,9 @@ def _input(
     crc, algorithm, data_id = _checksum(message, table, counter, source, prefix)
     mux = _mux(message, signal, table, source, prefix)
     valid = _signal_name(message, table, "valid_signal", source, prefix)
-    for key, other in (("valid_signal", valid), ("counter_signal", counter), ("crc_signal", crc)):
+    sign = _signal_name(message, table, "sign_signal", source, prefix)
+    checked = (("valid_signal", valid), ("sign_signal", sign), ("counter_signal", counter))
+    for key, other in (*checked, ("crc_signal", crc)):
         ids = message.get_signal_by_name(other).multiplexer_ids if other else None
         if ids and mux not in ids:
             raise ConfigError(
@@ -727,6 +731,7 @@ def _input(
         j1939=bool(j1939),
         source_address=source_address,
         range_check=bool(_bool(table, "range_check", True, source, prefix)),
+        sign_signal=sign,
     )
 
 

@@ -156,9 +156,9 @@ class InputDecoder:
         counts.decoded += 1
         counts.decoded_by_message[dec.name] += 1
         values = []
-        for name, signal, lo, hi, valid_signal, scale, offset, plausible in rules:
+        for name, signal, lo, hi, valid_signal, scale, offset, plausible, sign in rules:
             raw = float(decoded[signal])
-            si = raw * scale + offset
+            si = (-raw if sign is not None and decoded[sign] else raw) * scale + offset
             if not math.isfinite(raw):
                 reason = Reject.NOT_FINITE
             elif (lo is not None and raw < lo) or (hi is not None and raw > hi):

@@ -73,6 +73,9 @@ class InputFrameEncoder:
                 continue
             sig = msg.get_signal_by_name(m.signal)
             value = (getattr(inputs, m.name) - m.offset) / m.scale
+            if m.sign_signal is not None:
+                values[m.sign_signal] = int(value < 0)
+                value = abs(value)
             if sig.minimum is not None and m.range_check:
                 value = max(value, sig.minimum)
             if sig.maximum is not None and m.range_check:

@@ -23,7 +23,8 @@ from rollcan.gateway.schema import InputMapping
 from rollcan.gateway.unpacker import Unpacker
 
 InputRule = tuple
-"""(input name, signal, DBC min, DBC max, valid signal, scale, offset, plausible limit)."""
+"""(input name, signal, DBC min, DBC max, valid signal, scale, offset, plausible limit,
+sign signal)."""
 
 J1939_PDU1_LIMIT = 240
 """PDU format values below it are PDU1: the PDU-specific byte is a destination address."""
@@ -95,13 +96,14 @@ class MessageState:
             sig = message.get_signal_by_name(m.signal)
             lo, hi = (sig.minimum, sig.maximum) if m.range_check else (None, None)
             rule = (m.name, m.signal, lo, hi, m.valid_signal, m.scale, m.offset)
-            rules.setdefault(m.mux, []).append((*rule, PLAUSIBLE_LIMIT[m.name]))
+            rules.setdefault(m.mux, []).append((*rule, PLAUSIBLE_LIMIT[m.name], m.sign_signal))
         always = tuple(rules.pop(None, ()))
         self.inputs = always
         """The rules of the inputs every frame carries (all of them without a multiplexer)."""
         self.by_mux = {value: always + tuple(group) for value, group in rules.items()}
         """Multiplexer value -> the rules of the inputs its frames carry."""
         needed = [m.signal for m in mappings] + [m.valid_signal for m in mappings]
+        needed += [m.sign_signal for m in mappings]
         needed += [self.counter, self.mux_signal]
         needed = [name for name in needed if name is not None]
         problem = Unpacker.problem(message, needed)

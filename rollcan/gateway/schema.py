@@ -74,7 +74,7 @@ class InputMapping:
     inputs that share a message must agree on them. `mux`: the multiplexer value whose
     frames carry the signal. `j1939`: matched by PGN (priority and, unless
     `source_address` is given, source address ignored). `range_check`: reject values
-    outside the DBC's [min, max].
+    outside the DBC's [min, max] (of the magnitude, with a `sign_signal`).
     """
 
     name: str
@@ -94,6 +94,8 @@ class InputMapping:
     j1939: bool = False
     source_address: int | None = None
     range_check: bool = True
+    sign_signal: str | None = None
+    """A sign-magnitude value's sign bit (1 = negative), as VW sends angles and rates."""
 
     @property
     def flag(self) -> Input:
