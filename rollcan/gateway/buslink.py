@@ -53,24 +53,6 @@ Beyond it the timestamp is taken to be on another clock than the wall clock (an
 adapter's), and the frame is used by the step that drains it.
 """
 
-RecvInternal = Callable[[float], tuple[can.Message | None, bool]]
-
-
-def _reader(bus: can.BusABC) -> tuple[RecvInternal, Callable[[can.Message], bool]]:
-    """(read, matches): a non-blocking read of one frame, and the bus's software filter.
-
-    Not `bus.recv(0)`: python-can's recv returns None as soon as its timeout has passed
-    after a frame its *software* filter dropped (the virtual bus filters that way; only
-    interfaces with kernel or hardware filters, such as SocketCAN, hand over filtered
-    frames), so with timeout 0 a drain would stop at the first unmapped frame and leave
-    the rest queued. BusABC.recv is this same `_recv_internal` + `_matches_filters` pair
-    (the interface contract of python-can) with a deadline around it; an interface that
-    replaces recv itself is read through its recv.
-    """
-    if type(bus).recv is not can.BusABC.recv:
-        return (lambda timeout: (bus.recv(timeout), True)), (lambda msg: True)
-    return bus._recv_internal, bus._matches_filters
-
 
 class BusLink:
     """Owns the python-can bus; `drain(now)` (from the loop thread) calls `on_frame(msg, now)`."""
@@ -98,8 +80,6 @@ class BusLink:
         self._clock = clock
         self._lock = threading.Lock()
         self._bus: can.BusABC | None = None
-        self._read: RecvInternal | None = None
-        self._matches: Callable[[can.Message], bool] | None = None
         self._delivered = False  # a frame came since the bus opened (resets the back-off)
         self._held: list[can.Message] = []  # received after the deadline of the last drain
         self._stop = threading.Event()
@@ -179,14 +159,15 @@ class BusLink:
         bus = self._bus
         if bus is None:
             return handed
-        read, matches = self._read, self._matches
-        assert read is not None and matches is not None
+        recv = bus.recv
         hold = self._held
         got = False
         budget = DRAIN_MAX
         while budget:
             try:
-                msg, filtered = read(0.0)
+                # python-can's public recv: buses are opened without software filters
+                # (daemon.open_bus_config), so recv(0) returns every queued frame.
+                msg = recv(0.0)
             except Exception as exc:  # any interface error; a closed bus raises plain errors
                 self._delivered = self._delivered or got
                 self._fail(bus, f"receive failed: {exc}", exc)
@@ -195,14 +176,13 @@ class BusLink:
                 break
             budget -= 1
             got = True
-            if filtered or matches(msg):
-                # Once one frame is held, so is every later one: frames go to on_frame in
-                # the order they came.
-                if hold or after < msg.timestamp <= ahead:
-                    hold.append(msg)
-                else:
-                    on_frame(msg, now)
-                    handed += 1
+            # Once one frame is held, so is every later one: frames go to on_frame in the
+            # order they came.
+            if hold or after < msg.timestamp <= ahead:
+                hold.append(msg)
+            else:
+                on_frame(msg, now)
+                handed += 1
         else:
             self.drains_capped += 1
         if got:
@@ -245,10 +225,8 @@ class BusLink:
                 self._stop.wait(backoff)
                 backoff = min(2 * backoff, self.reopen_max)
                 continue
-            read, matches = _reader(bus)
             self._wake.clear()
             with self._lock:
-                self._read, self._matches = read, matches
                 self._delivered = False
                 self._bus = bus
             opened_at = self._clock()

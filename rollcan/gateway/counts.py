@@ -74,6 +74,8 @@ class Counts:
     """Output values clipped to the DBC range, by signal."""
     not_finite_out: Counter[str] = field(default_factory=Counter)
     """Output values that were NaN/inf and sent as 0 with their valid bit clear, by signal."""
+    output_bus_received: int = 0
+    """Frames received on the [output_bus] (drained each step so no queue grows; unused)."""
     bus_errors: int = 0
     bus_reopens: int = 0
     estimator_restarts: int = 0

@@ -33,7 +33,7 @@ from typing import Any
 import can
 
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink
-from rollcan.gateway.config import GatewayConfig, load_config, with_bus
+from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
 from rollcan.gateway.gateway import Bank, Gateway, StepResult
 from rollcan.gateway.notify import SystemdNotifier
@@ -50,11 +50,26 @@ _RESTART = -1
 
 def open_python_can_bus(config: GatewayConfig, filters: list[dict[str, Any]]) -> can.BusABC:
     """can.Bus from the [bus] config, receiving only `filters` (kernel-side on SocketCAN)."""
-    bus = config.bus
+    return open_bus_config(config.bus, filters)
+
+
+KERNEL_FILTERED = frozenset({"socketcan"})
+"""Interfaces whose receive filters run in the kernel or the adapter: only they are given
+can_filters. python-can filters the others in software inside recv, and recv(0) returns
+None at the first frame it filters out, which would end a drain early; unfiltered, every
+frame reaches the decoder, which counts the unmapped ones as ignored."""
+
+
+def open_bus_config(bus: BusConfig, filters: list[dict[str, Any]] | None) -> can.BusABC:
+    """can.Bus of one [bus] table (kernel filters where the interface has them)."""
     kwargs = dict(bus.kwargs)
     if bus.bitrate is not None:
         kwargs["bitrate"] = bus.bitrate
-    return can.Bus(interface=bus.interface, channel=bus.channel, can_filters=filters, **kwargs)
+    if bus.fd:
+        kwargs.setdefault("fd", True)
+    if bus.interface in KERNEL_FILTERED and filters is not None:
+        kwargs["can_filters"] = filters
+    return can.Bus(interface=bus.interface, channel=bus.channel, **kwargs)
 
 
 class Daemon:
@@ -67,6 +82,7 @@ class Daemon:
         config_path: str | Path | None = None,
         bus_overrides: dict[str, Any] | None = None,
         open_bus: BusFactory = open_python_can_bus,
+        open_output_bus: Callable[[GatewayConfig], can.BusABC] | None = None,
         notifier: SystemdNotifier | None = None,
         bank_factory: Callable[[GatewayConfig], Bank] | None = None,
         gateway_factory: Callable[[GatewayConfig, Bank | None], Gateway] = Gateway,
@@ -76,6 +92,9 @@ class Daemon:
         self.config_path = config_path
         self.bus_overrides = bus_overrides or {}
         self._open_bus = open_bus
+        self._open_output_bus = open_output_bus or (
+            lambda config: open_bus_config(config.output_bus, None)
+        )
         self.notifier = notifier if notifier is not None else SystemdNotifier()
         self._bank_factory = bank_factory
         self._gateway_factory = gateway_factory
@@ -84,6 +103,8 @@ class Daemon:
         self._reload = threading.Event()
         self.gateway: Gateway | None = None
         self.link: BusLink | None = None
+        self.out_link: BusLink | None = None
+        """The [output_bus] link, or None: outputs go to `link`."""
         self.stats: DaemonStats | None = None
         self._next: tuple[GatewayConfig, Gateway] | None = None  # accepted by a reload
         self.running = threading.Event()
@@ -159,10 +180,31 @@ class Daemon:
             config.rate_hz,
         )
         self.link.start()
+        self.out_link = None
+        if config.output_bus is not None:
+            out = config.output_bus
+
+            def on_output_bus_frame(msg: can.Message, now: float) -> None:
+                gateway.counts.output_bus_received += 1  # drained so no queue grows
+
+            self.out_link = BusLink(
+                open_bus=lambda: self._open_output_bus(config),
+                on_frame=on_output_bus_frame,
+                on_fault=gateway.mark_bus_fault,
+                counts=gateway.counts,
+                reopen_min=out.reopen_min,
+                reopen_max=out.reopen_max,
+                exit_on_error=out.exit_on_error,
+                send_timeout=config.period / 2,
+                clock=self._clock,
+            )
+            self.out_link.start()
 
     def _shutdown(self) -> None:
         if self.link is not None:
             self.link.stop()
+        if self.out_link is not None:
+            self.out_link.stop()
         self.running.clear()
 
     def _reload_config(self) -> bool:
@@ -187,6 +229,7 @@ class Daemon:
     def _loop(self) -> int:
         gateway, link, config = self.gateway, self.link, self.config
         assert gateway is not None and link is not None
+        out_link = self.out_link or link
         period = config.period
         clock = self._clock
         watchdog = self.notifier.watchdog_interval
@@ -226,6 +269,8 @@ class Daemon:
                 deadline = t_start + k * period
             try:
                 link.drain(deadline)
+                if out_link is not link:
+                    out_link.drain(deadline)
                 result = gateway.step(deadline, deadline - previous)
                 previous = deadline
                 if result.states.restarted:
@@ -233,7 +278,7 @@ class Daemon:
                         "the loop stalled for %.3f s (more than max_dt): estimators restarted",
                         result.dt,
                     )
-                sent = [link.send(frame) for frame in result.frames]
+                sent = [out_link.send(frame) for frame in result.frames]
                 if result.bus_fault and all(sent):
                     gateway.clear_bus_fault(result)
             except Exception:
@@ -246,8 +291,9 @@ class Daemon:
                     )
                 k += 1
                 continue
-            if link.fatal is not None:
-                log.error("exiting on bus error (exit_on_error): %s", link.fatal)
+            fatal = link.fatal or out_link.fatal
+            if fatal is not None:
+                log.error("exiting on bus error (exit_on_error): %s", fatal)
                 now = clock()
                 self._publish("stopped", health_before, now - last_health, now - t_start, result)
                 return 1

@@ -30,6 +30,7 @@ from rollcan.gateway import e2e
 from rollcan.gateway.config import OutputConfig, crc_byte_index
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.layout import lsb_shift
+from rollcan.gateway.message_state import is_fd_message
 
 FAULT_SIGNALS: dict[Input, str] = {
     Input.STEER: "FaultSteer",
@@ -95,6 +96,7 @@ class _Output:
         self.frame_id = message.frame_id
         self.data_id = message.frame_id & 0xFF
         self.is_extended_id = bool(message.is_extended_frame)
+        self.is_fd = is_fd_message(message)  # FD (with bit-rate switch) when the DBC says so
         self.limits = {s.name: (s.minimum, s.maximum) for s in message.signals}
 
     def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
@@ -108,6 +110,8 @@ class _Output:
             timestamp=now,
             arbitration_id=self.frame_id,
             is_extended_id=self.is_extended_id,
+            is_fd=self.is_fd,
+            bitrate_switch=self.is_fd,
             data=data,
         )
 
@@ -331,6 +335,20 @@ class _PackedOutput(_Output):
         return bits, big
 
 
+def j1939_id(
+    frame_id: int, pgn: int | None, source_address: int | None, priority: int | None
+) -> int:
+    """A 29-bit J1939 ID: `frame_id`'s priority, PGN and source address, each replaced
+    where given (priority << 26 | PGN << 8 | source address)."""
+    if priority is not None:
+        frame_id = (frame_id & ~(0x7 << 26)) | (priority << 26)
+    if pgn is not None:
+        frame_id = (frame_id & ~(0x3FFFF << 8)) | (pgn << 8)
+    if source_address is not None:
+        frame_id = (frame_id & ~0xFF) | source_address
+    return frame_id & 0x1FFFFFFF
+
+
 class OutputEncoder:
     """Encodes one step's States into the state and warning frames."""
 
@@ -348,6 +366,10 @@ class OutputEncoder:
         warning = db.get_message_by_name(output.warning_message)
         self.state = self._output(state, STATE_VALUES, STATE_INTS, ())
         self.warning = self._output(warning, WARNING_VALUES, WARNING_INTS, _FAULT_BITS)
+        if output.j1939:
+            for out, pgn in ((self.state, output.state_pgn), (self.warning, output.warning_pgn)):
+                out.frame_id = j1939_id(out.frame_id, pgn, output.source_address, output.priority)
+                out.is_extended_id = True
         self._ttr_max = self.warning.limits["TimeToRollover"][1]
 
     def _output(

@@ -10,7 +10,9 @@ import can
 import pytest
 
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink
+from rollcan.gateway.daemon import open_bus_config
 from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.schema import BusConfig
 from tests.gateway.scenario import left_turn, synthesise
 
 UNMAPPED_IDS = (0x123, 0x7FE)
@@ -61,14 +63,14 @@ def _wait_until(condition, timeout: float = 5.0) -> bool:
 def test_a_bounded_drain_loses_nothing(project_config, channel) -> None:
     """More than DRAIN_MAX frames pending: each drain takes at most that; all get decoded.
 
-    Unmapped frames between them (the virtual bus drops them in its software filter)
-    must not end a drain early, as a plain recv(timeout=0) would.
+    Unmapped frames between them must not end a drain early, as recv(timeout=0) on a
+    software-filtered bus would: the daemon opens the virtual bus without filters and
+    the decoder counts the unmapped frames as ignored.
     """
     gateway = Gateway(project_config)
     filters = gateway.can_filters()
-    link = _link(
-        gateway, lambda: can.Bus(interface="virtual", channel=channel, can_filters=filters)
-    )
+    bus_config = BusConfig(interface="virtual", channel=channel)
+    link = _link(gateway, lambda: open_bus_config(bus_config, filters))
     log = synthesise(project_config, left_turn, 3.0)
     mapped = len(log)
     assert mapped > 2 * DRAIN_MAX
@@ -88,12 +90,14 @@ def test_a_bounded_drain_loses_nothing(project_config, channel) -> None:
     finally:
         link.stop()
     assert all(n <= DRAIN_MAX for n in handed)
-    assert sum(handed) == mapped
+    assert sum(handed) == sent
     assert handed[-1] == 0  # drained to the end
     assert link.drains_capped == sent // DRAIN_MAX  # those that stopped at the bound
     counts = gateway.counts
-    assert counts.received == counts.decoded == mapped
-    assert counts.total_rejected() == 0 and counts.ignored == 0
+    assert counts.received == sent
+    assert counts.decoded == mapped
+    assert counts.ignored == sent - mapped
+    assert counts.total_rejected() == 0
     assert counts.bus_errors == 0
 
 
