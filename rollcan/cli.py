@@ -209,6 +209,11 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="output directory")
+    p.add_argument(
+        "--channel",
+        metavar="NAME",
+        help="replay only this channel of a multi-channel log and write the outputs on it",
+    )
     p.set_defaults(func=_cmd_replay)
 
 
@@ -218,7 +223,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from rollcan.vehicle import ConfigError
 
     try:
-        summary = replay(args.log, output_dir(args.output), load_config(args.config))
+        summary = replay(
+            args.log, output_dir(args.output), load_config(args.config), channel=args.channel
+        )
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

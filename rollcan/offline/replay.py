@@ -126,6 +126,8 @@ class ReplaySummary:
     log: str
     frames_read: int = 0
     frames_written: int = 0
+    frames_other_channel: int = 0
+    """Frames of other channels than the one replayed (--channel)."""
     steps: int = 0
     first_t: float | None = None
     last_t: float | None = None
@@ -149,6 +151,7 @@ class ReplaySummary:
             "log": self.log,
             "frames_read": self.frames_read,
             "frames_written": self.frames_written,
+            "frames_other_channel": self.frames_other_channel,
             "steps": self.steps,
             "log_seconds": log_seconds,
             "wall_seconds": self.wall_seconds,
@@ -186,6 +189,18 @@ class _FaultTracker:
             self.intervals.setdefault(name, []).append([start, now])
         self.open.clear()
         return self.intervals
+
+
+def _on_channel(
+    frames: Iterable[can.Message], channel: str, summary: ReplaySummary, gateway: Gateway
+) -> Iterator[can.Message]:
+    """The frames of `channel`; the others counted (ignored by the gateway)."""
+    for msg in frames:
+        if str(msg.channel) == channel:
+            yield msg
+        else:
+            summary.frames_other_channel += 1
+            gateway.count_skipped(1)
 
 
 def _counted(frames: Iterable[can.Message], summary: ReplaySummary) -> Iterator[can.Message]:
@@ -258,8 +273,12 @@ def replay(
     config: GatewayConfig | None = None,
     progress: TextIO | Literal["stderr"] | None = "stderr",
     on_step: Callable[[StepResult], None] | None = None,
+    channel: str | None = None,
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
+
+    `channel`: replay only the frames of that channel of a multi-channel log (the others
+    are counted as ignored and in `frames_other_channel`) and write the outputs on it.
 
     LogError if the log cannot be read at all or holds no frame (nothing written then).
     """
@@ -283,8 +302,10 @@ def replay(
             can.Logger(output_path) as writer,
             (out_dir / "estimates.csv").open("w", newline="") as csv_file,
         ):
-            outputs = _Outputs(summary, writer, csv_file, bar, on_step, reader)
+            outputs = _Outputs(summary, writer, csv_file, bar, on_step, reader, channel)
             frames = _counted(itertools.chain([first], frames), summary)
+            if channel is not None:
+                frames = _on_channel(frames, channel, summary, gateway)
             for result in run_frames(gateway, frames, clock=clock):
                 outputs.write(result)
         # Frames the reader counted without building them: unmapped, so ignored.
@@ -313,9 +334,11 @@ class _Outputs:
         bar: _Progress | None,
         on_step: Callable[[StepResult], None] | None,
         reader: LogFile,
+        channel: str | None = None,
     ) -> None:
         self.summary, self.writer, self.bar, self.on_step = summary, writer, bar, on_step
         self.reader = reader
+        self.channel = channel
         self.faults = _FaultTracker()
         self.level = WarningLevel.NONE
         csv.writer(csv_file).writerow(ESTIMATE_COLUMNS)
@@ -329,6 +352,8 @@ class _Outputs:
         summary.steps += 1
         self.write_row(estimate_line(result))
         for frame in result.frames:
+            if self.channel is not None:
+                frame.channel = self.channel
             self.writer.on_message_received(frame)
         summary.frames_written += len(result.frames)
         self.faults.update(result.faults, result.now)

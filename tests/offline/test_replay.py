@@ -195,3 +195,23 @@ def test_summary_json_is_valid(fishhook, tmp_path):
     replay(fishhook.log, tmp_path, progress=None)
     data = json.loads((tmp_path / "summary.json").read_text())
     assert data["steps"] > 0 and "warnings" in data and "fault_intervals" in data
+
+
+def test_a_two_channel_log_replays_one_channel_and_writes_on_it(fishhook, tmp_path):
+    """The same frames on can0 and can1: without --channel every frame comes twice (its
+    counter repeats); with it, one channel replays clean and the outputs carry its name."""
+    lines = [line for line in fishhook.log.read_text().splitlines() if line.strip()]
+    both = tmp_path / "both.log"
+    both.write_text("".join(f"{line}\n{line.replace(' can0 ', ' can1 ')}\n" for line in lines))
+    assert " can0 " in lines[0]
+    mixed = replay(both, tmp_path / "mixed", progress=None).as_dict()
+    assert sum(mixed["frames_rejected"].values()) > 100  # the issue's "N rejected (counter)"
+    assert main(["replay", str(both), "--channel", "can1", "-o", str(tmp_path / "one")]) == 0
+    one = json.loads((tmp_path / "one" / "summary.json").read_text())
+    single = replay(fishhook.log, tmp_path / "single", progress=None).as_dict()
+    assert sum(one["frames_rejected"].values()) == 0
+    assert one["frames_decoded"] == single["frames_decoded"]
+    assert one["frames_other_channel"] == len(lines)
+    assert one["frames_read"] == 2 * len(lines)
+    out = list(can.LogReader(tmp_path / "one" / "output.log"))
+    assert out and {m.channel for m in out} == {"can1"}
