@@ -134,8 +134,10 @@ def test_a_minute_of_garbage_at_ten_times_the_mapped_rate(project_config, channe
     remote = sum(m.is_remote_frame for m in on_mapped)
     assert counts.rejected[Reject.FD_NOT_MAPPED] == fd
     assert counts.rejected[Reject.DLC] == len(on_mapped) - fd - remote
-    assert counts.ignored == remote
-    assert counts.received == len(drive) + len(on_mapped)
+    # The virtual bus is opened without software filters (python-can's recv(0) would
+    # stop at the first filtered frame): the unmapped garbage is received and ignored.
+    assert counts.ignored == remote + len(sent_garbage) - len(on_mapped)
+    assert counts.received == len(drive) + len(sent_garbage)
     # The period was kept: every deadline stepped or counted as an overrun, few overruns.
     deadlines = (t_end - t_start) * RATE
     assert counts.steps + counts.overruns == pytest.approx(deadlines, rel=0.05)
