@@ -20,7 +20,7 @@ SHIPPED = {
     "dbc": ("*.dbc",),
     "examples": ("**/*.toml", "**/*.dbc", "**/LICENSE.*"),
     "systemd": ("*.service", "*.network", "*.netdev", "*.toml"),
-    "docs": ("*.md", "*.toml"),
+    "docs": ("*.md",),
 }
 """Top-level folders of the repository the wheel carries under rollcan/data/, with the
 glob patterns of the files it takes from each (docs/figures stay in the sdist)."""
