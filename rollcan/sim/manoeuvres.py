@@ -210,14 +210,16 @@ LINEAR_FREQS = (0.11, 0.23, 0.37, 0.53, 0.71, 0.89)
 LINEAR_PHASES = (0.3, 1.9, 4.1, 2.6, 5.3, 0.8)
 
 
-def linear(wheelbase: float, duration: float = 100.0) -> Manoeuvre:
+def linear(
+    wheelbase: float, duration: float = 100.0, peak_g: float = 0.5, name: str = "linear"
+) -> Manoeuvre:
     """The paper's linear-range drive: v_x sweeping 5..25 m/s, sum-of-sines steering whose
-    amplitude is scaled with speed for a neutral-steer 0.5 g peak (|a_y| stays below it)."""
+    amplitude is scaled with speed for a neutral-steer `peak_g` peak (|a_y| stays below)."""
     drive = _SumOfSinesDrive(
-        wheelbase, duration, LINEAR_FREQS, LINEAR_PHASES, 0.5 * G, 15.0, 10.0, 50.0
+        wheelbase, duration, LINEAR_FREQS, LINEAR_PHASES, peak_g * G, 15.0, 10.0, 50.0
     )
-    description = "paper's linear range: v_x 5-25 m/s, sum-of-sines steering, |a_y| < 0.5 g"
-    return _sum_of_sines("linear", description, drive, duration)
+    description = f"paper's linear range: v_x 5-25 m/s, sum-of-sines steering, |a_y| < {peak_g:g} g"
+    return _sum_of_sines(name, description, drive, duration)
 
 
 MULTISINE_BAND = (0.04, 1.5)
@@ -225,22 +227,28 @@ MULTISINE_BAND = (0.04, 1.5)
 MULTISINE_COMPONENTS = 14
 
 
-def linear_multisine(wheelbase: float, duration: float = 120.0, seed: int = 7) -> Manoeuvre:
+def linear_multisine(
+    wheelbase: float,
+    duration: float = 120.0,
+    seed: int = 7,
+    peak_g: float = 0.4,
+    name: str = "linear-multisine",
+) -> Manoeuvre:
     """A calibration drive unlike `linear`: 14 log-spaced sines over 0.04-1.5 Hz with
-    random phases (numpy Generator `seed`), a neutral-steer 0.4 g peak, v_x sweeping
+    random phases (numpy Generator `seed`), a neutral-steer `peak_g` peak, v_x sweeping
     8..30 m/s twice."""
     rng = np.random.default_rng(seed)
     freqs = tuple(np.geomspace(*MULTISINE_BAND, MULTISINE_COMPONENTS).tolist())
     phases = tuple(rng.uniform(0.0, 2 * math.pi, MULTISINE_COMPONENTS).tolist())
     drive = _SumOfSinesDrive(
-        wheelbase, duration, freqs, phases, 0.4 * G, 19.0, 11.0, duration / 2.0
+        wheelbase, duration, freqs, phases, peak_g * G, 19.0, 11.0, duration / 2.0
     )
     description = (
         f"multisine linear drive: {MULTISINE_COMPONENTS} sines, "
         f"{MULTISINE_BAND[0]}-{MULTISINE_BAND[1]} Hz, random phases (seed {seed}), "
-        "v_x 8-30 m/s, |a_y| up to 0.4 g"
+        f"v_x 8-30 m/s, |a_y| up to {peak_g:g} g"
     )
-    return _sum_of_sines("linear-multisine", description, drive, duration)
+    return _sum_of_sines(name, description, drive, duration)
 
 
 def fishhook(

@@ -11,6 +11,7 @@ lives in `rollcan.sim.truth`. Inputs to this module are in the model's axes.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,15 +41,53 @@ ROLL_R, ROLL_RATE_R, VY_R, Z_R, VZ_R = 18, 19, 20, 21, 22
 OMEGA = slice(23, 27)  # wheel spin rates LF, RF, LR, RR, rad/s
 
 
+ROOF_HEIGHT = {1: 1.40, 2: 1.38, 3: 1.95}
+"""m, each vehicle's roof above the ground (CommonRoad has none: the cars' published
+heights, Ford Escort Mk V, BMW 320i E30, VW Vanagon T3)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Load:
+    """An extra mass on the sprung body: `mass` kg with its CG `height` m above the
+    ground, over the sprung mass's own CG in plan view (a roof box, a rack of tools)."""
+
+    mass: float
+    height: float
+
+    @classmethod
+    def on_roof(cls, vehicle: int, mass: float, above: float) -> Load:
+        """`mass` kg `above` m over the roof of CommonRoad vehicle `vehicle`."""
+        return cls(mass, ROOF_HEIGHT[vehicle] + above)
+
+
+def add_load(p: Any, load: Load) -> Any:
+    """A copy of parameters `p` with `load` on the sprung mass: its mass, CG height and roll
+    and pitch inertias about the new CG (parallel axes), and the whole car's mass and CG
+    height. The load sits over the sprung CG, so a, b and I_z are kept."""
+    if not (load.mass >= 0 and load.height >= 0):
+        raise ValueError(f"load {load}: mass and height must be >= 0")
+    q = copy.deepcopy(p)
+    m_s = p.m_s + load.mass
+    h_s = (p.m_s * p.h_s + load.mass * load.height) / m_s
+    shift = p.m_s * (p.h_s - h_s) ** 2 + load.mass * (load.height - h_s) ** 2
+    q.m_s, q.h_s = m_s, h_s
+    q.I_Phi_s, q.I_y_s = p.I_Phi_s + shift, p.I_y_s + shift
+    q.m = p.m + load.mass
+    q.h_cg = (p.m * p.h_cg + load.mass * load.height) / q.m
+    return q
+
+
 @dataclass(frozen=True, slots=True)
 class PlantConfig:
     """Which vehicle and which trap fixes (see `rollcan.sim.traps`).
 
-    vehicle: CommonRoad parameter set 1, 2 or 3. friction_scale: tyre peak friction factor.
+    vehicle: CommonRoad parameter set 1, 2 or 3. load: extra mass on the body (None: none).
+    friction_scale: tyre peak friction factor.
     steering_rate_limit: road-wheel rate limit, rad/s, replacing the library's 0.4.
     """
 
     vehicle: int = 3
+    load: Load | None = None
     friction_scale: float = 1.0
     steering_rate_limit: float = 10.0
     continuous_camber: bool = True
@@ -66,6 +105,8 @@ class Plant:
     def __init__(self, config: PlantConfig | None = None) -> None:
         self.config = config or PlantConfig()
         p = VEHICLES[self.config.vehicle]()
+        if self.config.load is not None:
+            p = add_load(p, self.config.load)
         p = traps.raise_steering_rate_limit(p, self.config.steering_rate_limit)
         if self.config.friction_scale != 1.0:
             p = traps.scale_friction(p, self.config.friction_scale)

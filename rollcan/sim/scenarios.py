@@ -19,7 +19,7 @@ import numpy as np
 from rollcan.sim import manoeuvres as m
 from rollcan.sim import traps
 from rollcan.sim.canlog import FORMATS, encode_frames, write_log
-from rollcan.sim.plant import VEHICLE_NAMES, Plant, PlantConfig
+from rollcan.sim.plant import VEHICLE_NAMES, Load, Plant, PlantConfig
 from rollcan.sim.run import DT, LIFT_OFF_FORCE, SETTLE_TIME, simulate
 from rollcan.sim.sensors import SensorModel, sample
 from rollcan.sim.truth import Truth, truth_from_trajectory, write_truth_csv
@@ -36,6 +36,14 @@ SCENARIOS: dict[str, tuple[str, ManoeuvreFactory]] = {
         "calibration drive: 120 s multisine 0.04-1.5 Hz, random phases, v_x 8-30 m/s, "
         "|a_y| up to 0.4 g",
         lambda wb, _sr: m.linear_multisine(wb),
+    ),
+    "gentle-linear": (
+        "the linear drive at half its lateral acceleration (0.25 g): for loaded cars",
+        lambda wb, _sr: m.linear(wb, peak_g=0.25, name="gentle-linear"),
+    ),
+    "gentle-multisine": (
+        "the multisine drive at 0.25 g: a calibration drive for loaded cars",
+        lambda wb, _sr: m.linear_multisine(wb, peak_g=0.25, name="gentle-multisine"),
     ),
     "fishhook": (
         "NHTSA fishhook at 50 mph, friction x0.65: spin-out, no lift-off",
@@ -95,11 +103,13 @@ def manoeuvre_for(name: str, vehicle: int = 3, steering_ratio: float = 16.0) -> 
     return SCENARIOS[name][1](p.a + p.b, steering_ratio)
 
 
-def run_scenario(name: str, vehicle: int = 3, sensors: SensorModel | None = None) -> ScenarioRun:
-    """Simulate a named scenario (no files)."""
+def run_scenario(
+    name: str, vehicle: int = 3, sensors: SensorModel | None = None, load: Load | None = None
+) -> ScenarioRun:
+    """Simulate a named scenario (no files); `load` puts an extra mass on the body."""
     sensors = sensors or SensorModel()
     man = manoeuvre_for(name, vehicle, sensors.steering_ratio)
-    plant = Plant(PlantConfig(vehicle=vehicle, friction_scale=man.friction_scale))
+    plant = Plant(PlantConfig(vehicle=vehicle, load=load, friction_scale=man.friction_scale))
     traj = simulate(plant, man)
     truth = truth_from_trajectory(traj, plant.p.R_w)
     return ScenarioRun(name, man, plant, truth, traj.ended, traj.lift_off_t)
@@ -112,6 +122,7 @@ def generate(
     fmt: str = "log",
     vehicle: int = 3,
     sensors: SensorModel | None = None,
+    load: Load | None = None,
 ) -> ScenarioFiles:
     """Write DIR/NAME.<fmt> (CAN log), DIR/NAME.truth.csv and DIR/NAME.json."""
     if fmt not in FORMATS:
@@ -120,7 +131,7 @@ def generate(
     start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    run = run_scenario(name, vehicle, sensors)
+    run = run_scenario(name, vehicle, sensors, load)
     files = ScenarioFiles(out / f"{name}.{fmt}", out / f"{name}.truth.csv", out / f"{name}.json")
     write_log(files.log, encode_frames(sample(run.truth, sensors, seed)))
     write_truth_csv(files.truth, run.truth)
@@ -148,6 +159,7 @@ def sidecar(
             "tire": dict(vars(p.tire)),
         },
         "plant": {
+            "load": None if cfg.load is None else asdict(cfg.load),
             "friction_scale": cfg.friction_scale,
             "steering_rate_limit_rad_s": cfg.steering_rate_limit,
             "continuous_camber": cfg.continuous_camber,

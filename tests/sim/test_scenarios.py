@@ -13,6 +13,8 @@ from rollcan.sim.scenarios import SCENARIOS
 from rollcan.sim.truth import read_truth_csv
 
 G = 9.81
+SLOW_SCENARIOS = {"linear-multisine", "gentle-linear", "gentle-multisine"}
+"""Two minutes of driving each: a dozen seconds or more of simulation."""
 
 
 def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
@@ -23,7 +25,7 @@ def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
 @pytest.mark.parametrize(
     "name",
     [
-        pytest.param(n, marks=pytest.mark.slow) if n == "linear-multisine" else n
+        pytest.param(n, marks=pytest.mark.slow) if n in SLOW_SCENARIOS else n
         for n in SCENARIOS
         if n != "rollover"
     ],
