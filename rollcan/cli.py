@@ -156,6 +156,13 @@ def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=("log", "asc", "blf"), default="log", help="log format")
     p.add_argument("--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)")
     p.add_argument(
+        "--load",
+        nargs=2,
+        type=float,
+        metavar=("KG", "M"),
+        help="extra mass on the body: KG kilograms M metres above the roof",
+    )
+    p.add_argument(
         "--sensors",
         choices=("default", "production"),
         default="default",
@@ -168,6 +175,7 @@ def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from rollcan.sim.plant import Load
     from rollcan.sim.scenarios import SCENARIOS, generate
     from rollcan.sim.sensors import PROFILES
 
@@ -185,6 +193,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         seed=args.seed,
         fmt=args.format,
         vehicle=args.vehicle,
+        load=None if args.load is None else Load.on_roof(args.vehicle, *args.load),
         sensors=replace(
             PROFILES[args.sensors],
             roll_rate=PROFILES[args.sensors].roll_rate and not args.no_roll_rate,
@@ -214,6 +223,12 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="replay only this channel of a multi-channel log and write the outputs on it",
     )
+    p.add_argument(
+        "--state",
+        metavar="FILE",
+        help="what the estimators learnt of the car (as the daemon's state_file): loaded "
+        "first if it is there, saved after",
+    )
     p.set_defaults(func=_cmd_replay)
 
 
@@ -224,7 +239,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
     try:
         summary = replay(
-            args.log, output_dir(args.output), load_config(args.config), channel=args.channel
+            args.log,
+            output_dir(args.output),
+            load_config(args.config),
+            channel=args.channel,
+            state_file=args.state,
         )
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -24,10 +24,19 @@ from __future__ import annotations
 
 import math
 
+from rollcan.estimation.adaptation import (
+    RollAdaptation,
+    RollChoice,
+    StraightBias,
+    choose,
+    configured_rel_std,
+    roll_parameters,
+)
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.lateral_velocity import (
     AnchoredIntegrator,
     HeldFlag,
+    KinematicCheck,
     LeakyIntegrator,
     SideslipBound,
     vy_rate_new,
@@ -35,7 +44,7 @@ from rollcan.estimation.lateral_velocity import (
 )
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
-from rollcan.estimation.rollover import RolloverMonitor
+from rollcan.estimation.rollover import RolloverMonitor, loaded_vehicle
 from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States
 from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
@@ -72,13 +81,80 @@ class EstimatorBank:
         self._vy_old_flag, self._vy_new_flag = HeldFlag(c.vy_flag_hold), HeldFlag(c.vy_flag_hold)
         self._rollcan_primary = c.primary == "rollcan"
         self.rollover = RolloverMonitor(vehicle, c)
+        # Online adaptation of the roll model: learns from a_y,m and p_m; its model is used
+        # where it beats the vehicle file's (rollcan.estimation.adaptation.choose).
+        self.adaptation = RollAdaptation(roll, c) if c.adapt else None
+        self._configured_rel = configured_rel_std(vehicle.roll is not None, c)
+        self.straight_bias = StraightBias()
+        self.kinematics = KinematicCheck(c.e6_linear_limit)
+        self.roll_choice = RollChoice(roll, (False, False, False))
+        self._since_choice = 0.0
         self._last = States()
         self._vx_wheels = 0.0  # last usable un-driven wheel speed, m/s (old method, eq. 7)
         self._dt = c.max_dt  # s, the last step size up to max_dt (restarts run at it)
 
     def reset(self) -> None:
-        """Forget all state, as at start-up."""
+        """Forget all state, as at start-up, but what the adaptation has learnt."""
+        learnt = self.adaptation_state()
         self.__init__(self.vehicle, self.config)
+        self.restore_adaptation(learnt)
+
+    # --- online adaptation -----------------------------------------------------------------
+
+    def adaptation_state(self) -> dict[str, object]:
+        """What the bank has learnt of the car (plain numbers): the adaptation's sums, E5's
+        roll-gyro bias and the accelerometer's bias from straight driving, each with its
+        variance. `restore_adaptation` takes it back.
+
+        E5's own accelerometer-bias state is not kept: with a roll-rate gyro it also takes
+        up the roll model's gain error in every turn, so only what straight driving shows
+        (a_y,m with no side force) is the sensor's.
+        """
+        x, P = self.e5.kf.x, self.e5.kf.P
+        state: dict[str, object] = {
+            "gyro_bias": x[2],
+            "gyro_bias_var": P[7],
+            "accel_bias": self.straight_bias.mean,
+            "accel_bias_var": self.straight_bias.variance(self.config),
+        }
+        if self.adaptation is not None:
+            state["roll"] = self.adaptation.state()
+        return state
+
+    def restore_adaptation(self, state: dict[str, object]) -> None:
+        """Start from what an earlier run learnt (ValueError if `state` is not that)."""
+        numbers = ("gyro_bias", "gyro_bias_var", "accel_bias", "accel_bias_var")
+        values = [state.get(k) for k in numbers]
+        if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
+            raise ValueError(f"adaptation state: {', '.join(numbers)} must be numbers")
+        gyro, gyro_var, accel, accel_var = (float(v) for v in values)  # type: ignore[arg-type]
+        if not (math.isfinite(gyro) and math.isfinite(accel) and gyro_var >= 0 and accel_var > 0):
+            raise ValueError("adaptation state: finite biases, variances >= 0 (inf: unknown)")
+        if self.adaptation is not None and isinstance(state.get("roll"), dict):
+            self.adaptation.restore(state["roll"])  # type: ignore[arg-type]
+        if math.isfinite(accel_var):
+            self.straight_bias.restore(accel, accel_var, self.config)
+        self.e5.restore_biases(gyro, gyro_var, accel, accel_var)
+        self._choose_roll_model()
+
+    def _choose_roll_model(self) -> None:
+        """Use the adapted roll model where it is known better (or the file's is refuted)."""
+        if self.adaptation is None:
+            return
+        configured = self.vehicle.roll_coefficients()
+        choice = choose(configured, self._configured_rel, self.adaptation.estimate())
+        old = roll_parameters(self.roll_choice.coefficients)
+        new = roll_parameters(choice.coefficients)
+        changed = any(abs(n / o - 1.0) > 0.005 for n, o in zip(new, old, strict=True))
+        self.roll_choice = choice
+        if not changed:
+            return
+        roll = choice.coefficients
+        self.e2 = self.e2.with_coefficients(roll)
+        self.e4 = self.e4.with_coefficients(roll)
+        self.e5 = self.e5.with_coefficients(roll)
+        gain_ratio = new[0] / roll_parameters(configured)[0]
+        self.rollover = self.rollover.with_vehicle(loaded_vehicle(self.vehicle, roll, gain_ratio))
 
     def step(self, inputs: Inputs, dt: float) -> States:
         """Advance every estimator by `dt` seconds with this snapshot of the inputs.
@@ -116,8 +192,21 @@ class EstimatorBank:
         # 1-DOF roll: E2 (roll-rate KF) and E4 (open loop); without a_y,m they coast.
         self.e2.step(ay if ay is not None else 0.0, dt, p_m)
         self.e4.step(ay if ay is not None else 0.0, dt)
-        self.e5.step(ay if ay is not None else 0.0, dt, p_m, self._straight(delta, r_m, ay, out))
+        straight = self._straight(delta, r_m, ay, out)
+        self.e5.step(ay if ay is not None else 0.0, dt, p_m, straight)
+        if straight:
+            self.straight_bias.add(ay, dt)  # type: ignore[arg-type]
         self._guard_1dof()
+        if self.adaptation is not None:
+            # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics
+            consistent = self.kinematics.step(ay, r_m, last.vx, last.phi, dt)
+            self.adaptation.step(ay, p_m, dt, kinematics_ok=consistent)
+            self._since_choice += dt
+            if self._since_choice >= self.config.adapt_apply_interval:
+                self._since_choice = 0.0
+                self._choose_roll_model()
+            out.adaptation_fault = self.adaptation.fault is not None
+        out.roll_adapted = self.roll_choice.any_adapted
         # The filters' states are tuples of Python floats (the inputs are converted above).
         out.e2_phi, out.e2_p = self.e2.kf.x
         out.e4_phi, out.e4_p = self.e4.x

@@ -81,6 +81,15 @@ class EstimatorConfig:
     vy_beta_max: float = 60.0 * _DEG  # rad (spin-outs in the study reach 53 deg)
     vy_beta_hold: float = 2.0  # s
     vy_flag_hold: float = 1.0  # s
+    # Online adaptation of the 1-DOF roll model (rollcan.estimation.adaptation).
+    adapt: bool = True  # learn the roll model while driving (needs a roll-rate sensor)
+    adapt_bandwidth: float = 3.0  # Hz, the regression's low-pass
+    adapt_memory: float = 120.0  # s of learning (excited driving) the estimate remembers
+    adapt_apply_interval: float = 5.0  # s between switches of the coefficients in use
+    adapt_configured_rel_std: float | None = None
+    """Relative uncertainty of the vehicle file's roll model, which the adapted one must
+    beat to be used; None: 0.3 (K, w_n) and 0.5 (zeta) for a data-sheet vehicle, 0.05 for
+    a calibrated one (a [roll] table)."""
     # Rollover warning.
     ltr_caution: float = 0.6
     ltr_warning: float = 0.8
@@ -103,6 +112,10 @@ class EstimatorConfig:
             value = getattr(self, f.name)
             if f.name == "primary" or (value is None and f.default is None):
                 continue
+            if f.type == "bool":
+                if not isinstance(value, bool):
+                    raise ConfigError(f"{f.name} = {value!r}: must be true or false")
+                continue
             number = isinstance(value, int | float) and not isinstance(value, bool)
             if not (number and math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{f.name} = {value!r}: must be a finite number >= 0")
@@ -123,7 +136,14 @@ class EstimatorConfig:
             raise ConfigError(f"max_dt = {self.max_dt!r}: must be > 0")
         if self.speed_filter_hz <= 0 or self.speed_filter_zeta <= 0:
             raise ConfigError("speed_filter_hz and speed_filter_zeta must be > 0")
-        for name in ("e6_tau_free", "e6_linear_limit", "e6_sigma_straight", "vy_beta_hold"):
+        for name in (
+            "e6_tau_free",
+            "e6_linear_limit",
+            "e6_sigma_straight",
+            "vy_beta_hold",
+            "adapt_bandwidth",
+            "adapt_memory",
+        ):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
         if not self.vy_beta_min <= self.vy_beta_max < math.pi / 2:

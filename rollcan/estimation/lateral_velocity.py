@@ -244,3 +244,36 @@ class AnchoredIntegrator:
         self._straight_for = 0.0
         self._rejected_for = 0.0
         self.flag.reset()
+
+
+class KinematicCheck:
+    """Whether the yaw gyro agrees with the accelerometer and the wheels.
+
+    In the linear range a_y = dv_y/dt + r v_x, and dv_y/dt averages out within seconds (v_y
+    stays small there), so the mean of a_y,m - g sin(phi) - r_m v_x over `memory` s is near
+    zero; a yaw-gyro bias b_r moves it by b_r v_x (5 deg/s at 20 m/s: 1.7 m/s^2). `ok` is
+    False while the mean is beyond `limit`, and for `hold` s after.
+    """
+
+    def __init__(
+        self, linear_limit: float, memory: float = 3.0, limit: float = 0.6, hold: float = 3.0
+    ) -> None:
+        self.linear_limit, self.memory, self.limit = linear_limit, memory, limit
+        self.mean = 0.0
+        self._flag = HeldFlag(hold)
+
+    def step(self, ay_m: float | None, r_m: float | None, vx: float, phi: float, dt: float) -> bool:
+        """Update with a step's a_y,m (m/s^2), r_m (rad/s), v_x (m/s), roll (rad); True
+        while the kinematics agree. Holds its verdict while it cannot judge (an input
+        missing, below 5 m/s, beyond the linear range)."""
+        self._flag.step(dt)
+        if ay_m is not None and r_m is not None and vx > 5.0 and abs(ay_m) <= self.linear_limit:
+            lam = math.exp(-dt / self.memory)
+            self.mean = lam * self.mean + (1 - lam) * (ay_m - G * math.sin(phi) - r_m * vx)
+            if abs(self.mean) > self.limit:
+                self._flag.raise_()
+        return not self._flag.up
+
+    @property
+    def ok(self) -> bool:
+        return not self._flag.up

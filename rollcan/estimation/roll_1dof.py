@@ -55,8 +55,15 @@ class OpenLoopRoll:
     """E4: eq. (6) run open loop. State [phi rad, p rad/s]."""
 
     def __init__(self, coefficients: RollCoefficients) -> None:
+        self.coefficients = coefficients
         self._model = _Discretised(coefficients)
         self.x: tuple[float, float] = (0.0, 0.0)
+
+    def with_coefficients(self, coefficients: RollCoefficients) -> OpenLoopRoll:
+        """The same state on another roll model."""
+        other = OpenLoopRoll(coefficients)
+        other.x = self.x
+        return other
 
     def step(self, ay_m: float, dt: float) -> None:
         """Advance one step with a_y,m (m/s^2) held over it."""
@@ -76,6 +83,7 @@ class RollRateKF:
     """
 
     def __init__(self, coefficients: RollCoefficients, config: EstimatorConfig) -> None:
+        self.coefficients = coefficients
         self._model = _Discretised(coefficients)
         self.config = config
         self._P0 = np.diag([config.initial_sigma_phi, config.initial_sigma_p]) ** 2
@@ -93,6 +101,12 @@ class RollRateKF:
     def _process_noise(self, dt: float, Bd: np.ndarray) -> np.ndarray:
         """Qd for a step of `dt` s (`Bd` is the model's at that dt)."""
         return self._Q.get(dt)[0]
+
+    def with_coefficients(self, coefficients: RollCoefficients) -> RollRateKF:
+        """The same state and covariance on another roll model."""
+        other = RollRateKF(coefficients, self.config)
+        other.kf.x, other.kf.P = self.kf.x, self.kf.P
+        return other
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None) -> None:
         """One predict with a_y,m (m/s^2) and, if given, an update with p_m (rad/s)."""

@@ -32,6 +32,7 @@ class RollBiasKF:
     """E5: x = [phi rad, p rad/s, gyro bias rad/s, accelerometer bias m/s^2], input a_y,m."""
 
     def __init__(self, coefficients: RollCoefficients, config: EstimatorConfig) -> None:
+        self.coefficients = coefficients
         c = coefficients
         self._A = np.array(
             [
@@ -92,6 +93,22 @@ class RollBiasKF:
 
     def reset(self) -> None:
         self.kf.x, self.kf.P = (0.0, 0.0, 0.0, 0.0), self._P0_packed
+
+    def with_coefficients(self, coefficients: RollCoefficients) -> RollBiasKF:
+        """The same state and covariance on another roll model."""
+        other = RollBiasKF(coefficients, self.config)
+        other.kf.x, other.kf.P = self.kf.x, self.kf.P
+        return other
+
+    def restore_biases(self, gyro: float, gyro_var: float, accel: float, accel_var: float) -> None:
+        """Start from biases learnt before (rad/s, m/s^2, and their variances), no wider
+        than the configured initial uncertainty; the roll and its rate are left alone."""
+        phi, p, _, _ = self.kf.x
+        self.kf.x = (phi, p, gyro, accel)
+        P = list(self._P0_packed)
+        P[7] = min(max(gyro_var, 0.0), P[7])
+        P[9] = min(max(accel_var, 0.0), P[9])
+        self.kf.P = tuple(P)  # type: ignore[assignment]
 
     @property
     def state(self) -> np.ndarray:

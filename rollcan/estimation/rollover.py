@@ -34,14 +34,14 @@ ahead; it carries the sign of the roll (+ = left turn).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
 from rollcan.estimation.kalman import flat
 from rollcan.estimation.roll_1dof import roll_matrices
 from rollcan.estimation.signals import WarningLevel
-from rollcan.vehicle import G, VehicleParams
+from rollcan.vehicle import G, RollCoefficients, VehicleParams
 
 TTR_NOT_PREDICTED = math.inf
 TTR_HORIZON = 1.0
@@ -58,6 +58,25 @@ class RolloverAssessment:
     time_to_rollover: float
     index: float
     level: WarningLevel
+
+
+def loaded_vehicle(
+    vehicle: VehicleParams, roll: RollCoefficients, gain_ratio: float
+) -> VehicleParams:
+    """The vehicle as an adapted roll model says it is loaded: `roll` in use, and a roll gain
+    `gain_ratio` times the vehicle file's.
+
+    The roll gain is K = M_s h_s / k_phi. Assumed: the roll stiffness and the total mass are
+    the vehicle file's, so the extra roll moment per a_y is load at the sprung CG's height:
+    h_s grows by `gain_ratio`, and the whole-vehicle CG rises by M_s (h_s' - h_s) / M. For a
+    load that also adds mass (a roof box, a trailer on the hitch) the true CG rises less
+    than that: the index then warns early, not late.
+    """
+    h_s = vehicle.h_s * gain_ratio
+    cg_height = vehicle.cg_height + vehicle.M_s * (h_s - vehicle.h_s) / vehicle.mass
+    # the 3-DOF model's stability check (k_phi > M_s g h_s) bounds what can be assumed
+    h_s = min(h_s, 0.95 * vehicle.k_phi / (vehicle.M_s * G))
+    return replace(vehicle, roll=roll, h_s=h_s, cg_height=max(cg_height, vehicle.cg_height))
 
 
 class RolloverMonitor:
@@ -169,6 +188,13 @@ class RolloverMonitor:
             self._below_since = None
             return kept
         return self.level
+
+    def with_vehicle(self, vehicle: VehicleParams) -> RolloverMonitor:
+        """A monitor for another vehicle (an adapted roll model) that keeps this one's level
+        and its hold timer."""
+        other = RolloverMonitor(vehicle, self.config)
+        other.level, other._below_since, other._time = self.level, self._below_since, self._time
+        return other
 
     def reset(self) -> None:
         self.level = WarningLevel.NONE

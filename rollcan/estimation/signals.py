@@ -150,5 +150,9 @@ class States:
     """The inputs that were usable and used this step."""
     low_speed: bool = False
     """True while v_x is below the 3-DOF model's minimum speed (E1/E3 held)."""
+    roll_adapted: bool = False
+    """The 1-DOF roll model in use is (in part) the adapted one, not the vehicle file's."""
+    adaptation_fault: bool = False
+    """A sensor fault (stuck, noisy, inconsistent) keeps the adaptation from learning."""
     restarted: bool = False
     """True on a step that restarted every estimator (its dt was longer than max_dt)."""

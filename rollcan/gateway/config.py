@@ -11,6 +11,7 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
     rate_hz = 100.0               # loop rate, Hz
     health_interval = 60.0        # s between health lines on stderr (and stats writes)
     stats_file = "stats.json"     # default $RUNTIME_DIRECTORY/stats.json; false: none
+    state_file = "adapted.toml"   # default $STATE_DIRECTORY/adapted.toml; false: none
     prometheus_file = "rollcan.prom"  # node_exporter textfile collector; default none
     vehicle = "vehicle.toml"      # or an inline [vehicle] table
     [bus]        interface, channel, bitrate, fd, exit_on_error, reopen_min, reopen_max,
@@ -40,6 +41,7 @@ import cantools
 from cantools.database.can import Database, Message
 
 from rollcan.estimation import estimator_config_from_dict
+from rollcan.gateway.adapted_state import state_path_from_config
 from rollcan.gateway.checksums import ALGORITHMS, DataId, Field, data_id_kind
 from rollcan.gateway.layout import lsb_shift
 from rollcan.gateway.schema import (
@@ -103,6 +105,7 @@ _TOP_KEYS = {
     "messages",
     "stats_file",
     "prometheus_file",
+    "state_file",
 }
 _MESSAGE_KEYS = {
     "period",
@@ -269,6 +272,7 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
         output=output,
         inputs=inputs,
         stats_file=stats_file,
+        state_file=state_path_from_config(data, base_dir, source),
         prometheus_file=prometheus_file,
         output_bus=output_bus,
         dbc_notes=tuple(notes),
@@ -310,6 +314,18 @@ def _describe_bus(label: str, bus: BusConfig) -> str:
     )
 
 
+def _adaptation_line(config: GatewayConfig) -> str:
+    if not config.estimator.adapt:
+        return "off ([estimator] adapt = false)"
+    has_gyro = any(m.name == "roll_rate" for m in config.inputs)
+    what = (
+        "roll model and sensor biases"
+        if has_gyro
+        else "accelerometer bias only (no roll-rate sensor: the roll model cannot be learnt)"
+    )
+    return f"{what}; state file {config.state_file or 'none'}"
+
+
 def describe(config: GatewayConfig) -> str:
     """A human-readable summary of the resolved config, as `rollcan check-config` prints."""
     out = config.output
@@ -328,6 +344,7 @@ def describe(config: GatewayConfig) -> str:
         f"loop     {config.rate_hz:g} Hz, health line every {config.health_interval:g} s",
         f"stats    {config.stats_file or 'none'}, prometheus {config.prometheus_file or 'none'}",
         f"vehicle  {config.vehicle.name} (steering ratio {config.vehicle.steering_ratio:g})",
+        f"adapt    {_adaptation_line(config)}",
         f"output   {out.state_message}, {out.warning_message} from {out.dbc}{j1939}",
         "inputs   SI = value * scale + offset",
     ]

@@ -32,6 +32,8 @@ from typing import Any
 
 import can
 
+from rollcan.estimation.adaptation import roll_parameters
+from rollcan.gateway.adapted_state import SAVE_INTERVAL, load_state, save_state
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink
 from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
@@ -171,6 +173,7 @@ class Daemon:
             health_interval=config.health_interval,
             inputs=[m.name for m in config.inputs],
         )
+        self._load_adapted(config, gateway)
         log.info(
             "rollcan running: %s %s, %d inputs mapped from %s, %g Hz",
             config.bus.interface,
@@ -199,6 +202,50 @@ class Daemon:
                 clock=self._clock,
             )
             self.out_link.start()
+
+    def _load_adapted(self, config: GatewayConfig, gateway: Gateway) -> None:
+        """Start the estimators from what an earlier run learnt (the state file)."""
+        if not config.estimator.adapt:
+            log.info("adaptation off ([estimator] adapt = false): the vehicle file's roll model")
+            return
+        if not any(m.name == "roll_rate" for m in config.inputs):
+            log.warning(
+                "no roll-rate sensor mapped: the roll model cannot be learnt while driving "
+                "(the vehicle file's is used); the accelerometer's bias still is"
+            )
+        restore = getattr(gateway.bank, "restore_adaptation", None)
+        if config.state_file is None or restore is None:
+            return
+        state = load_state(config.state_file, config.vehicle)
+        if state is None:
+            return
+        try:
+            restore(state)
+        except (ValueError, TypeError) as exc:
+            log.warning("adapted state %s ignored: %s", config.state_file, exc)
+            return
+        log.info("adapted state loaded from %s: %s", config.state_file, self.roll_model())
+
+    def save_adapted(self) -> bool:
+        """Write what the estimators learnt to the state file (if there is one)."""
+        config, gateway = self.config, self.gateway
+        take = getattr(gateway.bank, "adaptation_state", None) if gateway else None
+        if config.state_file is None or take is None or not config.estimator.adapt:
+            return False
+        return save_state(config.state_file, take(), config.vehicle)
+
+    def roll_model(self) -> str:
+        """Which roll model the estimators use, for the log: adapted or the vehicle file's."""
+        choice = getattr(self.gateway.bank if self.gateway else None, "roll_choice", None)
+        if choice is None:
+            return "the vehicle file's"
+        gain, w_n, zeta = roll_parameters(choice.coefficients)
+        names = [n for n, a in zip(("K", "w_n", "zeta"), choice.adapted, strict=True) if a]
+        source = f"adapted ({', '.join(names)})" if names else "the vehicle file's"
+        return (
+            f"{source}: K {math.degrees(gain) * 9.81:.2f} deg/g, w_n "
+            f"{w_n / (2 * math.pi):.2f} Hz, zeta {zeta:.3f}"
+        )
 
     def _shutdown(self) -> None:
         if self.link is not None:
@@ -237,6 +284,7 @@ class Daemon:
         next_watchdog = t_start
         last_health = t_start
         health_before = gateway.counts_snapshot()
+        last_save = t_start
         capped_before = link.drains_capped
         k = 0
         previous = t_start - period
@@ -294,6 +342,7 @@ class Daemon:
             fatal = link.fatal or out_link.fatal
             if fatal is not None:
                 log.error("exiting on bus error (exit_on_error): %s", fatal)
+                self.save_adapted()
                 now = clock()
                 self._publish("stopped", health_before, now - last_health, now - t_start, result)
                 return 1
@@ -305,12 +354,16 @@ class Daemon:
                 counts = gateway.counts_snapshot()
                 stale = gateway.stale_inputs()
                 log.info("%s", summary(counts, health_before, now - last_health, stale))
+                log.info("roll model: %s", self.roll_model())
                 self.notifier.status(
                     f"bus {'up' if link.up else 'DOWN'}, stale: {','.join(stale) or 'none'}, "
                     f"rejected {counts.total_rejected()}, overruns {counts.overruns}"
                 )
                 self._publish("running", health_before, now - last_health, now - t_start, result)
                 health_before, last_health = counts, now
+                if now - last_save >= SAVE_INTERVAL:
+                    self.save_adapted()
+                    last_save = now
                 if link.drains_capped > capped_before:
                     log.warning(
                         "receive: %d steps left frames queued for the next one (more than "
@@ -324,6 +377,7 @@ class Daemon:
         # final counts cover every frame that reached the daemon before it stopped.
         now = clock()
         link.drain(now)
+        self.save_adapted()
         state = "reloading" if restart else "stopped"
         self._publish(state, health_before, now - last_health, now - t_start, result)
         return _RESTART if restart else 0

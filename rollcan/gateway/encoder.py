@@ -47,6 +47,11 @@ FAULT_SIGNALS: dict[Input, str] = {
 
 # Plain-int bits for the per-step loop: IntFlag operators are slow (nine `&` a step).
 _FAULT_BITS = tuple((int(flag), name) for flag, name in FAULT_SIGNALS.items())
+ROLL_ADAPTED = 1 << 16
+ADAPTATION_FAULT = 1 << 17
+STATE_FLAGS = ((ROLL_ADAPTED, "RollModelAdapted"), (ADAPTATION_FAULT, "AdaptationFault"))
+"""One-bit signals of the warning frame from the estimator's state, beside the fault bits
+(sent where the output DBC's warning message has them)."""
 
 STATE_VALUES = ("RollAngle", "RollRate", "LatVelocity", "LongVelocity")
 STATE_INTS = ("RollAngleValid", "RollRateValid", "LatVelocityValid", "LongVelocityValid")
@@ -365,7 +370,9 @@ class OutputEncoder:
         state = db.get_message_by_name(output.state_message)
         warning = db.get_message_by_name(output.warning_message)
         self.state = self._output(state, STATE_VALUES, STATE_INTS, ())
-        self.warning = self._output(warning, WARNING_VALUES, WARNING_INTS, _FAULT_BITS)
+        names = {s.name for s in warning.signals}
+        flags = (*_FAULT_BITS, *((bit, n) for bit, n in STATE_FLAGS if n in names))
+        self.warning = self._output(warning, WARNING_VALUES, WARNING_INTS, flags)
         if output.j1939:
             for out, pgn in ((self.state, output.state_pgn), (self.warning, output.warning_pgn)):
                 out.frame_id = j1939_id(out.frame_id, pgn, output.source_address, output.priority)
@@ -426,5 +433,10 @@ class OutputEncoder:
             int(states.low_speed),
             int(bus_fault),
         )
-        warning = self.warning.frame((index, ttr), ints, int(faults), now)
+        flags = int(faults)
+        if states.roll_adapted:
+            flags |= ROLL_ADAPTED
+        if states.adaptation_fault:
+            flags |= ADAPTATION_FAULT
+        warning = self.warning.frame((index, ttr), ints, flags, now)
         return [state, warning]

@@ -155,6 +155,8 @@ class GatewayConfig:
     stats_file: Path | None = None
     """The daemon's JSON stats (rollcan.gateway.stats); None: not written."""
     prometheus_file: Path | None = None
+    state_file: Path | None = None
+    """What the estimators learn of the car, kept across restarts (gateway.adapted_state)."""
     output_bus: BusConfig | None = None
     """Where the output frames go; None: the input bus."""
     dbc_notes: tuple[str, ...] = ()

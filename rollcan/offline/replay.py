@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import logging
 import operator
 import sys
 import time
@@ -31,7 +32,9 @@ from typing import Any, Literal, TextIO
 
 import can
 
+from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
+from rollcan.gateway.adapted_state import load_state, save_state
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.gateway import Gateway, StepResult, run_frames
 from rollcan.gateway.log_time import LogClock, gap_limit
@@ -138,6 +141,8 @@ class ReplaySummary:
     time: dict[str, Any] = field(default_factory=dict)
     """What the replay time rule did (rollcan.gateway.log_time.TimeReport)."""
     log_file: dict[str, Any] = field(default_factory=dict)
+    roll_model: dict[str, Any] = field(default_factory=dict)
+    """The roll model the estimators ended on (`roll_model_dict`)."""
     """What was read of the file and what was lost (rollcan.offline.logfile.LogFile)."""
 
     @property
@@ -161,6 +166,7 @@ class ReplaySummary:
             "warnings": self.warnings,
             "time": self.time,
             "log_file": self.log_file,
+            "roll_model": self.roll_model,
         }
 
 
@@ -250,9 +256,12 @@ def output_suffix(path: Path) -> str:
     return ".blf" if suffix == ".blf.gz" else suffix
 
 
-def steps(log: str | Path, config: GatewayConfig | None = None) -> Iterator[StepResult]:
-    """The gateway's steps over a log file, on log time (no files written)."""
-    gateway = Gateway(config or load_config(None))
+def steps(
+    log: str | Path, config: GatewayConfig | None = None, gateway: Gateway | None = None
+) -> Iterator[StepResult]:
+    """The gateway's steps over a log file, on log time (no files written); `gateway` to
+    step one the caller holds (default: a new one for `config`)."""
+    gateway = gateway or Gateway(config or load_config(None))
     with LogFile(Path(log), only=gateway.mapped_ids()) as reader:
         yield from run_frames(gateway, reader, clock=_clock(gateway.config, reader))
 
@@ -274,11 +283,14 @@ def replay(
     progress: TextIO | Literal["stderr"] | None = "stderr",
     on_step: Callable[[StepResult], None] | None = None,
     channel: str | None = None,
+    state_file: str | Path | None = None,
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
 
     `channel`: replay only the frames of that channel of a multi-channel log (the others
     are counted as ignored and in `frames_other_channel`) and write the outputs on it.
+    `state_file`: what the estimators learnt of the car (rollcan.gateway.adapted_state),
+    loaded first if it is there and saved after, so a recorded drive can warm it up.
 
     LogError if the log cannot be read at all or holds no frame (nothing written then).
     """
@@ -286,6 +298,15 @@ def replay(
     config = config or load_config(None)
     gateway = Gateway(config)
     summary = ReplaySummary(log=str(log))
+    state_loaded = False
+    if state_file is not None and config.estimator.adapt:
+        state = load_state(Path(state_file), config.vehicle)
+        if state is not None:
+            try:
+                gateway.bank.restore_adaptation(state)  # type: ignore[attr-defined]
+                state_loaded = True
+            except ValueError as exc:
+                logging.getLogger(__name__).warning("%s ignored: %s", state_file, exc)
     # sys.stderr as it is now, not as it was at import (a test's capture may have ended).
     stream = sys.stderr if progress == "stderr" else progress
     bar = _Progress(stream) if stream is not None else None
@@ -319,8 +340,29 @@ def replay(
     summary.fault_intervals = outputs.faults.close(summary.last_t or 0.0)
     summary.counts = _counts_dict(gateway)
     summary.time = clock.report.as_dict()
+    summary.roll_model = roll_model_dict(gateway.bank, state_loaded)
+    if state_file is not None and config.estimator.adapt:
+        state = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
+        summary.roll_model["state_saved"] = save_state(Path(state_file), state, config.vehicle)
     (out_dir / "summary.json").write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
     return summary
+
+
+def roll_model_dict(bank: object, state_loaded: bool = False) -> dict[str, Any]:
+    """Which roll model the bank ended on: K (rad per m/s^2), w_n (rad/s), zeta, and which
+    of them are adapted (summary.json's "roll_model")."""
+    choice = getattr(bank, "roll_choice", None)
+    if choice is None:
+        return {}
+    gain, w_n, zeta = roll_parameters(choice.coefficients)
+    names = ("K", "w_n", "zeta")
+    return {
+        "K": gain,
+        "w_n": w_n,
+        "zeta": zeta,
+        "adapted": [n for n, a in zip(names, choice.adapted, strict=True) if a],
+        "state_loaded": state_loaded,
+    }
 
 
 class _Outputs:

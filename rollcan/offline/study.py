@@ -16,6 +16,7 @@ car would:
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
@@ -108,16 +109,25 @@ def data_sheet_vehicle(vehicle: int) -> VehicleParams:
     return load_vehicle(package_data() / "vehicles" / f"{VEHICLES[vehicle]}.toml")
 
 
+@functools.lru_cache(maxsize=32)
+def simulated(name: str, vehicle: int, load=None):  # -> rollcan.sim.scenarios.ScenarioRun
+    """A scenario's run on the plant, simulated once per process (the studies share them;
+    the plant is deterministic, and nothing writes into a run)."""
+    from rollcan.sim.scenarios import run_scenario
+
+    return run_scenario(name, vehicle, load=load)
+
+
 def _simulate(name: str, vehicle: int, out: Path, seeds_and_sensors: dict[str, tuple]) -> Path:
     """Simulate once; write the truth CSV, the sidecar and one log per sensor set."""
     from rollcan.sim.canlog import encode_frames, write_log
-    from rollcan.sim.scenarios import run_scenario, sidecar
+    from rollcan.sim.scenarios import sidecar
     from rollcan.sim.sensors import sample
     from rollcan.sim.truth import write_truth_csv
 
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
-    run = run_scenario(name, vehicle)
+    run = simulated(name, vehicle)
     truth = out / "truth.csv"
     write_truth_csv(truth, run.truth)
     for tag, (seed, sensors) in seeds_and_sensors.items():

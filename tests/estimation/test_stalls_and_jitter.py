@@ -60,12 +60,16 @@ def test_a_stall_of_any_length_restarts_every_estimator(stall: float) -> None:
     bank = EstimatorBank(VehicleParams())
     for _ in range(100):
         bank.step(turn(), 0.01)
+    learnt = bank.adaptation_state()
     states = bank.step(turn(), stall)
     assert states.restarted
     values = [v for v in vars_of(states) if isinstance(v, float)]
     assert all(math.isfinite(v) for v in values if not math.isinf(states.time_to_rollover))
-    fresh = EstimatorBank(VehicleParams()).step(turn(), 0.01)
-    assert states.e3_phi == fresh.e3_phi and states.vy_new == fresh.vy_new  # as at start-up
+    # as at start-up, with what it had learnt of the car (sensor biases, roll model) kept
+    fresh_bank = EstimatorBank(VehicleParams())
+    fresh_bank.restore_adaptation(learnt)
+    fresh = fresh_bank.step(turn(), 0.01)
+    assert states.e3_phi == fresh.e3_phi and states.vy_new == fresh.vy_new
 
 
 def test_a_step_of_max_dt_is_a_step_not_a_restart() -> None:

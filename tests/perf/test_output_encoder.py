@@ -311,7 +311,7 @@ def test_float_signals_go_through_cantools():
     db = cantools.database.load_string(text, strict=True)
     message = db.get_message_by_name("ROLLCAN_WARNING")
     names = [*encoder_module.WARNING_VALUES, *encoder_module.WARNING_INTS]
-    flags = list(encoder_module.FAULT_SIGNALS.values())
+    flags = [*encoder_module.FAULT_SIGNALS.values(), *(n for _, n in encoder_module.STATE_FLAGS)]
     assert "float signal" in (packing_problem(message, names, flags) or "")
     fast = OutputEncoder(db, OutputConfig(), Counts())
     assert isinstance(fast.warning, encoder_module._CantoolsOutput)

@@ -1,0 +1,174 @@
+"""Online adaptation of the 1-DOF roll model: bias-compensated least squares on the
+band-limited eq. (6), its gates, its choice, its state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Inputs
+from rollcan.estimation.adaptation import (
+    KINEMATICS,
+    NOISY_ACCELEROMETER,
+    STUCK_GYRO,
+    RollAdaptation,
+    RollEstimate,
+    choose,
+    roll_parameters,
+)
+from rollcan.estimation.roll_1dof import OpenLoopRoll
+from rollcan.vehicle import RollCoefficients, VehicleParams
+
+DT = 0.01
+TRUE = RollCoefficients(d_r1=2.8, c_r1=9.0, c_r2=260.0)
+CONFIG = EstimatorConfig()
+
+
+SUB = 10
+"""The model runs at DT / SUB; the sensors sample it every DT, both at the same instant."""
+
+
+def drive(seconds: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """a_y,m (m/s^2) of a sum of sines and the roll rate the `TRUE` model gives, with the
+    configured sensor noise and biases added: (a_y,m, p_m, p)."""
+    n = round(seconds / DT)
+    t = np.arange(n * SUB) * DT / SUB
+    waves = ((1.5, 0.2, 0), (1.0, 0.55, 1), (0.6, 1.1, 2))
+    fine = sum(a * np.sin(2 * np.pi * f * t + ph) for a, f, ph in waves)
+    model = OpenLoopRoll(TRUE)
+    p = np.empty(n)
+    for k in range(n * SUB):
+        if k % SUB == 0:
+            p[k // SUB] = model.x[1]
+        model.step(float(fine[k]), DT / SUB)
+    ay = fine[::SUB]
+    rng = np.random.default_rng(seed)
+    ay_m = ay + 0.05 + rng.normal(0.0, CONFIG.sigma_ay, n)
+    p_m = p + math.radians(0.2) + rng.normal(0.0, CONFIG.sigma_roll_rate, n)
+    return ay_m, p_m, p
+
+
+def test_it_finds_the_roll_model_through_noise_and_biases():
+    ay_m, p_m, _ = drive(120.0)
+    start = RollCoefficients(d_r1=2.2, c_r1=12.0, c_r2=200.0)  # a data sheet 25 % off
+    adaptation = RollAdaptation(start, CONFIG)
+    for a, p in zip(ay_m, p_m, strict=True):
+        adaptation.step(float(a), float(p), DT)
+    estimate = adaptation.estimate()
+    gain, w_n, zeta = roll_parameters(TRUE)
+    assert estimate.gain == pytest.approx(gain, rel=0.02)
+    assert estimate.w_n == pytest.approx(w_n, rel=0.03)
+    assert estimate.zeta == pytest.approx(zeta, rel=0.08)
+    assert all(0 < r < 0.05 for r in estimate.rel_std)
+
+
+def test_without_noise_compensation_least_squares_is_biased():
+    """What the compensation is for: the same sums solved plainly read a slow, light roll."""
+    ay_m, p_m, _ = drive(120.0)
+    adaptation = RollAdaptation(TRUE, CONFIG)
+    for a, p in zip(ay_m, p_m, strict=True):
+        adaptation.step(float(a), float(p), DT)
+    s = adaptation.sums
+    R = np.array([[s[0], s[1], s[2]], [s[1], s[3], s[4]], [s[2], s[4], s[5]]])
+    _, c2, _ = np.linalg.solve(R, np.array(s[6:9]))
+    assert math.sqrt(c2) < 0.9 * math.sqrt(TRUE.c_r2)
+    assert adaptation.estimate().w_n == pytest.approx(math.sqrt(TRUE.c_r2), rel=0.03)
+
+
+@pytest.mark.parametrize(
+    ("fault", "reason"),
+    [("stuck", STUCK_GYRO), ("noisy", NOISY_ACCELEROMETER), ("kinematics", KINEMATICS)],
+)
+def test_a_faulty_sensor_freezes_it_and_says_why(fault, reason):
+    ay_m, p_m, _ = drive(60.0)
+    adaptation = RollAdaptation(TRUE, CONFIG)
+    for a, p in zip(ay_m[:3000], p_m[:3000], strict=True):
+        adaptation.step(float(a), float(p), DT)
+    rng = np.random.default_rng(5)
+    reasons, learnt = [], None
+    for k in range(3000, 6000):
+        if k == 3100:  # a second into the fault: seen by now
+            learnt = list(adaptation.sums)
+        a, p = float(ay_m[k]), float(p_m[k])
+        if fault == "stuck":
+            p = float(p_m[3000])
+        elif fault == "noisy":
+            a += rng.normal(0.0, 9 * CONFIG.sigma_ay)
+        adaptation.step(a, p, DT, kinematics_ok=fault != "kinematics")
+        reasons.append(adaptation.frozen)
+    # seen within a second, then frozen throughout (a few steps may say why otherwise: a
+    # noisy sample beyond the linear range restarts the filters), nothing more learnt
+    seen = reasons[100:]
+    assert sum(r == reason for r in seen) > 0.95 * len(seen)
+    assert all(r is not None for r in seen)
+    assert adaptation.fault == reason
+    assert adaptation.sums == learnt
+
+
+def test_only_the_linear_range_with_both_sensors_is_learnt_from():
+    adaptation = RollAdaptation(TRUE, CONFIG)
+    adaptation.step(6.0, 0.0, DT)
+    assert adaptation.frozen == "beyond the linear range"
+    adaptation.step(1.0, None, DT)
+    assert adaptation.frozen == "no roll-rate sensor"
+    for _ in range(1000):  # straight: nothing moves
+        adaptation.step(0.0 + 0.05, 0.0035, DT)
+    assert adaptation.frozen == "too little excitation"
+    assert adaptation.weight == 0.0 and adaptation.estimate() is None
+
+
+def _estimate(scale: tuple[float, float, float], rel: float = 0.01) -> RollEstimate:
+    gain, w_n, zeta = roll_parameters(TRUE)
+    return RollEstimate(gain * scale[0], w_n * scale[1], zeta * scale[2], (rel, rel, rel))
+
+
+def test_the_adapted_model_is_used_where_it_is_known_better_or_the_file_is_refuted():
+    data_sheet = (0.3, 0.3, 0.5)
+    calibrated = (0.05, 0.05, 0.05)
+    close = _estimate((1.02, 0.97, 1.03))
+    # beats a data sheet everywhere; beats a calibration only on K (the regression's own
+    # model error on w_n and zeta is larger than a calibration's)
+    assert choose(TRUE, data_sheet, close).adapted == (True, True, True)
+    assert choose(TRUE, calibrated, close).adapted == (True, False, False)
+    # a load: the calibration is refuted, every parameter is taken from the adaptation
+    loaded = choose(TRUE, calibrated, _estimate((1.9, 0.6, 0.7)))
+    assert loaded.adapted == (True, True, True)
+    assert roll_parameters(loaded.coefficients)[0] == pytest.approx(1.9 * roll_parameters(TRUE)[0])
+    # outside the plausible band: nothing is taken
+    assert choose(TRUE, data_sheet, _estimate((3.0, 1.0, 1.0))).adapted == (False, False, False)
+    assert choose(TRUE, data_sheet, None).coefficients == TRUE
+
+
+def test_the_bank_switches_to_the_adapted_model_and_keeps_it_across_a_restart():
+    # a calibration that is 16 % off in gain: refuted by what the drive shows
+    vehicle = VehicleParams(roll=RollCoefficients(d_r1=2.0, c_r1=12.0, c_r2=220.0))
+    ay_m, p_m, _ = drive(120.0)
+    bank = EstimatorBank(vehicle, CONFIG)
+    for a, p in zip(ay_m, p_m, strict=True):
+        s = bank.step(
+            Inputs(
+                wheel_fl=20,
+                wheel_fr=20,
+                wheel_rl=20,
+                wheel_rr=20,
+                ay_m=float(a),
+                roll_rate=float(p),
+                yaw_rate=float(a) / 20.0,
+                valid=ALL_INPUTS,
+            ),
+            DT,
+        )
+    assert s.roll_adapted and not s.adaptation_fault
+    gain = roll_parameters(bank.e5.coefficients)[0]
+    assert gain == pytest.approx(roll_parameters(TRUE)[0], rel=0.02)
+    state = bank.adaptation_state()
+    assert state["gyro_bias"] == pytest.approx(math.radians(0.2), abs=math.radians(0.05))
+    fresh = EstimatorBank(vehicle, CONFIG)
+    fresh.restore_adaptation(state)
+    assert fresh.roll_choice.adapted == (True, True, True)
+    assert fresh.adaptation.estimate() == bank.adaptation.estimate()
+    assert roll_parameters(fresh.e5.coefficients)[0] == pytest.approx(gain, rel=0.005)
+    with pytest.raises(ValueError):
+        fresh.restore_adaptation({"gyro_bias": "x"})
