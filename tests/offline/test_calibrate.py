@@ -90,6 +90,15 @@ def calibrated(logs: dict[str, Path]) -> CalibrationResult:
     return calibrate(logs["linear1"], base_vehicle=SPRINGS_ONLY)
 
 
+def _fixed_models(vehicle: VehicleParams) -> GatewayConfig:
+    """The default config with `vehicle` and the roll model kept as it is: what the
+    calibration alone does, without the online adaptation."""
+    base = load_config(None)
+    return dataclasses.replace(
+        base, vehicle=vehicle, estimator=dataclasses.replace(base.estimator, adapt=False)
+    )
+
+
 def _truth(log: Path) -> np.ndarray:
     return np.genfromtxt(log.with_suffix(".truth.csv"), delimiter=",", names=True)
 
@@ -117,7 +126,7 @@ def errors(
     logs: dict[str, Path], calibrated: CalibrationResult, tmp_path_factory: pytest.TempPathFactory
 ) -> dict[str, dict[str, float]]:
     """Errors on the separate log (seed 2) with the nominal and the calibrated vehicle."""
-    base = dataclasses.replace(load_config(None), vehicle=SPRINGS_ONLY)
+    base = _fixed_models(SPRINGS_ONLY)
     out = tmp_path_factory.mktemp("replays")
     return {
         "nominal": _rms_errors(logs["linear2"], base, out / "nominal"),
@@ -177,7 +186,7 @@ def test_calibrated_roll_model_is_better_on_other_manoeuvres(
     tmp_path: Path,
 ) -> None:
     """A different drive, the fishhook well beyond the linear range the fit saw."""
-    base = dataclasses.replace(load_config(None), vehicle=SPRINGS_ONLY)
+    base = _fixed_models(SPRINGS_ONLY)
     nominal = _rms_errors(logs[scenario], base, tmp_path / "nominal", skip=1.0)
     cal = _rms_errors(
         logs[scenario], dataclasses.replace(base, vehicle=calibrated.vehicle), tmp_path / "cal", 1.0
