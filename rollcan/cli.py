@@ -23,8 +23,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="CAN gateway for vehicle roll-state estimation and rollover warning.",
     )
     parser.add_argument("--version", action="version", version=f"rollcan {__version__}")
-    parser.add_argument(
-        "-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)"
+    loudness = parser.add_mutually_exclusive_group()
+    loudness.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="-v: info log, -vv: debug log (`run` logs info by default)",
+    )
+    loudness.add_argument(
+        "-q",
+        "--quiet",
+        action="count",
+        default=0,
+        help="errors only: no progress line, no warnings (-q on `run`: warnings and errors)",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in _SUBCOMMANDS:
@@ -552,11 +564,23 @@ _EXTRAS = {"vehiclemodels": "sim", "matplotlib": "plots"}
 """Top-level module of an optional dependency -> the extra that installs it."""
 
 
+def log_level(command: str, verbose: int, quiet: int) -> int:
+    """The logging level for `-v` (info), `-vv` (debug) and `-q` (one level quieter).
+
+    The daemon logs info without -v: its log (journald) is what its operator reads, and
+    its health lines are info. Every other command prints its results and logs warnings.
+    """
+    if verbose:
+        return logging.DEBUG if verbose >= 2 else logging.INFO
+    base = logging.INFO if command == "run" else logging.WARNING
+    return min(base + 10 * quiet, logging.ERROR)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rollcan` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
     logging.basicConfig(
-        level=logging.WARNING - 10 * min(args.verbose + 1, 2),
+        level=log_level(args.command, args.verbose, args.quiet),
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
         stream=sys.stderr,
     )
@@ -603,7 +627,7 @@ def _internal_error(command: str, exc: BaseException) -> int:
         logger.debug("rollcan %s failed", command, exc_info=exc)
     print(
         f"error: internal error in rollcan {command}: {type(exc).__name__}: {exc} "
-        "(rollcan -v shows the traceback)",
+        "(rollcan -vv shows the traceback)",
         file=sys.stderr,
     )
     return 1

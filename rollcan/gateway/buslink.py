@@ -15,10 +15,12 @@ attempts, and resumes when the bus opens and delivers again.
 
 from __future__ import annotations
 
+import errno
 import logging
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import can
 
@@ -52,6 +54,29 @@ HOLD_MAX = 1.0
 Beyond it the timestamp is taken to be on another clock than the wall clock (an
 adapter's), and the frame is used by the step that drains it.
 """
+
+
+class NoKernelCan(OSError):
+    """The kernel has no CAN sockets: socket(AF_CAN) failed with EAFNOSUPPORT (errno 97)."""
+
+
+NO_KERNEL_CAN = (
+    "the kernel has no CAN support (socket(AF_CAN): address family not supported): load "
+    "it with 'modprobe can-raw' (and the adapter's driver); for a bench without hardware, "
+    "'modprobe vcan' and 'ip link add dev vcan0 type vcan && ip link set up vcan0'; "
+    "python-can's virtual bus needs no kernel support (--interface virtual)"
+)
+
+
+def open_can_bus(interface: str, channel: str | int, **kwargs: Any) -> can.BusABC:
+    """can.Bus(interface, channel, **kwargs); NoKernelCan, saying what to do, where the
+    interface is SocketCAN and the kernel has no CAN."""
+    try:
+        return can.Bus(interface=interface, channel=channel, **kwargs)
+    except OSError as exc:
+        if exc.errno == errno.EAFNOSUPPORT and interface == "socketcan":
+            raise NoKernelCan(exc.errno, NO_KERNEL_CAN) from exc
+        raise
 
 
 class BusLink:
@@ -92,6 +117,9 @@ class BusLink:
         """The error that ended the link when exit_on_error is set."""
         self.opened = threading.Event()
         """Set whenever the bus is open (tests and the daemon's status wait on it)."""
+        self.on_first_open: Callable[[], None] | None = None
+        """Called from the link thread when the bus first opens."""
+        self._last_failure = ""  # the last failure logged, so a repeat is not logged again
 
     @property
     def bus(self) -> can.BusABC | None:
@@ -231,9 +259,12 @@ class BusLink:
                 self._bus = bus
             opened_at = self._clock()
             self.opened.set()
+            self._last_failure = ""
             if not first:
                 self.counts.bus_reopens += 1
                 log.warning("bus reopened")
+            elif self.on_first_open is not None:
+                self.on_first_open()
             first = False
             # Up: nothing to do until stop() or a failure in drain or send closes the bus.
             # The condition is checked after each clear, so no wake-up is lost.
@@ -262,7 +293,13 @@ class BusLink:
         """Count and report a bus failure; False if the link must end (exit_on_error)."""
         self.counts.bus_errors += 1
         self._on_fault()
-        log.error("bus error: %s", what)
+        # The same failure again (a bus that cannot open, at every back-off) is counted
+        # and logged at debug: the first said what it is, and the health line goes on.
+        if what != self._last_failure:
+            log.error("bus error: %s", what)
+            self._last_failure = what
+        else:
+            log.debug("bus error again: %s", what)
         if self.exit_on_error:
             self.fatal = exc or RuntimeError(what)
             self._stop.set()

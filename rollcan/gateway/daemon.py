@@ -34,7 +34,7 @@ import can
 
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.gateway.adapted_state import SAVE_INTERVAL, load_state, save_state
-from rollcan.gateway.buslink import DRAIN_MAX, BusLink
+from rollcan.gateway.buslink import DRAIN_MAX, BusLink, open_can_bus
 from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
 from rollcan.gateway.gateway import Bank, Gateway, StepResult
@@ -63,7 +63,11 @@ frame reaches the decoder, which counts the unmapped ones as ignored."""
 
 
 def open_bus_config(bus: BusConfig, filters: list[dict[str, Any]] | None) -> can.BusABC:
-    """can.Bus of one [bus] table (kernel filters where the interface has them)."""
+    """can.Bus of one [bus] table (kernel filters where the interface has them).
+
+    buslink.NoKernelCan, with what to do, when the interface is SocketCAN and the kernel
+    has no CAN.
+    """
     kwargs = dict(bus.kwargs)
     if bus.bitrate is not None:
         kwargs["bitrate"] = bus.bitrate
@@ -71,7 +75,7 @@ def open_bus_config(bus: BusConfig, filters: list[dict[str, Any]] | None) -> can
         kwargs.setdefault("fd", True)
     if bus.interface in KERNEL_FILTERED and filters is not None:
         kwargs["can_filters"] = filters
-    return can.Bus(interface=bus.interface, channel=bus.channel, **kwargs)
+    return open_can_bus(bus.interface, bus.channel, **kwargs)
 
 
 class Daemon:
@@ -174,14 +178,18 @@ class Daemon:
             inputs=[m.name for m in config.inputs],
         )
         self._load_adapted(config, gateway)
-        log.info(
-            "rollcan running: %s %s, %d inputs mapped from %s, %g Hz",
-            config.bus.interface,
-            config.bus.channel,
-            len(config.inputs),
-            config.dbc,
-            config.rate_hz,
-        )
+
+        def running() -> None:  # once the bus is open, not before: it may never open
+            log.info(
+                "rollcan running: %s %s, %d inputs mapped from %s, %g Hz",
+                config.bus.interface,
+                config.bus.channel,
+                len(config.inputs),
+                config.dbc,
+                config.rate_hz,
+            )
+
+        self.link.on_first_open = running
         self.link.start()
         self.out_link = None
         if config.output_bus is not None:

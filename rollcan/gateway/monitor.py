@@ -22,6 +22,7 @@ import can
 from cantools.database.can import Message
 
 from rollcan.gateway import e2e
+from rollcan.gateway.buslink import open_can_bus
 from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.encoder import FAULT_SIGNALS
 
@@ -216,9 +217,9 @@ def run_monitor(
         kwargs = dict(config.bus.kwargs)
         if config.bus.bitrate is not None:
             kwargs["bitrate"] = config.bus.bitrate
-        bus = can.Bus(
-            interface=config.bus.interface,
-            channel=config.bus.channel,
+        bus = open_can_bus(
+            config.bus.interface,
+            config.bus.channel,
             can_filters=monitor.can_filters(),
             **kwargs,
         )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -112,3 +114,54 @@ def test_bad_config_exits_with_status_2(tmp_path) -> None:
     )
     assert proc.returncode == 2
     assert f"{config}: bus.interface = 3: must be a non-empty string" in proc.stderr
+
+
+def _kernel_has_can() -> bool:
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as exc:
+        if exc.errno == errno.EAFNOSUPPORT:
+            return False
+        raise
+    return True
+
+
+@pytest.mark.skipif(_kernel_has_can(), reason="this kernel has CAN (tests/vm runs SocketCAN)")
+def test_socketcan_on_a_kernel_without_can_says_so_once_and_never_runs(tmp_path) -> None:
+    """errno 97 from socket(AF_CAN): one error naming the fix, no "rollcan running", no
+    repeat at every back-off; the daemon goes on (the bus may come later) and stops."""
+    config = tmp_path / "gw.toml"
+    config.write_text("[bus]\nreopen_min = 0.05\nreopen_max = 0.1\n")
+    proc, sock = _start(
+        tmp_path, "--config", str(config), "--interface", "socketcan", "--channel", "vcan0"
+    )
+    try:
+        _wait_for(sock, "READY=1")
+        time.sleep(1.0)  # several back-offs of 0.05-0.1 s
+        proc.send_signal(signal.SIGTERM)
+        status = proc.wait(10)
+    finally:
+        proc.kill()
+        sock.close()
+    stderr = proc.stderr.read()
+    assert status == 0, stderr
+    errors = [line for line in stderr.splitlines() if "ERROR" in line]
+    assert len(errors) == 1, stderr
+    assert "the kernel has no CAN support" in errors[0]
+    assert "modprobe can-raw" in errors[0] and "vcan" in errors[0]
+    assert "rollcan running" not in stderr
+    assert re.search(r"\b([5-9]|[1-9]\d+) bus errors\b", stderr), stderr  # counted, each
+
+
+@pytest.mark.skipif(_kernel_has_can(), reason="this kernel has CAN (tests/vm runs SocketCAN)")
+def test_monitor_on_a_kernel_without_can_says_so() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "rollcan", "monitor", "--interface", "socketcan", "--once"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 1
+    assert "the kernel has no CAN support" in proc.stderr
+    assert "modprobe can-raw" in proc.stderr
