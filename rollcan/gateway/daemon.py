@@ -79,7 +79,11 @@ def open_bus_config(bus: BusConfig, filters: list[dict[str, Any]] | None) -> can
 
 
 class Daemon:
-    """The running gateway. `run()` blocks until `stop()` (or a signal); returns the status."""
+    """The running gateway. `run()` blocks until `stop()` (or a signal); returns the status.
+
+    `clock` (s, monotonic) and `sleep` (s) are the loop's time: a test gives a fake pair
+    that advances only when the loop sleeps, and the loop runs deterministically on it.
+    """
 
     def __init__(
         self,
@@ -93,6 +97,7 @@ class Daemon:
         bank_factory: Callable[[GatewayConfig], Bank] | None = None,
         gateway_factory: Callable[[GatewayConfig, Bank | None], Gateway] = Gateway,
         clock: Callable[[], float] = time.monotonic,
+        sleep: Callable[[float], None] = time.sleep,
     ) -> None:
         self.config = config
         self.config_path = config_path
@@ -105,6 +110,7 @@ class Daemon:
         self._bank_factory = bank_factory
         self._gateway_factory = gateway_factory
         self._clock = clock
+        self._sleep = sleep
         self._stop = threading.Event()
         self._reload = threading.Event()
         self.gateway: Gateway | None = None
@@ -286,7 +292,7 @@ class Daemon:
         assert gateway is not None and link is not None
         out_link = self.out_link or link
         period = config.period
-        clock = self._clock
+        clock, sleep = self._clock, self._sleep
         watchdog = self.notifier.watchdog_interval
         t_start = clock()
         next_watchdog = t_start
@@ -310,10 +316,10 @@ class Daemon:
             deadline = t_start + k * period
             delay = deadline - clock()
             if delay > 0:
-                # time.sleep, not Event.wait: on the bench VM it costs about half the CPU
-                # per wake-up (docs/performance.md, "4 floor"); stop() and signals are seen
-                # when it returns, within one period.
-                time.sleep(delay)
+                # time.sleep (the default `sleep`), not Event.wait: on the bench VM it costs
+                # about half the CPU per wake-up (docs/performance.md, "4 floor"); stop()
+                # and signals are seen when it returns, within one period.
+                sleep(delay)
                 if self._stop.is_set():
                     break
             late = int((clock() - deadline) / period)
