@@ -238,40 +238,49 @@ class CandumpLog:
         return base + text.count(b"\n", 0, offset) + 1
 
     def _selective(self, wanted: re.Pattern[bytes]) -> Iterator[can.Message]:
-        where = str(self.path)
+        for text, base, first, last in self._text_blocks():
+            yield from self._block_messages(wanted, text, base, first, last)
+
+    def _text_blocks(self) -> Iterator[tuple[bytes, int, bool, bool]]:
+        """(whole lines, lines before them, holds the file's first line, is the last)."""
         first = True
         with self._open(self.path) as file:
             for text, last, cut in _blocks(file, self._block_bytes):
                 self.cut_short = cut
                 base = self._lines_before
-                rest, lines = _LINES.subn(b"", text)
-                if rest:  # something unusual in this block: the full parser, line by line
-                    yield from self._parsed(text, base, first, last)
-                    first = first and not text.strip()
-                    self._lines_before += text.count(b"\n")
-                    continue
-                start, end = 0, len(text)
-                built = 0
-                if first:
-                    start = text.index(b"\n") + 1
-                    self._at = (base, text, 0)
-                    yield parse_line(text[:start].decode(), f"{where}: line {base + 1}")
-                    built += 1
-                    first = False
-                if last and start < end:
-                    end = text.rfind(b"\n", 0, end - 1) + 1
-                for m in wanted.finditer(text, start, end):
-                    stamp, channel, frame, direction = m.groups()
-                    is_rx = direction not in (b"T", b"t")
-                    self._at = (base, text, m.start())
-                    yield _message(stamp, channel.decode(), frame.decode(), is_rx, where)
-                    built += 1
-                if last and end < len(text):
-                    self._at = (base, text, end)
-                    yield parse_line(text[end:].decode(), f"{where}: line {self.line_of_last()}")
-                    built += 1
-                self.skipped += lines - built
-                self._lines_before += lines
+                yield text, base, first, last
+                first = first and not text.strip()
+                self._lines_before = base + text.count(b"\n")
+
+    def _block_messages(
+        self, wanted: re.Pattern[bytes], text: bytes, base: int, first: bool, last: bool
+    ) -> Iterator[can.Message]:
+        """The kept messages of one block (the rest counted in `skipped`)."""
+        where = str(self.path)
+        rest, lines = _LINES.subn(b"", text)
+        if rest:  # something unusual in this block: the full parser, line by line
+            yield from self._parsed(text, base, first, last)
+            return
+        start, end = 0, len(text)
+        built = 0
+        if first:
+            start = text.index(b"\n") + 1
+            self._at = (base, text, 0)
+            yield parse_line(text[:start].decode(), f"{where}: line {base + 1}")
+            built += 1
+        if last and start < end:
+            end = text.rfind(b"\n", 0, end - 1) + 1
+        for m in wanted.finditer(text, start, end):
+            stamp, channel, frame, direction = m.groups()
+            is_rx = direction not in (b"T", b"t")
+            self._at = (base, text, m.start())
+            yield _message(stamp, channel.decode(), frame.decode(), is_rx, where)
+            built += 1
+        if last and end < len(text):
+            self._at = (base, text, end)
+            yield parse_line(text[end:].decode(), f"{where}: line {self.line_of_last()}")
+            built += 1
+        self.skipped += lines - built
 
     def _lines(self, text: bytes, base: int) -> Iterator[tuple[can.Message, int]]:
         """(message, line number) of a block's lines; bad lines raise or are reported."""

@@ -115,7 +115,9 @@ class Algorithm:
     """A named checksum. `bits`: the field's length it needs; `whole_bytes`: the field
     must be whole bytes (it is skipped); `data_id`: which data IDs it takes (a subset of
     "none", "byte", "list", "word" for 0..65535), `default_data_id` when none is given
-    ("frame": the frame ID's low byte); `needs_counter`: it reads the alive counter."""
+    ("frame": the frame ID's low byte); `needs_counter`: it reads the alive counter;
+    `table`: the CRC-8 whose table it runs over the payload without the field and then
+    the data ID (what a columnar decoder can run on arrays), None for any other kind."""
 
     name: str
     build: Callable[[Binding], Compute]
@@ -124,6 +126,7 @@ class Algorithm:
     data_id: frozenset[str] = frozenset({"none"})
     default_data_id: str = "none"
     needs_counter: bool = False
+    table: TableCrc8 | None = None
 
 
 def _id_bytes(frame_id: int) -> list[int]:
@@ -251,21 +254,27 @@ _CRC8_IDS = frozenset({"none", "byte", "list"})
 ALGORITHMS: dict[str, Algorithm] = {
     a.name: a
     for a in (
-        Algorithm("crc8_sae_j1850", _crc8(J1850), data_id=_CRC8_IDS, default_data_id="frame"),
-        Algorithm("crc8_autosar", _crc8(H2F), data_id=_CRC8_IDS, default_data_id="frame"),
+        Algorithm(
+            "crc8_sae_j1850", _crc8(J1850), data_id=_CRC8_IDS, default_data_id="frame", table=J1850
+        ),
+        Algorithm(
+            "crc8_autosar", _crc8(H2F), data_id=_CRC8_IDS, default_data_id="frame", table=H2F
+        ),
         Algorithm("autosar_p01", _profile1("both"), data_id=frozenset({"word"})),
         Algorithm(
             "autosar_p01_alt", _profile1("alt"), data_id=frozenset({"word"}), needs_counter=True
         ),
         Algorithm("autosar_p01_low", _profile1("low"), data_id=frozenset({"word"})),
         Algorithm("autosar_p01_nibble", _profile1("nibble"), data_id=frozenset({"word"})),
-        Algorithm("autosar_p02", _crc8(H2F), data_id=frozenset({"list"}), needs_counter=True),
+        Algorithm(
+            "autosar_p02", _crc8(H2F), data_id=frozenset({"list"}), needs_counter=True, table=H2F
+        ),
         Algorithm("autosar_p05", _profile5, bits=16, data_id=frozenset({"word"})),
         Algorithm("autosar_p11", _profile1("both"), data_id=frozenset({"word"})),
         Algorithm("autosar_p11_nibble", _profile1("nibble"), data_id=frozenset({"word"})),
-        Algorithm("vw_mqb", _crc8(H2F), data_id=frozenset({"none", "list"})),
+        Algorithm("vw_mqb", _crc8(H2F), data_id=frozenset({"none", "list"}), table=H2F),
         Algorithm("vw_pq", _xor, whole_bytes=False),
-        Algorithm("chrysler", _crc8(J1850)),
+        Algorithm("chrysler", _crc8(J1850), table=J1850),
         Algorithm("toyota", _toyota, whole_bytes=False),
         Algorithm("subaru", _subaru, whole_bytes=False),
         Algorithm("honda", _honda, bits=4, whole_bytes=False),

@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import can
+import numpy as np
 
 GAP_FLOOR = 1.0
 """s: the least gap limit (100 steps at 100 Hz)."""
@@ -99,6 +100,9 @@ class LogClock:
     """Applies the rule to a stream of recorded frames (see the module docstring).
 
     `position()` (optional) says where in the file the frame just read is ("line 12").
+    `arrivals` runs it over an iterable of frames; `push` and `end` feed it one frame at a
+    time (the columnar replay), and `ordinary` takes a run of frames at once where the
+    rule has nothing to do but order them: the same rule, one state.
     """
 
     def __init__(
@@ -106,121 +110,161 @@ class LogClock:
     ) -> None:
         self.report = TimeReport(period, gap)
         self._position = position or (lambda: "")
+        self.last = math.nan
+        """Arrival time of the previous frame, s (NaN before the first finite stamp)."""
+        self._anchor = math.nan  # the clock's start
+        self._early: list[tuple[Any, float, int, str]] = []  # non-finite stamps before any time
+        self._held: tuple[Any, float, float, int, str] | None = None
+        self.index = 0
+        """Frames taken so far."""
 
     def arrivals(self, frames: Iterable[can.Message]) -> Iterator[tuple[can.Message, float, int]]:
         """(frame, arrival time s, ANCHOR/SAME/RESTART) for every frame, in file order."""
-        report, period, gap = self.report, self.report.period, self.report.gap
-        last = anchor = math.nan  # arrival of the previous frame; the clock's start
-        early: list[tuple[can.Message, int, str]] = []  # non-finite stamps before any time
-        held: tuple[can.Message, float, int, str] | None = None
-        index = 0
+        push, where = self.push, self._position
         for msg in frames:
-            index += 1
-            t = msg.timestamp + report.offset
-            if held is not None:
-                h_msg, h_t, h_index, h_where = held
-                held = None
-                if math.isfinite(t) and abs(t - last) <= gap:
-                    report.note(
-                        "outlier",
-                        last,
-                        h_msg.timestamp,
-                        h_t - last,
-                        h_index,
-                        h_where,
-                        "used at the previous frame's time",
-                    )
-                    yield h_msg, last, SAME
-                else:
-                    last, kind = self._moved(h_msg, h_t, last, h_index, h_where)
-                    if kind == RESTART:
-                        anchor = last
-                    yield h_msg, last, kind
-                    t = msg.timestamp + report.offset
-            if math.isnan(last):  # no time yet
-                if not math.isfinite(t):
-                    early.append((msg, index, self._position()))
-                    continue
-                anchor = last = t
-                yield msg, t, ANCHOR
-                for e_msg, e_index, e_where in early:
-                    report.note(
-                        "not_finite",
-                        t,
-                        e_msg.timestamp,
-                        math.nan,
-                        e_index,
-                        e_where,
-                        "used at the first frame's time",
-                    )
-                    yield e_msg, t, SAME
-                early.clear()
-                continue
-            if not math.isfinite(t):
+            yield from push(msg, msg.timestamp, where)
+        yield from self.end()
+
+    def ordinary(self, stamps: np.ndarray) -> tuple[int, np.ndarray]:
+        """(n, arrivals): how many leading `stamps` (s) the rule only orders, and their
+        arrival times, s, taken as `push` would. 0 when the state needs `push` (a frame
+        held, or no time yet)."""
+        if self._held is not None or math.isnan(self.last) or not len(stamps):
+            return 0, stamps[:0]
+        report = self.report
+        t = stamps + report.offset
+        running = np.maximum.accumulate(np.concatenate(([self.last], t)))
+        jump = t - running[:-1]
+        bad = ~((jump >= -report.period) & (jump <= report.gap))  # NaN is bad too
+        n = int(np.argmax(bad)) if bad.any() else len(t)
+        arrivals = running[1 : n + 1]
+        if n:
+            report.reordered += int(np.count_nonzero(jump[:n] < 0))
+            self.index += n
+            self.last = float(arrivals[-1])
+        return n, arrivals
+
+    def push(
+        self, msg: Any, stamp: float, where: Callable[[], str]
+    ) -> list[tuple[Any, float, int]] | tuple[tuple[Any, float, int], ...]:
+        """The (frame, arrival s, kind) this frame releases (none while it is held)."""
+        report, period, gap = self.report, self.report.period, self.report.gap
+        self.index += 1
+        index = self.index
+        last = self.last
+        t = stamp + report.offset
+        out: list[tuple[Any, float, int]] = []
+        if self._held is not None:
+            h_msg, h_stamp, h_t, h_index, h_where = self._held
+            self._held = None
+            if math.isfinite(t) and abs(t - last) <= gap:
                 report.note(
-                    "not_finite",
+                    "outlier",
                     last,
-                    msg.timestamp,
-                    math.nan,
-                    index,
-                    self._position(),
+                    h_stamp,
+                    h_t - last,
+                    h_index,
+                    h_where,
                     "used at the previous frame's time",
                 )
-                yield msg, last, SAME
-                continue
-            jump = t - last
-            if abs(jump) > gap:
-                if last == anchor:  # nothing stepped yet: start the clock here instead
-                    report.note(
-                        "start",
-                        t,
-                        msg.timestamp,
-                        jump,
-                        index,
-                        self._position(),
-                        "the step clock starts here; the frames before it are dropped",
-                    )
-                    anchor = last = t
-                    yield msg, t, RESTART
-                else:
-                    held = (msg, t, index, self._position())
-                continue
-            if jump < 0:
-                if -jump <= period:
-                    report.reordered += 1
-                else:
-                    report.offset -= jump
-                    report.note(
-                        "clock_back",
-                        last,
-                        msg.timestamp,
-                        jump,
-                        index,
-                        self._position(),
-                        f"frames used in arrival order; replay time = log time "
-                        f"+ {report.offset:.6g} s from here",
-                    )
-                t = last
-            last = t
-            yield msg, t, SAME
-        if held is not None:  # the log ends on a jump: nothing after it to tell
-            h_msg, h_t, h_index, h_where = held
-            last, kind = self._moved(h_msg, h_t, last, h_index, h_where)
-            yield h_msg, last, kind
-        for e_msg, e_index, e_where in early:  # no frame had a finite stamp
+                out.append((h_msg, last, SAME))
+            else:
+                last, kind = self._moved(h_stamp, h_t, last, h_index, h_where)
+                if kind == RESTART:
+                    self._anchor = last
+                out.append((h_msg, last, kind))
+                t = stamp + report.offset
+        if math.isnan(last):  # no time yet
+            if not math.isfinite(t):
+                self._early.append((msg, stamp, index, where()))
+                self.last = last
+                return out
+            self._anchor = last = t
+            out.append((msg, t, ANCHOR))
+            for e_msg, e_stamp, e_index, e_where in self._early:
+                report.note(
+                    "not_finite",
+                    t,
+                    e_stamp,
+                    math.nan,
+                    e_index,
+                    e_where,
+                    "used at the first frame's time",
+                )
+                out.append((e_msg, t, SAME))
+            self._early.clear()
+            self.last = last
+            return out
+        if not math.isfinite(t):
             report.note(
                 "not_finite",
-                0.0,
-                e_msg.timestamp,
+                last,
+                stamp,
                 math.nan,
-                e_index,
-                e_where,
-                "used at time 0",
+                index,
+                where(),
+                "used at the previous frame's time",
             )
-            yield e_msg, 0.0, ANCHOR if e_index == early[0][1] else SAME
+            out.append((msg, last, SAME))
+            self.last = last
+            return out
+        jump = t - last
+        if abs(jump) > gap:
+            if last == self._anchor:  # nothing stepped yet: start the clock here instead
+                report.note(
+                    "start",
+                    t,
+                    stamp,
+                    jump,
+                    index,
+                    where(),
+                    "the step clock starts here; the frames before it are dropped",
+                )
+                self._anchor = self.last = t
+                out.append((msg, t, RESTART))
+            else:
+                self._held = (msg, stamp, t, index, where())
+                self.last = last
+            return out
+        if jump < 0:
+            if -jump <= period:
+                report.reordered += 1
+            else:
+                report.offset -= jump
+                report.note(
+                    "clock_back",
+                    last,
+                    stamp,
+                    jump,
+                    index,
+                    where(),
+                    f"frames used in arrival order; replay time = log time "
+                    f"+ {report.offset:.6g} s from here",
+                )
+            t = last
+        self.last = t
+        if out:
+            out.append((msg, t, SAME))
+            return out
+        return ((msg, t, SAME),)
+
+    def end(self) -> list[tuple[Any, float, int]]:
+        """What the end of the log releases: a held frame, or frames that had no time."""
+        report = self.report
+        out: list[tuple[Any, float, int]] = []
+        if self._held is not None:  # the log ends on a jump: nothing after it to tell
+            h_msg, h_stamp, h_t, h_index, h_where = self._held
+            self._held = None
+            self.last, kind = self._moved(h_stamp, h_t, self.last, h_index, h_where)
+            out.append((h_msg, self.last, kind))
+        early, self._early = self._early, []
+        for e_msg, e_stamp, e_index, e_where in early:  # no frame had a finite stamp
+            report.note("not_finite", 0.0, e_stamp, math.nan, e_index, e_where, "used at time 0")
+            out.append((e_msg, 0.0, ANCHOR if e_index == early[0][2] else SAME))
+        return out
 
     def _moved(
-        self, msg: can.Message, t: float, last: float, index: int, where: str
+        self, stamp: float, t: float, last: float, index: int, where: str
     ) -> tuple[float, int]:
         """A held frame whose successor did not return: a gap ahead, or the clock set back."""
         report = self.report
@@ -228,7 +272,7 @@ class LogClock:
             report.note(
                 "gap",
                 t,
-                msg.timestamp,
+                stamp,
                 t - last,
                 index,
                 where,
@@ -239,7 +283,7 @@ class LogClock:
         report.note(
             "clock_back",
             last,
-            msg.timestamp,
+            stamp,
             t - last,
             index,
             where,

@@ -34,6 +34,7 @@ from typing import Any, BinaryIO
 import can
 
 from rollcan.gateway.candump import CandumpLog
+from rollcan.offline.frame_blocks import CandumpColumns, FrameBlock, packed
 
 FORMATS = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
 """Suffixes rollcan replays; each may be followed by .gz."""
@@ -305,15 +306,32 @@ class LogFile:
         if len(self.damage) < MAX_LISTED:
             self.damage.append(Damage(position, what, lost))
 
-    def _read_candump(self) -> Iterator[can.Message]:
+    def blocks(self) -> Iterator[FrameBlock]:
+        """The frames as numpy blocks (rollcan.offline.frame_blocks), the same frames
+        `iter` gives, with the same damage recorded; candump logs given `only` in bulk."""
+        if self.format != ".log" or self.only is None:
+            unit = "line" if self.format in _TEXT_READERS else "frame"
+            yield from packed(iter(self), self._position_number, unit)
+            return
+        for block in self._read_candump(columns=True):
+            self.frames += len(block)
+            yield block
+
+    def _position_number(self) -> int:
+        if self._counting is not None and self.format in _TEXT_READERS:
+            return self._counting.line
+        return self.frames
+
+    def _read_candump(self, columns: bool = False) -> Iterator[Any]:
         def bad_line(number: int, line: str, reason: str) -> None:
             self._record(f"line {number}", reason.split(": ", 2)[-1], "1 line")
 
         opener = _open_tolerant if self.compressed else None
-        log = CandumpLog(self.path, self.only, on_bad_line=bad_line, opener=opener)
+        reader = CandumpColumns if columns else CandumpLog
+        log = reader(self.path, self.only, on_bad_line=bad_line, opener=opener)
         self._candump = log
         try:
-            yield from log
+            yield from (log.blocks() if columns else log)  # type: ignore[attr-defined]
         except Exception as exc:  # gzip and I/O errors: what was read is kept
             self.bytes_unread = None
             self._record(f"after line {log.line_of_last()}", _describe(exc), "the rest of the file")

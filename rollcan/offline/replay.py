@@ -38,6 +38,8 @@ from rollcan.gateway.adapted_state import load_state, save_state
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.gateway import Gateway, StepResult, run_frames
 from rollcan.gateway.log_time import LogClock, gap_limit
+from rollcan.offline.columnar import run_blocks
+from rollcan.offline.frame_blocks import FrameBlock
 from rollcan.offline.logfile import LogError, LogFile
 
 ESTIMATE_COLUMNS = (
@@ -215,6 +217,12 @@ def _counted(frames: Iterable[can.Message], summary: ReplaySummary) -> Iterator[
         yield msg
 
 
+def _counted_blocks(blocks: Iterable[FrameBlock], summary: ReplaySummary) -> Iterator[FrameBlock]:
+    for block in blocks:
+        summary.frames_read += len(block)
+        yield block
+
+
 class _Progress:
     """A one-line progress report on stderr, only when stderr is a terminal."""
 
@@ -284,6 +292,7 @@ def replay(
     on_step: Callable[[StepResult], None] | None = None,
     channel: str | None = None,
     state_file: str | Path | None = None,
+    columnar: bool | None = None,
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
 
@@ -291,6 +300,8 @@ def replay(
     are counted as ignored and in `frames_other_channel`) and write the outputs on it.
     `state_file`: what the estimators learnt of the car (rollcan.gateway.adapted_state),
     loaded first if it is there and saved after, so a recorded drive can warm it up.
+    `columnar`: the frames in numpy blocks (rollcan.offline.columnar: the same steps, the
+    same files) or one by one through run_frames; None: columnar unless `channel`.
 
     LogError if the log cannot be read at all or holds no frame (nothing written then).
     """
@@ -312,8 +323,12 @@ def replay(
     bar = _Progress(stream) if stream is not None else None
     started = time.perf_counter()
     output_path = out_dir / ("output" + output_suffix(log))
+    if columnar is None:
+        columnar = channel is None
+    if columnar and channel is not None:
+        raise ValueError("the columnar replay reads every channel: give no channel")
     with LogFile(log, only=gateway.mapped_ids()) as reader:
-        frames = iter(reader)
+        frames = reader.blocks() if columnar else iter(reader)
         first = next(frames, None)  # a log without a frame is refused before any output
         if first is None:
             raise LogError(_no_frames(reader))
@@ -324,10 +339,15 @@ def replay(
             (out_dir / "estimates.csv").open("w", newline="") as csv_file,
         ):
             outputs = _Outputs(summary, writer, csv_file, bar, on_step, reader, channel)
-            frames = _counted(itertools.chain([first], frames), summary)
-            if channel is not None:
-                frames = _on_channel(frames, channel, summary, gateway)
-            for result in run_frames(gateway, frames, clock=clock):
+            if columnar:
+                blocks = _counted_blocks(itertools.chain([first], frames), summary)
+                results = run_blocks(gateway, blocks, clock)
+            else:
+                frames = _counted(itertools.chain([first], frames), summary)
+                if channel is not None:
+                    frames = _on_channel(frames, channel, summary, gateway)
+                results = run_frames(gateway, frames, clock=clock)
+            for result in results:
                 outputs.write(result)
         # Frames the reader counted without building them: unmapped, so ignored.
         skipped = reader.skipped

@@ -1,0 +1,436 @@
+"""The columnar replay: a log's frames as numpy blocks through the gateway's own step.
+
+`run_blocks(gateway, blocks, clock)` gives the StepResults `gateway.run_frames` gives for
+the same frames, step for step (tests/offline/test_columnar.py compares every scenario's
+outputs byte for byte). What it does differently is only how the frames get into the step:
+
+- the replay time rule (`LogClock`) takes runs of ordinary stamps at once
+  (`LogClock.ordinary`) and anything else frame by frame (`push`);
+- each frame is given the step it is fed before: the first step whose deadline
+  t0 + k P is not earlier than its arrival (as run_frames' loop does);
+- the frames of each message `message_columns.problem` accepts are checked and decoded
+  as arrays (`MessageColumns`), and the store's snapshot of each step (the last good value
+  of each input, its staleness, its valid bit) is found by searching the steps' indices
+  (`ColumnStore`);
+- everything else (error, remote and CAN FD frames; messages that are multiplexed, J1939,
+  with another checksum; unmapped frames a reader built) goes through `Gateway.on_frame`
+  right before the step it belongs to, as in run_frames; unmapped plain frames are only
+  counted (received, ignored);
+- `Gateway.step` runs per step as always: the bank, the faults, the encoder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from collections.abc import Iterable, Iterator
+
+import can
+import numpy as np
+
+from rollcan.estimation.signals import Input, Inputs
+from rollcan.gateway.gateway import Gateway, StepResult
+from rollcan.gateway.log_time import RESTART, SAME, LogClock
+from rollcan.gateway.message_columns import MessageColumns, problem
+from rollcan.gateway.schema import INPUT_FLAGS, InputMapping
+from rollcan.gateway.store import SignalStore
+from rollcan.offline.frame_blocks import FrameBlock
+
+_FIELDS = tuple(f.name for f in dataclasses.fields(Inputs) if f.name != "valid")
+_DEFAULTS = tuple(getattr(Inputs(), name) for name in _FIELDS)
+_PUSHED_AFTER_ANOMALY = 64
+"""Frames taken one at a time after one the rule must look at, before trying runs again."""
+
+
+class ColumnStore:
+    """The gateway's store on the columnar path: each step's snapshot of the columnar
+    inputs comes precomputed (`load`); the other inputs live in a SignalStore that
+    `Gateway.on_frame` updates as usual."""
+
+    def __init__(self, mappings: tuple[InputMapping, ...], columnar: set[str], counts) -> None:
+        self.fallback = SignalStore(tuple(m for m in mappings if m.name not in columnar), counts)
+        self._fallback_names = [m.name for m in mappings if m.name not in columnar]
+        self._rows: list = []
+        self._valid: list[int] = []
+        self._stale: list[int] = []
+        self._next = 0
+        self._flags: dict[int, Input] = {}
+        self._last_stale = 0
+
+    def load(self, rows: list, valid: list[int], stale: list[int]) -> None:
+        """The next steps' values (one list per step, `_FIELDS` order) and bits."""
+        self._rows, self._valid, self._stale, self._next = rows, valid, stale, 0
+
+    def _flag(self, bits: int) -> Input:
+        flag = self._flags.get(bits)
+        if flag is None:
+            flag = self._flags[bits] = Input(bits)
+        return flag
+
+    def update(self, name: str, value: float, sensor_valid: bool, now: float) -> None:
+        self.fallback.update(name, value, sensor_valid, now)
+
+    def snapshot(self, now: float) -> tuple[Inputs, Input]:
+        i = self._next
+        self._next = i + 1
+        valid, stale = self._valid[i], self._stale[i]
+        if self._fallback_names:
+            inputs, fb_stale = self.fallback.snapshot(now)
+            row = self._rows[i]
+            for k, name in enumerate(_FIELDS):
+                if name not in self._fallback_names:
+                    setattr(inputs, name, row[k])
+            valid |= int(inputs.valid)
+            stale |= int(fb_stale)
+            inputs.valid = self._flag(valid)
+        else:
+            inputs = Inputs(*self._rows[i], self._flag(valid))
+        self._last_stale = stale
+        return inputs, self._flag(stale)
+
+    def stale_names(self) -> list[str]:
+        return [name for name in _FIELDS if self._last_stale & int(INPUT_FLAGS[name])]
+
+    def clear(self) -> None:
+        self.fallback.clear()
+
+
+@dataclasses.dataclass
+class _Carried:
+    """An input's last stored value in the current segment (none: stamp -inf)."""
+
+    value: float = 0.0
+    stamp: float = -np.inf
+    sensor_valid: bool = False
+
+
+class ColumnarRun:
+    """Steps `gateway` over FrameBlocks on the log's clock (see the module docstring)."""
+
+    def __init__(self, gateway: Gateway, clock: LogClock) -> None:
+        self.gateway = gateway
+        self.clock = clock
+        self.period = 1.0 / gateway.config.rate_hz
+        decoder = gateway.decoder
+        self.columns: dict[int, MessageColumns] = {}
+        self.fallback: dict[str, str] = {}
+        """Message name -> why it stays on the per-frame path."""
+        self.per_frame_keys: set[int] = set()
+        for (frame_id, extended), state in decoder._decoders.items():
+            why = problem(state)
+            key = frame_id + (1 << 32 if extended else 0)
+            if why is None:
+                self.columns[key] = MessageColumns(state, gateway.counts)
+            else:
+                self.fallback[state.name] = why
+                self.per_frame_keys.add(key)
+        for state in decoder.states:
+            if state.j1939:
+                self.fallback[state.name] = problem(state) or "J1939"
+        self.j1939 = decoder.has_j1939()
+        columnar = {rule[0] for c in self.columns.values() for rule in c.state.inputs}
+        self.mappings = {m.name: m for m in gateway.config.inputs if m.name in columnar}
+        self.store = ColumnStore(gateway.config.inputs, columnar, gateway.counts)
+        gateway.store = self.store
+        self.bits = {name: int(INPUT_FLAGS[name]) for name in gateway._bit_of}
+        self.carried = {name: _Carried() for name in self.mappings}
+        self.stale_before = {name: True for name in self.mappings}
+        self.pending = 0  # rejected bits of frames fed after the last step
+        self.t0 = 0.0
+        self.k = 0
+        self.started = False
+        self._names_of: dict[int, list[str]] = {}
+        self._pool: FrameBlock | None = None
+        self._pool_first = 0  # the pool's first frame's number (frames counted from 0)
+        self._taken = 0  # frames given to the clock
+
+    # --- the clock ----------------------------------------------------------------------
+
+    def _release(self, block: FrameBlock | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(frame numbers, arrivals s, kinds) the clock releases with `block` (None: the
+        log's end), in release order."""
+        clock = self.clock
+        refs: list[np.ndarray] = []
+        times: list[np.ndarray] = []
+        kinds: list[np.ndarray] = []
+
+        def add(items) -> None:
+            for ref, t, kind in items:
+                refs.append(np.array([ref]))
+                times.append(np.array([t]))
+                kinds.append(np.array([kind]))
+
+        if block is None:
+            add(clock.end())
+        else:
+            stamps, first, i, n = block.stamp, self._taken, 0, len(block)
+            while i < n:
+                taken, arrivals = clock.ordinary(stamps[i:])
+                if taken:
+                    refs.append(np.arange(first + i, first + i + taken))
+                    times.append(arrivals)
+                    kinds.append(np.full(taken, SAME))
+                    i += taken
+                for j in range(i, min(i + _PUSHED_AFTER_ANOMALY, n)):
+                    add(clock.push(first + j, float(stamps[j]), lambda j=j: block.where(j)))
+                i = min(i + _PUSHED_AFTER_ANOMALY, n) if i < n else i
+            self._taken += n
+        if not refs:
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0, np.int64)
+        return np.concatenate(refs), np.concatenate(times), np.concatenate(kinds)
+
+    def _grow_pool(self, block: FrameBlock) -> None:
+        """The frames not yet released, then `block`."""
+        if self._pool is None or len(self._pool) == 0:
+            self._pool, self._pool_first = block, self._taken
+            return
+        old = self._pool
+        base = len(old)
+        messages = dict(old.messages)
+        messages.update({base + i: m for i, m in block.messages.items()})
+        self._pool = FrameBlock(
+            *(np.concatenate([getattr(old, f), getattr(block, f)]) for f in _ARRAYS),
+            messages=messages,
+            unit=block.unit,
+        )
+
+    def _shrink_pool(self, released_upto: int) -> None:
+        """Drop the pool's frames numbered below `released_upto`."""
+        pool = self._pool
+        cut = released_upto - self._pool_first
+        if pool is None or cut <= 0:
+            return
+        self._pool = FrameBlock(
+            *(getattr(pool, f)[cut:] for f in _ARRAYS),
+            messages={i - cut: m for i, m in pool.messages.items() if i >= cut},
+            unit=pool.unit,
+        )
+        self._pool_first = released_upto
+
+    # --- the steps ----------------------------------------------------------------------
+
+    def run(self, blocks: Iterable[FrameBlock]) -> Iterator[StepResult]:
+        """Every step, as run_frames yields them."""
+        for block in blocks:
+            self._grow_pool(block)
+            refs, times, kinds = self._release(block)
+            if refs.size:
+                yield from self._batch(refs, times, kinds)
+        refs, times, kinds = self._release(None)
+        if refs.size:
+            yield from self._batch(refs, times, kinds)
+        if self.started:
+            yield from self._piece(np.zeros(0, np.int64), np.zeros(0), final=True)
+
+    def _batch(self, refs: np.ndarray, t: np.ndarray, kinds: np.ndarray) -> Iterator[StepResult]:
+        pool = self._pool
+        assert pool is not None
+        rows = refs - self._pool_first
+        frames = _take(pool, rows)
+        starts = set(np.flatnonzero(kinds != SAME).tolist())
+        bounds = sorted({0, len(rows), *starts})
+        for a, b in itertools.pairwise(bounds):
+            if a in starts:  # a new segment of the step clock
+                if kinds[a] == RESTART:
+                    self.gateway.reset()
+                    self.carried = {name: _Carried() for name in self.mappings}
+                self.t0, self.k, self.started = float(t[a]), 0, True
+            yield from self._piece(np.arange(a, b), t, frames=frames)
+        self._shrink_pool(int(refs.max()) + 1 if refs.size else self._pool_first)
+
+    def _step_of(self, t: np.ndarray) -> np.ndarray:
+        """For arrivals `t` (s): the first k with t0 + k P >= t (run_frames' loop)."""
+        t0, period = self.t0, self.period
+        k = np.maximum(np.ceil((t - t0) / period).astype(np.int64), 0)
+        for _ in range(4):
+            down = (k > 0) & (t0 + (k - 1) * period >= t)
+            up = t0 + k * period < t
+            if not (down.any() or up.any()):
+                break
+            k = k - down + up
+        return np.maximum(k, self.k)
+
+    def _piece(
+        self,
+        positions: np.ndarray,
+        t: np.ndarray,
+        frames: FrameBlock | None = None,
+        final: bool = False,
+    ) -> Iterator[StepResult]:
+        """Frames `positions` of a batch, all in the current segment, and the steps they
+        make run (with `final`, the last step of the log too)."""
+        gateway, counts = self.gateway, self.gateway.counts
+        tp = t[positions]
+        kf = self._step_of(tp) if tp.size else np.zeros(0, np.int64)
+        k_lo = self.k
+        k_hi = max(k_lo, int(kf[-1])) if kf.size else k_lo
+        if final:
+            k_hi += 1
+        n_steps = k_hi - k_lo
+        items: list[tuple[int, int, can.Message]] = []  # (step, position, message)
+        rejected = np.zeros(n_steps + 1, dtype=np.int64)  # the last: after the steps
+        updates: dict[str, list] = {name: [] for name in self.mappings}
+        if frames is not None and positions.size:
+            self._frames(frames, positions, tp, kf - k_lo, items, rejected, updates)
+        rejected[0] |= self.pending
+        self.pending = int(rejected[n_steps]) if not final else 0
+        steps = np.arange(k_lo, k_hi)
+        deadlines = self.t0 + steps * self.period
+        values = np.tile(np.array(_DEFAULTS, dtype=np.float64), (n_steps, 1))
+        valid = np.zeros(n_steps, dtype=np.int64)
+        stale_bits = np.zeros(n_steps, dtype=np.int64)
+        for name, mapping in self.mappings.items():
+            carried = self.carried[name]
+            parts = updates[name]
+            if parts:
+                k_u = np.concatenate([p[0] for p in parts])
+                order = np.argsort(k_u, kind="stable")
+                k_u = k_u[order]
+                val = np.concatenate([p[1] for p in parts])[order]
+                stamp = np.concatenate([p[2] for p in parts])[order]
+                sv = np.concatenate([p[3] for p in parts])[order]
+                idx = np.searchsorted(k_u, steps - k_lo, side="right") - 1
+                has = idx >= 0
+                at = np.maximum(idx, 0)
+                v_at = np.where(has, val[at], carried.value)
+                s_at = np.where(has, stamp[at], carried.stamp)
+                sv_at = np.where(has, sv[at], carried.sensor_valid)
+                self.carried[name] = _Carried(float(val[-1]), float(stamp[-1]), bool(sv[-1]))
+            else:
+                v_at = np.full(n_steps, carried.value)
+                s_at = np.full(n_steps, carried.stamp)
+                sv_at = np.full(n_steps, carried.sensor_valid)
+            stale = ~(deadlines - s_at <= mapping.timeout)
+            bit = self.bits[name]
+            column = _FIELDS.index(name)
+            values[:, column] = np.where(stale, _DEFAULTS[column], v_at)
+            valid |= np.where(~stale & sv_at & np.isfinite(v_at), bit, 0)
+            stale_bits |= np.where(stale, bit, 0)
+            if n_steps:
+                before = np.concatenate(([self.stale_before[name]], stale))
+                went = int(np.count_nonzero(~before[:-1] & before[1:]))
+                if went:
+                    counts.went_stale[name] += went
+                self.stale_before[name] = bool(stale[-1])
+        self.store.load(values.tolist(), valid.tolist(), stale_bits.tolist())
+        rejected_list = rejected.tolist()
+        period, t0 = self.period, self.t0
+        decoder = gateway.decoder
+        item = 0
+        for s in range(n_steps):
+            while item < len(items) and items[item][0] <= s:
+                _, pos, msg = items[item]
+                gateway.on_frame(msg, float(t[pos]))
+                item += 1
+            bits = rejected_list[s]
+            if bits:
+                decoder._rejected.update(self._names(bits))
+            yield gateway.step(t0 + (k_lo + s) * period, period)
+        for _, pos, msg in items[item:]:  # fed after the last step of this piece
+            gateway.on_frame(msg, float(t[pos]))
+        self.k = k_hi
+
+    def _names(self, bits: int) -> list[str]:
+        names = self._names_of.get(bits)
+        if names is None:
+            names = [name for name, bit in self.bits.items() if bits & bit]
+            self._names_of[bits] = names
+        return names
+
+    def _frames(
+        self,
+        frames: FrameBlock,
+        positions: np.ndarray,
+        tp: np.ndarray,
+        step: np.ndarray,
+        items: list,
+        rejected: np.ndarray,
+        updates: dict[str, list],
+    ) -> None:
+        """Sort a piece's frames: columnar messages decoded, the rest to `items`, the
+        unmapped plain ones counted. `step`: each frame's step, from the piece's first."""
+        counts = self.gateway.counts
+        ids = frames.arbitration_id[positions]
+        key = ids + np.where(frames.extended[positions], 1 << 32, 0)
+        special = np.zeros(positions.size, dtype=bool)
+        if frames.messages:
+            odd = np.array(sorted(frames.messages), dtype=np.int64)
+            special = np.isin(positions, odd)
+        per_frame = special.copy()
+        unique = np.unique(key[~special])
+        unmapped = np.zeros(positions.size, dtype=bool)
+        for k in unique.tolist():
+            sel = (key == k) & ~special
+            columns = self.columns.get(k)
+            if columns is not None:
+                self._columnar(
+                    columns, np.flatnonzero(sel), positions, frames, tp, step, rejected, updates
+                )
+            elif k in self.per_frame_keys:
+                per_frame |= sel
+            elif self.j1939 and k >= 1 << 32:
+                state = self.gateway.decoder.state_of(k - (1 << 32), True)
+                if state is not None:
+                    per_frame |= sel
+                else:
+                    unmapped |= sel
+            else:
+                unmapped |= sel
+        n_unmapped = int(np.count_nonzero(unmapped))
+        if n_unmapped:
+            counts.received += n_unmapped
+            counts.ignored += n_unmapped
+        for i in np.flatnonzero(per_frame).tolist():
+            pos = int(positions[i])
+            msg = frames.messages.get(pos)
+            if msg is None:
+                length = int(frames.length[pos])
+                msg = can.Message(
+                    timestamp=float(frames.stamp[pos]),
+                    arbitration_id=int(frames.arbitration_id[pos]),
+                    is_extended_id=bool(frames.extended[pos]),
+                    data=frames.data[pos, :length].tobytes(),
+                )
+            items.append((int(step[i]), i, msg))
+        # items hold the piece-relative index; the caller indexes the batch by position
+        items[:] = [(s, int(positions[i]), m) for s, i, m in items]
+
+    def _columnar(
+        self,
+        columns: MessageColumns,
+        sel: np.ndarray,
+        positions: np.ndarray,
+        frames: FrameBlock,
+        tp: np.ndarray,
+        step: np.ndarray,
+        rejected: np.ndarray,
+        updates: dict[str, list],
+    ) -> None:
+        rows = positions[sel]
+        got = columns.receive(tp[sel], frames.length[rows], frames.data[rows])
+        for name, mask in got.rejected.items():
+            if mask.any():
+                np.bitwise_or.at(rejected, step[sel][mask], self.bits[name])
+        for name, (mask, si, sensor_valid) in got.updates.items():
+            if mask.any():
+                updates[name].append((step[sel][mask], si[mask], tp[sel][mask], sensor_valid[mask]))
+
+
+_ARRAYS = ("stamp", "arbitration_id", "extended", "length", "data", "position")
+
+
+def _take(block: FrameBlock, rows: np.ndarray) -> FrameBlock:
+    """The frames `rows` of `block`, in that order (the messages renumbered)."""
+    where = {int(r): i for i, r in enumerate(rows.tolist())} if block.messages else {}
+    return FrameBlock(
+        *(getattr(block, f)[rows] for f in _ARRAYS),
+        messages={where[r]: m for r, m in block.messages.items() if r in where},
+        unit=block.unit,
+    )
+
+
+def run_blocks(
+    gateway: Gateway, blocks: Iterable[FrameBlock], clock: LogClock
+) -> Iterator[StepResult]:
+    """The gateway's steps over a log's FrameBlocks, as `run_frames` over its frames."""
+    return ColumnarRun(gateway, clock).run(blocks)

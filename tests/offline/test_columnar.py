@@ -1,0 +1,224 @@
+"""The columnar replay against the per-frame one: the same files, byte for byte.
+
+Every scenario of rollcan.sim, and logs with every kind of fault the gateway counts
+(CRC, length, counter repeated and jumped, sensor-invalid and out-of-range signals,
+error, remote and CAN FD frames on mapped IDs, a flagged 29-bit ID, unmapped traffic),
+with the replay time rule at work (frames reordered, the clock set back, an outlier
+stamp, a gap) and damaged lines, in every format python-can writes, and on the example
+cars whose messages stay on the per-frame path (maker checksums, CAN FD).
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from rollcan.gateway.config import load_config, load_database
+from rollcan.gateway.e2e import compute_crc, crc_function
+from rollcan.gateway.gateway import Gateway
+from rollcan.offline.columnar import ColumnarRun
+from rollcan.offline.replay import replay
+from rollcan.resources import checkout_root
+from rollcan.sim.scenarios import SCENARIOS, generate
+
+CRC = crc_function("crc8_sae_j1850")
+_VARIES = {"wall_seconds", "times_real_time"}
+
+
+def replay_both(log: Path, out: Path, config=None) -> tuple[Path, Path]:
+    """The log replayed frame by frame and in columns; their output directories."""
+    a, b = out / "frames", out / "columns"
+    first = replay(log, a, config, progress=None, columnar=False)
+    second = replay(log, b, config, progress=None, columnar=True)
+    assert first.steps == second.steps > 0
+    return a, b
+
+
+def _content(path: Path) -> bytes:
+    """A file's bytes; an .asc without its first line (the date it was written), a .trc
+    without its own path (in its header), a .gz decompressed (its header holds a time)."""
+    data = path.read_bytes().replace(str(path).encode(), b"")
+    if path.suffix == ".gz":
+        data = gzip.decompress(data)
+    return data.split(b"\n", 1)[1] if path.suffix == ".asc" else data
+
+
+def assert_same_outputs(a: Path, b: Path) -> dict:
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir())
+    for name in names:
+        if name != "summary.json":
+            assert _content(a / name) == _content(b / name), name
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
+    for key in _VARIES:
+        sa.pop(key), sb.pop(key)
+    assert sa == sb
+    return sa
+
+
+@pytest.fixture(scope="module")
+def fishhook(tmp_path_factory):
+    return generate("fishhook", tmp_path_factory.mktemp("fishhook"), seed=3, fmt="log")
+
+
+# The two long calibration drives take half a minute each to simulate.
+LONG = {"linear", "linear-multisine"}
+
+
+@pytest.mark.parametrize(
+    "name", [pytest.param(n, marks=pytest.mark.slow) if n in LONG else n for n in SCENARIOS]
+)
+def test_every_scenario_gives_the_same_files(name, tmp_path) -> None:
+    files = generate(name, tmp_path / "sim", seed=1, fmt="log")
+    summary = assert_same_outputs(*replay_both(files.log, tmp_path))
+    assert summary["frames_decoded"] > 0
+
+
+def _with_crc(msg: can.Message) -> can.Message:
+    data = bytearray(msg.data)
+    data[0] = compute_crc(data, 0, CRC, msg.arbitration_id & 0xFF)
+    msg.data = data
+    return msg
+
+
+def faulty_frames(log: Path) -> list[can.Message]:
+    """The log's frames with every kind of fault, unmapped traffic and clock trouble."""
+    with can.LogReader(log) as reader:
+        frames = list(reader)
+    rng = np.random.default_rng(11)
+    out: list[can.Message] = []
+    for i, msg in enumerate(frames):
+        if i % 997 == 13:
+            msg.data[0] ^= 0x5A  # CRC
+        elif i % 1009 == 7:
+            msg.data, msg.dlc = msg.data[:5], 5  # length
+        elif i % 1013 == 3:
+            out.append(msg)  # the same counter twice (the copy below)
+            msg = can.Message(
+                timestamp=msg.timestamp,
+                arbitration_id=msg.arbitration_id,
+                data=bytes(msg.data),
+                is_extended_id=msg.is_extended_id,
+            )
+        elif i % 1019 == 5:
+            continue  # a lost frame: the next counter jumps by 2
+        elif i % 1021 == 9:
+            msg.data[2:4] = b"\xff\x7f"  # the largest value: implausible, CRC made right
+            _with_crc(msg)
+        elif i % 1031 == 2:
+            msg.data[1] &= 0xEF  # bit 12: the sensor's valid bit clear, CRC made right
+            _with_crc(msg)
+        out.append(msg)
+        if i % 7 == 0:  # unmapped, standard and extended
+            ident = int(rng.choice([0x100, 0x3A2, 0x7FF, 0x18FF000B]))
+            out.append(
+                can.Message(
+                    timestamp=msg.timestamp,
+                    arbitration_id=ident,
+                    is_extended_id=ident > 0x7FF,
+                    data=bytes(rng.integers(0, 256, int(rng.integers(0, 9))).tolist()),
+                )
+            )
+        if i % 2003 == 100:
+            out.append(can.Message(timestamp=msg.timestamp, is_error_frame=True))
+            out.append(
+                can.Message(
+                    timestamp=msg.timestamp,
+                    arbitration_id=msg.arbitration_id,
+                    is_extended_id=False,
+                    is_remote_frame=True,
+                    dlc=8,
+                )
+            )
+            out.append(
+                can.Message(
+                    timestamp=msg.timestamp,
+                    arbitration_id=msg.arbitration_id,
+                    is_extended_id=False,
+                    is_fd=True,
+                    data=bytes(12),
+                )
+            )
+    n = len(out)
+    mapped = [i for i, m in enumerate(out) if m.arbitration_id in (0xC2, 0x130)]
+    for i in mapped[10 : len(mapped) // 5 : 50]:
+        out[i].timestamp -= 0.004  # reordered
+    for msg in out[n // 3 :]:
+        msg.timestamp -= 5.0  # the clock set back
+    # An outlier, on a frame every reader gives the clock (a mapped one).
+    out[next(i for i in mapped if i > n // 2)].timestamp += 600.0
+    for msg in out[2 * n // 3 :]:
+        msg.timestamp += 900.0  # a gap: the estimators restart
+    return out
+
+
+def write(frames: list[can.Message], path: Path) -> Path:
+    with can.Logger(path) as writer:
+        for msg in frames:
+            writer.on_message_received(msg)
+    return path
+
+
+@pytest.fixture(scope="module")
+def faulty(fishhook, tmp_path_factory) -> list[can.Message]:
+    return faulty_frames(fishhook.log)
+
+
+def test_a_log_with_every_fault_gives_the_same_files(faulty, tmp_path) -> None:
+    log = write(faulty, tmp_path / "faulty.log")
+    # Lines only the full parser takes, and damage, in the middle of the file.
+    lines = log.read_text().splitlines(keepends=True)
+    k = len(lines) // 4
+    extra = [
+        "(1.5) can0 ZZZ#00\n",
+        f"{lines[k].split(')')[0]}) can0 4000012C#0011223344556677\n",  # RTR-flagged ID
+        "\n",
+        f"{lines[k].split(')')[0]}) can0 20000080#0000000000000000\n",  # bus error
+    ]
+    log.write_text("".join(lines[:k] + extra + lines[k:]))
+    summary = assert_same_outputs(*replay_both(log, tmp_path))
+    rejected = summary["frames_rejected"]
+    for reason in ("crc", "dlc", "counter_repeated", "fd_not_mapped"):
+        assert rejected.get(reason, 0) > 0, reason
+    assert summary["signals_rejected"] and summary["error_frames"] >= 2  # a bus error line
+    kinds = summary["time"]["by_kind"]
+    assert kinds.get("clock_back") and kinds.get("outlier") and kinds.get("gap")
+    assert summary["time"]["reordered"] > 0
+    assert summary["log_file"]["damage"]
+
+
+@pytest.mark.parametrize("suffix", [".asc", ".blf", ".csv", ".trc", ".log.gz"])
+def test_other_formats_with_faults_give_the_same_files(faulty, suffix, tmp_path) -> None:
+    frames = [m for m in faulty if not m.is_fd] if suffix in (".trc", ".csv") else faulty
+    log = write(frames, tmp_path / f"faulty{suffix}")
+    assert_same_outputs(*replay_both(log, tmp_path))
+
+
+def test_a_gzip_log_cut_short_gives_the_same_files(fishhook, tmp_path) -> None:
+    data = gzip.compress(fishhook.log.read_bytes())
+    log = tmp_path / "cut.log.gz"
+    log.write_bytes(data[: len(data) * 2 // 3])
+    summary = assert_same_outputs(*replay_both(log, tmp_path))
+    assert not summary["log_file"]["complete"]
+
+
+CARS = checkout_root() / "examples" / "cars"
+
+
+@pytest.mark.parametrize("car", ["vw_mqb", "toyota_tss2", "hyundai_canfd"])
+def test_messages_left_to_the_per_frame_path_give_the_same_files(car, tmp_path) -> None:
+    from tests.gateway.test_real_cars import drive
+
+    config = load_config(CARS / car / "rollcan.toml")
+    frames = drive(config, load_database(config.dbc))
+    frames[len(frames) // 2].data[0] ^= 1  # a checksum fault somewhere
+    log = write(frames, tmp_path / "car.log")
+    assert_same_outputs(*replay_both(log, tmp_path, config))
+    run = ColumnarRun(Gateway(config), None)  # type: ignore[arg-type]
+    if car != "vw_mqb":
+        assert run.fallback, "some message of this car stays on the per-frame path"
