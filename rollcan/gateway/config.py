@@ -19,7 +19,7 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
     [output_bus] the same keys: where the output frames go (default: [bus])
     [estimator]  rollcan.estimation.EstimatorConfig fields (estimator_config_from_dict)
     [output]     dbc, state_message, warning_message, source_address, priority,
-                 state_pgn, warning_pgn
+                 state_pgn, warning_pgn, crc_algorithm, data_id, crc_signal, counter_signal
     [inputs.<name>]  one table per estimator input (see `InputMapping`); a file that has an
                      [inputs] table maps exactly the inputs it lists.
     [messages.<name>]  period, timeout, counter_signal, max_delta_counter, crc_signal,
@@ -46,6 +46,7 @@ from rollcan.gateway.checksums import ALGORITHMS, DataId, Field, data_id_kind
 from rollcan.gateway.layout import lsb_shift
 from rollcan.gateway.schema import (
     DEFAULT_TIMEOUT_PERIODS,
+    FRAME_DATA_ID,
     INPUT_FLAGS,
     STATE_MESSAGE,
     UNITS,
@@ -136,6 +137,10 @@ _OUTPUT_KEYS = {
     "priority",
     "state_pgn",
     "warning_pgn",
+    "crc_algorithm",
+    "data_id",
+    "crc_signal",
+    "counter_signal",
 }
 _INPUT_KEYS = _MESSAGE_KEYS | {
     "message",
@@ -326,6 +331,14 @@ def _adaptation_line(config: GatewayConfig) -> str:
     return f"{what}; state file {config.state_file or 'none'}"
 
 
+def _data_id_text(did: DataId | str) -> str:
+    if did == FRAME_DATA_ID:
+        return "frame ID & 0xFF"
+    if isinstance(did, tuple):
+        return ",".join(map(str, did))
+    return "none" if did is None else str(did)
+
+
 def describe(config: GatewayConfig) -> str:
     """A human-readable summary of the resolved config, as `rollcan check-config` prints."""
     out = config.output
@@ -346,6 +359,8 @@ def describe(config: GatewayConfig) -> str:
         f"vehicle  {config.vehicle.name} (steering ratio {config.vehicle.steering_ratio:g})",
         f"adapt    {_adaptation_line(config)}",
         f"output   {out.state_message}, {out.warning_message} from {out.dbc}{j1939}",
+        f"         crc={out.crc_signal}:{out.crc_algorithm}:data_id={_data_id_text(out.data_id)} "
+        f"counter={out.counter_signal}",
         "inputs   SI = value * scale + offset",
     ]
     mapped = {m.name: m for m in config.inputs}
@@ -354,10 +369,7 @@ def describe(config: GatewayConfig) -> str:
         if m is None:
             lines.append(f"  {name:<9} (not mapped: never valid)")
             continue
-        did = m.data_id
-        did_text = (
-            "none" if did is None else ",".join(map(str, did)) if isinstance(did, tuple) else did
-        )
+        did_text = _data_id_text(m.data_id)
         checks = [
             f"mux={m.mux}" if m.mux is not None else "",
             "j1939" if m.j1939 else "",
@@ -512,25 +524,45 @@ def _output(table: Any, base_dir: Path, source: str) -> tuple[OutputConfig, Data
     db = load_database(dbc, f"{source}: output.dbc")
     state = _string(table, "state_message", source, "output") or STATE_MESSAGE
     warning = _string(table, "warning_message", source, "output") or WARNING_MESSAGE
+    defaults = OutputConfig()
+    names = {
+        key: _string(table, key, source, "output") or getattr(defaults, key)
+        for key in ("crc_signal", "counter_signal")
+    }
+    algorithm = table.get("crc_algorithm", defaults.crc_algorithm)
+    draft = OutputConfig(dbc, state, warning, crc_algorithm=algorithm, **names)
     reference = load_database(project_dbc_path(), "project dbc")
+    data_id: DataId | str = FRAME_DATA_ID
     for key, name, ref in (
         ("state_message", state, STATE_MESSAGE),
         ("warning_message", warning, WARNING_MESSAGE),
     ):
         message = _message(db, name, source, f"output.{key}")
+        crc, counter = draft.signal_names(name)
+        # The encoder fills the project's signal names, and the checksum and counter.
         needed = {s.name for s in reference.get_message_by_name(ref).signals}
-        # The encoder fills the project's signal names; the CRC and counter follow the name.
-        needed = {n.replace(ref, name) for n in needed}
-        missing = sorted(needed - {s.name for s in message.signals})
+        needed -= set(defaults.signal_names(ref))
+        missing = sorted((needed | {crc, counter}) - {s.name for s in message.signals})
         if missing:
             raise ConfigError(f"{source}: output.{key} = {name!r}: lacks signals {missing}")
+        prefix = f"output ({name})"
+        sig = message.get_signal_by_name(counter)
+        if sig.is_signed or sig.scale != 1 or sig.offset != 0 or not 1 <= sig.length <= 16:
+            raise ConfigError(
+                f"{source}: {prefix}.counter_signal = {counter!r}: must be an unsigned raw "
+                "integer of 1..16 bits"
+            )
+        checks = {"crc_signal": crc, "crc_algorithm": algorithm, "data_id": table.get("data_id")}
+        _, _, resolved = _checksum(message, checks, counter, source, prefix)
+        if "data_id" in table or ALGORITHMS[algorithm].default_data_id != "frame":
+            data_id = resolved
     j1939 = {
         "source_address": _integer(table, "source_address", source, "output", 0, 253),
         "priority": _integer(table, "priority", source, "output", 0, 7),
         "state_pgn": _integer(table, "state_pgn", source, "output", 0, 0x3FFFF),
         "warning_pgn": _integer(table, "warning_pgn", source, "output", 0, 0x3FFFF),
     }
-    return OutputConfig(dbc, state, warning, **j1939), db
+    return replace(draft, data_id=data_id, **j1939), db
 
 
 def _message(db: Database, name: Any, source: str, key: str) -> Message:

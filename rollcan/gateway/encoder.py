@@ -1,7 +1,9 @@
 """States -> rollcan's output frames (ROLLCAN_STATE, ROLLCAN_WARNING of dbc/rollcan.dbc).
 
-Each frame carries an alive counter (+1 per frame, modulo 16) and a CRC-8 SAE J1850 in
-byte 0 over the other bytes and the data ID (frame ID & 0xFF). Angles go out in degrees.
+Each frame carries an alive counter (+1 per frame, modulo its length) and a checksum, by
+default a CRC-8 SAE J1850 in byte 0 over the other bytes and the data ID (frame ID &
+0xFF); [output] may name any algorithm of rollcan.gateway.checksums, its data ID and the
+two signals (a maker's layout, as opendbc's CANParser checks it). Angles go out in degrees.
 A value outside its DBC range is clipped and counted; a NaN/inf goes out as 0 with its
 valid bit clear and is counted.
 
@@ -26,8 +28,8 @@ import can
 from cantools.database.can import Database, Message, Signal
 
 from rollcan.estimation.signals import Input, States
-from rollcan.gateway import e2e
-from rollcan.gateway.config import OutputConfig, crc_byte_index
+from rollcan.gateway.checksums import bind
+from rollcan.gateway.config import OutputConfig, checksum_field
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.layout import lsb_shift
 from rollcan.gateway.message_state import is_fd_message
@@ -66,14 +68,13 @@ WARNING_INTS = (
 """The signals `encode` fills besides counter, CRC and fault bits, in its order: physical
 values (floats), then integers (valid bits, enumerations)."""
 
-_CRC = e2e.crc_function("crc8_sae_j1850")
 _DEG = 180.0 / math.pi
 _TABLE_MAX = 1 << 13
 """At most this many combinations of a message's integer signals are tabulated."""
 
 
 class _Output:
-    """One output message: its counter, CRC byte, and the signals `encode` fills.
+    """One output message: its counter, checksum, and the signals `encode` fills.
 
     `frame(values, ints, flags, now)`: `values` (floats) in the order of `value_names`,
     `ints` in the order of `int_names`, `flags` the int whose bits (`flag_bits`: (bit,
@@ -87,30 +88,47 @@ class _Output:
         int_names: Sequence[str],
         flag_bits: Sequence[tuple[int, str]],
         counts: Counts,
+        output: OutputConfig,
     ) -> None:
         self.message = message
         self.value_names = tuple(value_names)
         self.int_names = tuple(int_names)
         self.flag_bits = tuple(flag_bits)
         self.counts = counts
-        self.crc_signal = f"{message.name}_CRC"
-        self.counter_signal = f"{message.name}_COUNTER"
-        self.crc_byte = crc_byte_index(message, self.crc_signal)
+        self.output = output
+        self.crc_signal, self.counter_signal = output.signal_names(message.name)
         self.counter_modulo = 1 << message.get_signal_by_name(self.counter_signal).length
         self.counter = 0
         self.frame_id = message.frame_id
-        self.data_id = message.frame_id & 0xFF
+        self.protect(message.frame_id)
         self.is_extended_id = bool(message.is_extended_frame)
         self.is_fd = is_fd_message(message)  # FD (with bit-rate switch) when the DBC says so
         self.limits = {s.name: (s.minimum, s.maximum) for s in message.signals}
 
+    def protect(self, frame_id: int) -> None:
+        """Bind the checksum to the frame ID the frames go out with (the data ID is the
+        DBC ID's, as the decoder binds it)."""
+        out = self.output
+        self.protection = bind(
+            out.crc_algorithm,
+            frame_id,
+            checksum_field(self.message, self.crc_signal),
+            out.data_id_of(self.message.frame_id),
+        )
+        self.crc_byte = self.protection.byte
+        self.crc_compute = self.protection.compute
+
     def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
         raise NotImplementedError
 
-    def _message(self, payload: bytes, now: float) -> can.Message:
-        """The frame of `payload` (CRC byte 0) with its CRC set, stamped `now`."""
-        data = bytearray(payload)
-        data[self.crc_byte] = e2e.compute_crc(data, self.crc_byte, _CRC, self.data_id)
+    def _message(self, payload: bytes, counter: int, now: float) -> can.Message:
+        """The frame of `payload` (checksum field 0) with its checksum for alive counter
+        value `counter` set, stamped `now`."""
+        if self.crc_byte is not None:
+            data = bytearray(payload)
+            data[self.crc_byte] = self.crc_compute(data, counter)
+        else:
+            data = self.protection.apply(payload, counter)
         return can.Message(
             timestamp=now,
             arbitration_id=self.frame_id,
@@ -139,13 +157,14 @@ class _CantoolsOutput(_Output):
             if (lo is not None and value < lo) or (hi is not None and value > hi):
                 clipped[name] += 1
                 signals[name] = lo if lo is not None and value < lo else hi
-        signals[self.counter_signal] = self.counter
+        counter = self.counter
+        signals[self.counter_signal] = counter
         signals[self.crc_signal] = 0
-        self.counter = (self.counter + 1) % self.counter_modulo
+        self.counter = (counter + 1) % self.counter_modulo
         # Every signal is set and within its DBC range (clipped above), which is all that
         # strict=True re-checks, at two thirds of encode's cost.
         payload = self.message.encode(signals, scaling=True, padding=False, strict=self.strict)
-        return self._message(payload, now)
+        return self._message(payload, counter, now)
 
 
 def _clip(signal: Signal, value: float) -> float:
@@ -176,6 +195,7 @@ def packing_problem(
     message: Message,
     names: Sequence[str],
     flag_names: Sequence[str] = (),
+    output: OutputConfig | None = None,
 ) -> str | None:
     """Why `_PackedOutput` cannot encode `message` (None: it can).
 
@@ -189,8 +209,8 @@ def packing_problem(
         return "container message"
     if message.is_multiplexed():
         return "multiplexed"
-    counter = f"{message.name}_COUNTER"
-    expected = [*names, *flag_names, f"{message.name}_CRC", counter]
+    crc, counter = (output or OutputConfig()).signal_names(message.name)
+    expected = [*names, *flag_names, crc, counter]
     actual = [s.name for s in message.signals]
     if sorted(actual) != sorted(expected):
         return f"signals differ from the encoder's: {sorted(set(actual) ^ set(expected))}"
@@ -319,7 +339,7 @@ class _PackedOutput(_Output):
         n = self.length
         if self.has_big:
             bits |= _reverse(big, n)
-        return self._message(bits.to_bytes(n, "little"), now)
+        return self._message(bits.to_bytes(n, "little"), counter, now)
 
     def _pack(self, values: Sequence, fields: tuple, bits: int, big: int) -> tuple[int, int]:
         """`values` clipped, counted and converted, ORed into (little bits, big bits)."""
@@ -367,6 +387,7 @@ class OutputEncoder:
 
     def __init__(self, db: Database, output: OutputConfig, counts: Counts) -> None:
         self.counts = counts
+        self.config = output
         state = db.get_message_by_name(output.state_message)
         warning = db.get_message_by_name(output.warning_message)
         self.state = self._output(state, STATE_VALUES, STATE_INTS, ())
@@ -377,6 +398,7 @@ class OutputEncoder:
             for out, pgn in ((self.state, output.state_pgn), (self.warning, output.warning_pgn)):
                 out.frame_id = j1939_id(out.frame_id, pgn, output.source_address, output.priority)
                 out.is_extended_id = True
+                out.protect(out.frame_id)
         self._ttr_max = self.warning.limits["TimeToRollover"][1]
 
     def _output(
@@ -386,12 +408,13 @@ class OutputEncoder:
         int_names: Sequence[str],
         flag_bits: Sequence[tuple[int, str]],
     ) -> _Output:
-        args = (message, value_names, int_names, flag_bits, self.counts)
+        args = (message, value_names, int_names, flag_bits, self.counts, self.config)
         flag_names = [name for _, name in flag_bits]
+        names = [*value_names, *int_names]
         if (
             self.packed
             and not self.strict
-            and packing_problem(message, [*value_names, *int_names], flag_names) is None
+            and packing_problem(message, names, flag_names, self.config) is None
         ):
             return _PackedOutput(*args)
         return _CantoolsOutput(*args, strict=self.strict)

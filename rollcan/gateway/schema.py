@@ -37,6 +37,9 @@ UNITS: dict[str, float] = {
 DEFAULT_TIMEOUT_PERIODS = 5.0
 """A signal is stale after this many expected periods without a good frame (default)."""
 
+FRAME_DATA_ID = "frame"
+"""An output data ID that is each message's frame ID & 0xFF."""
+
 STATE_MESSAGE = "ROLLCAN_STATE"
 WARNING_MESSAGE = "ROLLCAN_WARNING"
 
@@ -122,6 +125,10 @@ class OutputConfig:
 
     source_address, priority, state_pgn, warning_pgn: J1939 output IDs (any of them set:
     29-bit IDs priority << 26 | PGN << 8 | source address, the rest from the DBC's ID).
+    crc_algorithm, data_id: the checksum of both messages, a name of
+    rollcan.gateway.checksums.ALGORITHMS and its data ID (`FRAME_DATA_ID`: each message's
+    frame ID & 0xFF, the project's convention). crc_signal, counter_signal: the names of
+    the checksum and alive-counter signals, "{message}" standing for the message's name.
     """
 
     dbc: Path = field(default_factory=project_dbc_path)
@@ -131,6 +138,22 @@ class OutputConfig:
     priority: int | None = None
     state_pgn: int | None = None
     warning_pgn: int | None = None
+    crc_algorithm: str = "crc8_sae_j1850"
+    data_id: DataId | str = "frame"
+    crc_signal: str = "{message}_CRC"
+    counter_signal: str = "{message}_COUNTER"
+
+    def data_id_of(self, frame_id: int) -> DataId:
+        """The data ID of the output message with DBC frame ID `frame_id`."""
+        if isinstance(self.data_id, str):  # FRAME_DATA_ID, the only string the loader allows
+            return frame_id & 0xFF
+        return self.data_id
+
+    def signal_names(self, message: str) -> tuple[str, str]:
+        """(checksum signal, counter signal) of output message `message`."""
+        return self.crc_signal.replace("{message}", message), self.counter_signal.replace(
+            "{message}", message
+        )
 
     @property
     def j1939(self) -> bool:

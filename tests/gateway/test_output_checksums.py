@@ -1,0 +1,168 @@
+"""rollcan's own frames with a car maker's checksum and counter, checked by opendbc's CANParser.
+
+For each maker the project's ROLLCAN_STATE and ROLLCAN_WARNING signals are laid out in an
+output DBC the way that maker's messages are (the checksum and counter where opendbc reads
+them, signals named CHECKSUM and COUNTER; opendbc picks the algorithm by the DBC's file
+name). rollcan runs a left turn with [output] naming that algorithm and those signals;
+every frame it sends passes opendbc's MessageState (checksum and counter), and opendbc
+decodes the same values as cantools. A frame with one payload bit flipped does not pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cantools
+import pytest
+from cantools.database.can import Database, Message, Signal
+from opendbc.can.parser import CANParser
+
+from rollcan.gateway.config import config_from_dict, load_database
+from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.resources import project_dbc_path
+from tests.gateway.scenario import left_turn, synthesise
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where a maker puts the checksum and counter (Intel bit numbering), and the length."""
+
+    dbc_prefix: str  # opendbc chooses the checksum by this start of the DBC's name
+    algorithm: str  # rollcan's name for the same checksum
+    length: int  # bytes
+    checksum: tuple[int, int]  # start bit, bits
+    counter: tuple[int, int]
+    first_data_bit: int
+
+
+LAYOUTS = {
+    # Toyota: an 8-bit sum in the last byte.
+    "toyota": Layout("toyota_", "toyota", 8, (56, 8), (0, 4), 4),
+    # Honda: a 4-bit nibble sum in the last byte's low nibble, a 2-bit counter above it.
+    "honda": Layout("honda_", "honda", 8, (56, 4), (60, 2), 0),
+    # Hyundai/Kia CAN FD: CRC-16 in bytes 0-1, an 8-bit counter in byte 2, 16 bytes.
+    "hyundai_canfd": Layout("hyundai_canfd_generated_", "hyundai_canfd", 16, (0, 16), (16, 8), 24),
+}
+
+
+def _signal(name: str, start: int, length: int, like: Signal | None = None) -> Signal:
+    if like is None:
+        return Signal(name, start, length, byte_order="little_endian", minimum=0,
+                      maximum=(1 << length) - 1)  # fmt: skip
+    return Signal(
+        name,
+        start,
+        length,
+        byte_order="little_endian",
+        is_signed=like.is_signed,
+        conversion=like.conversion,
+        minimum=like.minimum,
+        maximum=like.maximum,
+        unit=like.unit,
+    )
+
+
+def maker_dbc(layout: Layout, folder: Path) -> Path:
+    """The project's output messages in `layout`, written where opendbc finds its maker."""
+    project = cantools.database.load_file(str(project_dbc_path()))
+    messages = []
+    for name in ("ROLLCAN_STATE", "ROLLCAN_WARNING"):
+        source = project.get_message_by_name(name)
+        signals = [
+            _signal("CHECKSUM", *layout.checksum),
+            _signal("COUNTER", *layout.counter),
+        ]
+        used = {b for s in signals for b in range(s.start, s.start + s.length)}
+        bit = layout.first_data_bit
+        for s in source.signals:
+            if s.name in (f"{name}_CRC", f"{name}_COUNTER"):
+                continue
+            while used & set(range(bit, bit + s.length)):
+                bit += 1
+            signals.append(_signal(s.name, bit, s.length, s))
+            used |= set(range(bit, bit + s.length))
+            bit += s.length
+        assert max(used) < 8 * layout.length, f"{name} does not fit {layout}"
+        messages.append(
+            Message(source.frame_id, name, layout.length, signals, is_fd=layout.length > 8)
+        )
+    path = folder / f"{layout.dbc_prefix}rollcan_outputs.dbc"
+    path.write_text(Database(messages).as_dbc_string())
+    return path
+
+
+def _run(folder: Path, layout: Layout) -> tuple[Database, list]:
+    dbc = maker_dbc(layout, folder)
+    output = {
+        "dbc": str(dbc),
+        "crc_algorithm": layout.algorithm,
+        "crc_signal": "CHECKSUM",
+        "counter_signal": "COUNTER",
+    }
+    config = config_from_dict({"output": output}, "test", base_dir=folder)
+    gw = Gateway(config)
+    results = list(run_frames(gw, synthesise(config, left_turn, 3.0)))
+    return load_database(dbc), [f for r in results for f in r.frames]
+
+
+@pytest.mark.parametrize("maker", sorted(LAYOUTS))
+def test_rollcan_outputs_with_a_makers_checksum_pass_opendbcs_parser(tmp_path, maker) -> None:
+    layout = LAYOUTS[maker]
+    db, frames = _run(tmp_path, layout)
+    assert len(frames) >= 500
+    dbc = str(tmp_path / f"{layout.dbc_prefix}rollcan_outputs.dbc")
+    parser = CANParser(dbc, [("ROLLCAN_STATE", 100), ("ROLLCAN_WARNING", 100)], 0)
+    for k, frame in enumerate(frames):
+        nanos = round(frame.timestamp * 1e9) + k  # two frames a step: distinct stamps
+        updated = parser.update([(nanos, [(frame.arbitration_id, bytes(frame.data), 0)])])
+        assert updated == {frame.arbitration_id}, f"frame {k} failed opendbc's checks"
+        name = db.get_message_by_frame_id(frame.arbitration_id).name
+        decoded = db.decode_message(frame.arbitration_id, frame.data, decode_choices=False)
+        for signal, value in decoded.items():
+            assert parser.vl[name][signal] == pytest.approx(value, abs=1e-9), signal
+    assert parser.can_valid
+    assert all(len(f.data) == layout.length and f.is_fd == (layout.length > 8) for f in frames)
+    # The parser does check: one payload bit flipped (a data bit, not the checksum).
+    state = parser.message_states[frames[-2].arbitration_id]
+    bad = bytearray(frames[-2].data)
+    bad[layout.first_data_bit // 8 + 1] ^= 0x01
+    assert not state.parse(int(frames[-1].timestamp * 1e9) + 10_000_000, bytes(bad))
+
+
+def test_the_default_output_checksum_is_unchanged(project_config) -> None:
+    """No [output] checksum keys: CRC-8 SAE J1850 over bytes 1..7 then the frame ID's low
+    byte, in byte 0 (the project DBC's comment), as before the keys existed."""
+    from crccheck.crc import Crc8SaeJ1850
+
+    gw = Gateway(project_config)
+    results = list(run_frames(gw, synthesise(project_config, left_turn, 0.2)))
+    frames = [f for r in results for f in r.frames]
+    assert frames
+    for f in frames:
+        data = bytes(f.data)
+        assert data[0] == Crc8SaeJ1850.calc(data[1:] + bytes([f.arbitration_id & 0xFF]))
+
+
+def test_output_checksum_keys_are_checked(tmp_path) -> None:
+    from rollcan.vehicle import ConfigError
+
+    dbc = maker_dbc(LAYOUTS["honda"], tmp_path)
+    cases = {
+        # Honda's checksum is 4 bits: an 8-bit CRC does not fit.
+        "crc8_sae_j1850": "crc8_sae_j1850 needs an unsigned 8-bit field of whole bytes",
+        "nosuch": "must be one of",
+    }
+    for algorithm, expected in cases.items():
+        output = {"dbc": str(dbc), "crc_algorithm": algorithm, "crc_signal": "CHECKSUM",
+                  "counter_signal": "COUNTER"}  # fmt: skip
+        with pytest.raises(ConfigError, match=expected):
+            config_from_dict({"output": output}, "test", base_dir=tmp_path)
+    with pytest.raises(
+        ConfigError, match=r"lacks signals \['ROLLCAN_STATE_COUNTER', 'ROLLCAN_STATE_CRC'\]"
+    ):
+        config_from_dict({"output": {"dbc": str(dbc)}}, "test", base_dir=tmp_path)
+    output = {"dbc": str(dbc), "crc_algorithm": "honda", "crc_signal": "CHECKSUM",
+              "counter_signal": "COUNTER", "data_id": 5}  # fmt: skip
+    with pytest.raises(ConfigError, match="honda takes a data ID of kind none"):
+        config_from_dict({"output": output}, "test", base_dir=tmp_path)
