@@ -36,14 +36,30 @@ def link_is_up(channel: str = CHANNEL) -> bool:
     return shown.returncode == 0 and "UP" in flags
 
 
+def set_mtu(mtu: int, channel: str = CHANNEL) -> None:
+    """Set `channel`'s MTU (72: CAN FD, 16: classical); vcan takes it only while down."""
+    ip_link("set", channel, "down")
+    ip_link("set", channel, "mtu", str(mtu))
+    ip_link("set", channel, "up")
+
+
 def cansend(frame: str, channel: str = CHANNEL) -> None:
     """Send one frame with can-utils' cansend, e.g. "123#DEADBEEF" or "00000123#01"."""
     subprocess.run(["cansend", channel, frame], check=True, capture_output=True, text=True)
 
 
-def open_bus(**kwargs) -> can.BusABC:
-    """A python-can SocketCAN bus on vcan0 (receives its own frames: off)."""
-    return can.Bus(interface="socketcan", channel=CHANNEL, **kwargs)
+def cansend_text(msg: can.Message) -> str:
+    """`msg` in cansend's syntax: ID#DATA, 8 hex digits for a 29-bit ID, ID##FLAGS DATA
+    for CAN FD (flags: 1 = bit-rate switch)."""
+    can_id = f"{msg.arbitration_id:08X}" if msg.is_extended_id else f"{msg.arbitration_id:03X}"
+    if msg.is_fd:
+        return f"{can_id}##{int(msg.bitrate_switch):X}{bytes(msg.data).hex().upper()}"
+    return f"{can_id}#{bytes(msg.data).hex().upper()}"
+
+
+def open_bus(channel: str = CHANNEL, **kwargs) -> can.BusABC:
+    """A python-can SocketCAN bus on `channel` (receives its own frames: off)."""
+    return can.Bus(interface="socketcan", channel=channel, **kwargs)
 
 
 class Candump:
@@ -67,7 +83,7 @@ class Candump:
             stderr=subprocess.PIPE,
             text=True,
         )
-        with open_bus() as bus:
+        with open_bus(self.channel) as bus:
             deadline = time.monotonic() + self.timeout
             while f"{MARKER_ID:03X}#" not in self.path.read_text():
                 if self._process.poll() is not None:

@@ -35,6 +35,8 @@ class Health:
     send_skipped: int
     bus_errors: int
     reopens: int
+    output_bus_received: int
+    decoded_by_message: Counter[str]
 
     @classmethod
     def from_stats(cls, stats: dict) -> Health:
@@ -54,6 +56,8 @@ class Health:
             send_skipped=c["send_skipped"],
             bus_errors=c["bus_errors"],
             reopens=c["bus_reopens"],
+            output_bus_received=c["output_bus_received"],
+            decoded_by_message=Counter(c["decoded_by_message"]),
         )
 
 
@@ -61,21 +65,24 @@ class Daemon:
     """`python -m rollcan run --interface socketcan --channel vcan0 --config FILE`.
 
     Its figures come from the stats file the config names (`stats`), never its log.
+    `output_channel`: where its frames go (the config's [output_bus]; default vcan0).
     """
 
-    def __init__(self, config: Path, log: Path, stats: Path) -> None:
+    def __init__(self, config: Path, log: Path, stats: Path, output_channel: str = CHANNEL) -> None:
         self.config = config
         self.log = log
         self.stats = stats
+        self.output_channel = output_channel
         self.process: subprocess.Popen | None = None
 
     def start(self, timeout: float = 240.0) -> None:
-        """Start it and wait until its ROLLCAN_STATE frames are on the bus."""
+        """Start it and wait until its ROLLCAN_STATE frames (classical or FD) are out."""
         cmd = [sys.executable, "-m", "rollcan", "run", "--interface", "socketcan"]
         cmd += ["--channel", CHANNEL, "--config", str(self.config)]
         with self.log.open("w") as out:
             self.process = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
-        with open_bus(can_filters=[{"can_id": STATE_ID, "can_mask": 0x7FF}]) as bus:
+        state = [{"can_id": STATE_ID, "can_mask": 0x7FF}]
+        with open_bus(self.output_channel, fd=True, can_filters=state) as bus:
             deadline = time.monotonic() + timeout
             while bus.recv(timeout=1.0) is None:
                 if self.process.poll() is not None:
