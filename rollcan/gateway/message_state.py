@@ -5,17 +5,23 @@ those rules need: the payload length and CAN FD flag, the checksum (a
 rollcan.gateway.checksums.Protection), the alive counter (AUTOSAR semantics: a step of 1
 to `max_delta_counter` is accepted, a repeated value or a larger jump is not; a message
 silent for longer than its shortest input timeout may restart its counter anywhere), the
-multiplexer value that selects which inputs a frame carries, and the decoder of its
-signals. `receive` applies them in order and says what the frame is.
+multiplexer value that selects which inputs a frame carries, the decoder of its signals,
+and the timeout: the latest good value of each of its inputs (an `InputSlot`), which is
+stale once older than that input's timeout. `accepts` applies the frame rules in order;
+`InputSlot.collect` applies the timeout. The timeout stays per input (an input may set its own,
+and the inputs of one multiplexed message come in different frames), and only a good
+value refreshes it: a frame whose signal is rejected leaves that input to go stale.
 """
 
 from __future__ import annotations
 
 import math
+from collections import Counter
+from dataclasses import dataclass
 
 from cantools.database.can import Message
 
-from rollcan.estimation.signals import PLAUSIBLE_LIMIT
+from rollcan.estimation.signals import INPUT_OF_FIELD, PLAUSIBLE_LIMIT, Inputs
 from rollcan.gateway.checksums import bind
 from rollcan.gateway.config import checksum_field
 from rollcan.gateway.counts import Counts, Reject
@@ -46,6 +52,43 @@ def j1939_filter(pgn: int, source_address: int | None) -> dict[str, int | bool]:
         mask |= 0xFF
         can_id |= source_address
     return {"can_id": can_id, "can_mask": mask, "extended": True}
+
+
+@dataclass(slots=True)
+class InputSlot:
+    """One input's latest good value: SI value, arrival time (s, the caller's clock),
+    the sensor's valid bit, and whether it was stale at the last `collect`."""
+
+    name: str
+    bit: int
+    """The input's bit in `Inputs.valid`, as a plain int."""
+    timeout: float  # s
+    value: float = math.nan
+    stamp: float = -math.inf
+    sensor_valid: bool = False
+    stale: bool = True
+
+    def clear(self) -> None:
+        """Forget the value (after a reconnect nothing old must count as fresh)."""
+        self.value, self.stamp, self.sensor_valid = math.nan, -math.inf, False
+
+    def collect(self, now: float, inputs: Inputs, went_stale: Counter[str]) -> tuple[int, int]:
+        """Set the value on `inputs` if fresh at time `now` (s); (stale bit, valid bit).
+
+        Stale when the last good value is older than the timeout (or never came; a NaN
+        time is stale too), counted in `went_stale` when it turns so; valid when fresh,
+        sensor-valid and finite.
+        """
+        is_stale = not now - self.stamp <= self.timeout
+        if is_stale and not self.stale:
+            went_stale[self.name] += 1
+        self.stale = is_stale
+        if is_stale:
+            return self.bit, 0
+        setattr(inputs, self.name, self.value)
+        if self.sensor_valid and math.isfinite(self.value):
+            return 0, self.bit
+        return 0, 0
 
 
 def is_fd_message(message: Message) -> bool:
@@ -79,9 +122,13 @@ class MessageState:
         if self.counter is not None:
             self.counter_modulo = 1 << message.get_signal_by_name(self.counter).length
         self.max_delta = first.max_delta_counter
+        self.slots = {
+            m.name: InputSlot(m.name, int(INPUT_OF_FIELD[m.name]), m.timeout) for m in mappings
+        }
+        """Input name -> its latest good value."""
         # Resynchronise the counter after a gap: a message silent for longer than its
         # shortest timeout may restart anywhere (ECU reset), which is not a fault.
-        self.resync_after = min(m.timeout for m in mappings)
+        self.resync_after = min(slot.timeout for slot in self.slots.values())
         self.last_counter: int | None = None
         self.last_stamp = -math.inf
         self.mux_signal = None
