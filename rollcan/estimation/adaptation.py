@@ -123,11 +123,13 @@ class _BandFilter:
     def noise(self, dt: float, sigma: float) -> np.ndarray:
         """Covariance of (x, x', x'') for white noise of `sigma` on the input, per sample."""
         Ad, Bd = zoh(self.A, self.B, dt)
-        W = solve_discrete_lyapunov(Ad, np.outer(Bd[:, 0], Bd[:, 0]) * sigma**2)
+        W: np.ndarray = solve_discrete_lyapunov(Ad, np.outer(Bd[:, 0], Bd[:, 0]) * sigma**2)
         return W[1:, 1:]
 
 
-def _advance(x: tuple[float, ...], a: tuple[float, ...], b: tuple[float, ...], u: float):
+def _advance(
+    x: tuple[float, ...], a: tuple[float, ...], b: tuple[float, ...], u: float
+) -> tuple[float, float, float, float]:
     x0, x1, x2, x3 = x
     return (
         a[0] * x0 + a[1] * x1 + a[2] * x2 + a[3] * x3 + b[0] * u,

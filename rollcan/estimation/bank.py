@@ -63,7 +63,11 @@ class EstimatorBank:
     def __init__(self, vehicle: VehicleParams, config: EstimatorConfig | None = None) -> None:
         self.vehicle = vehicle
         self.config = config or EstimatorConfig()
-        c = self.config
+        self._start()
+
+    def _start(self) -> None:
+        """Every estimator and all step state as at start-up."""
+        vehicle, c = self.vehicle, self.config
         roll = vehicle.roll_coefficients()
         yaw_roll = YawRollDiscretisations(vehicle, c)  # E1 and E3: one model, one cache
         self.e1 = YawRollKF(vehicle, c, uses_roll_rate=True, model=yaw_roll)
@@ -96,8 +100,13 @@ class EstimatorBank:
     def reset(self) -> None:
         """Forget all state, as at start-up, but what the adaptation has learnt."""
         learnt = self.adaptation_state()
-        self.__init__(self.vehicle, self.config)
+        self._start()
         self.restore_adaptation(learnt)
+
+    @property
+    def last(self) -> States:
+        """The States of the last step (all zero before the first)."""
+        return self._last
 
     # --- online adaptation -----------------------------------------------------------------
 
@@ -182,7 +191,7 @@ class EstimatorBank:
 
         # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
         vx_m, vx_wheels = wheel_speed_vx(inputs, usable, self.vehicle.driven_axle)
-        if vx_m is not None:
+        if vx_m is not None and vx_wheels is not None:  # both or neither
             out.vx = self.speed.step(vx_m, dt)
             out.vx_valid = True
             self._vx_wheels = vx_wheels
@@ -215,7 +224,7 @@ class EstimatorBank:
         # 3-DOF yaw-roll: E1 and E3 above the minimum speed, held below it.
         out.low_speed = not (out.vx_valid and out.vx >= self.config.min_speed)
         three_dof = not out.low_speed and delta is not None
-        if three_dof:
+        if three_dof and delta is not None:  # (three_dof says so: again for the type checker)
             self.e1.step(out.vx, delta, dt, r_m, p_m)
             self.e3.step(out.vx, delta, dt, r_m, None)
             self._guard_3dof(r_m, out)

@@ -45,6 +45,18 @@ def packed(P: np.ndarray) -> tuple[float, ...]:
     return tuple(float(P[i, j]) for i in range(n) for j in range(i, n))
 
 
+def packed2(P: np.ndarray) -> Sym2:
+    """A symmetric 2 x 2 `P` packed (p00, p01, p11)."""
+    p00, p01, p11 = packed(P)
+    return (p00, p01, p11)
+
+
+def packed4(P: np.ndarray) -> Sym4:
+    """A symmetric 4 x 4 `P` packed (upper triangle, row by row)."""
+    p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = packed(P)
+    return (p00, p01, p02, p03, p11, p12, p13, p22, p23, p33)
+
+
 def unpacked(p: tuple[float, ...], n: int) -> np.ndarray:
     """The full (n, n) matrix of a packed symmetric covariance."""
     P = np.zeros((n, n))
@@ -214,6 +226,10 @@ class StepSizeCache(Generic[T]):
         self._limit = limit  # bounds memory if dt keeps changing (a jittery log)
         self._last_dt = -1.0
         self._last: T | None = None
+
+    def __len__(self) -> int:
+        """The discretisations held."""
+        return len(self._entries)
 
     def get(self, dt: float) -> T:
         """The discretisation for a step of `dt` s (made on first use of its bin)."""

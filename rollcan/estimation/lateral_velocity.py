@@ -141,6 +141,17 @@ class AnchoredIntegrator:
     while the `SideslipBound` holds v_y back (each for `vy_flag_hold` s after).
     """
 
+    y: float
+    """v_y, m/s."""
+    bias: float
+    """b, the kinematic rate's bias, m/s^2."""
+    anchored: bool
+    straight: bool
+    _p: tuple[float, float, float]
+    _since_nonlinear: float
+    _straight_for: float
+    _rejected_for: float
+
     def __init__(self, config: EstimatorConfig, gate: float = 3.0) -> None:
         c = config
         if not c.e6_tau_free > 0:
@@ -180,12 +191,11 @@ class AnchoredIntegrator:
             self._since_nonlinear += dt
         self._straight_for = self._straight_for + dt if straight else 0.0
         self.straight = self._straight_for >= self.straight_hold
+        anchor: tuple[float, float] | None = None  # (z, its variance)
         if self.straight:
-            z, r = 0.0, self._r_straight
+            anchor = (0.0, self._r_straight)
         elif vy_linear is not None and self._since_nonlinear >= self.release_hold:
-            z, r = vy_linear, self._r
-        else:
-            z = r = None
+            anchor = (vy_linear, self._r)
 
         # Predict without the leak: if a measurement is accepted below, the leak would bias
         # b by v_y / tau_free. F = [[1, -dt], [0, 1]] (plain floats: 2x2 numpy costs more).
@@ -196,7 +206,8 @@ class AnchoredIntegrator:
         n12 = p12 - dt * p22
         n22 = p22 + self._q_bias * dt
         self.anchored = False
-        if z is not None:
+        if anchor is not None:
+            z, r = anchor
             innovation = z - v1
             s = n11 + r
             inside = innovation * innovation <= self.gate**2 * s
@@ -233,6 +244,11 @@ class AnchoredIntegrator:
             self.y = math.copysign(bound, self.y)
             self.flag.raise_()
         return self.y
+
+    @property
+    def covariance(self) -> tuple[float, float, float]:
+        """The covariance of (v_y, b), packed: (var v_y, cov(v_y, b), var b)."""
+        return self._p
 
     def reset(self, y: float = 0.0) -> None:
         self.y = y

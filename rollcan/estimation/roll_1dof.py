@@ -14,7 +14,7 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import FloatKalmanFilter2, StepSizeCache, flat, packed
+from rollcan.estimation.kalman import FloatKalmanFilter2, StepSizeCache, Sym2, flat, packed2
 from rollcan.vehicle import RollCoefficients
 
 _H_P = (0.0, 1.0)
@@ -27,7 +27,11 @@ def roll_matrices(c: RollCoefficients) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
-class _Discretised:
+_Floats = tuple[tuple[float, float, float, float], tuple[float, float]]
+"""(Ad row-major, Bd) as Python floats."""
+
+
+class RollDiscretisations:
     """ZOH matrices of the roll model per step size (see StepSizeCache).
 
     `floats_at` gives the same (Ad row-major, Bd) as Python floats for the plain-float step.
@@ -35,20 +39,24 @@ class _Discretised:
 
     def __init__(self, coefficients: RollCoefficients) -> None:
         self.A, self.B = roll_matrices(coefficients)
-        self._cache = StepSizeCache(self._make)
+        self.cache = StepSizeCache(self._make)
+        """Per step-size bin: Ad, Bd and the same as floats."""
 
-    def _make(self, dt: float) -> tuple[np.ndarray, np.ndarray, tuple[tuple[float, ...], ...]]:
+    def _make(self, dt: float) -> tuple[np.ndarray, np.ndarray, _Floats]:
         Ad, Bd = zoh(self.A, self.B, dt)
         Bd = Bd[:, 0].copy()
-        return Ad, Bd, (flat(Ad), flat(Bd))
+        a00, a01, a10, a11 = flat(Ad)
+        b0, b1 = flat(Bd)
+        return Ad, Bd, ((a00, a01, a10, a11), (b0, b1))
 
     def at(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        Ad, Bd, _ = self._cache.get(dt)
+        """(Ad, Bd) for a step of `dt` s."""
+        Ad, Bd, _ = self.cache.get(dt)
         return Ad, Bd
 
-    def floats_at(self, dt: float) -> tuple[tuple[float, ...], ...]:
+    def floats_at(self, dt: float) -> _Floats:
         """at(dt) as (Ad row-major, Bd) Python floats."""
-        return self._cache.get(dt)[2]
+        return self.cache.get(dt)[2]
 
 
 class OpenLoopRoll:
@@ -56,7 +64,7 @@ class OpenLoopRoll:
 
     def __init__(self, coefficients: RollCoefficients) -> None:
         self.coefficients = coefficients
-        self._model = _Discretised(coefficients)
+        self.model = RollDiscretisations(coefficients)
         self.x: tuple[float, float] = (0.0, 0.0)
 
     def with_coefficients(self, coefficients: RollCoefficients) -> OpenLoopRoll:
@@ -67,7 +75,7 @@ class OpenLoopRoll:
 
     def step(self, ay_m: float, dt: float) -> None:
         """Advance one step with a_y,m (m/s^2) held over it."""
-        (a00, a01, a10, a11), (b0, b1) = self._model.floats_at(dt)
+        (a00, a01, a10, a11), (b0, b1) = self.model.floats_at(dt)
         x0, x1 = self.x
         self.x = (a00 * x0 + a01 * x1 + b0 * ay_m, a10 * x0 + a11 * x1 + b1 * ay_m)
 
@@ -84,22 +92,22 @@ class RollRateKF:
 
     def __init__(self, coefficients: RollCoefficients, config: EstimatorConfig) -> None:
         self.coefficients = coefficients
-        self._model = _Discretised(coefficients)
+        self.model = RollDiscretisations(coefficients)
         self.config = config
         self._P0 = np.diag([config.initial_sigma_phi, config.initial_sigma_p]) ** 2
-        self.kf = FloatKalmanFilter2((0.0, 0.0), packed(self._P0))
+        self.kf = FloatKalmanFilter2((0.0, 0.0), packed2(self._P0))
         self._r = config.sigma_roll_rate**2
         self._Q = StepSizeCache(self._make_noise)
 
-    def _make_noise(self, dt: float) -> tuple[np.ndarray, tuple[float, ...]]:
+    def _make_noise(self, dt: float) -> tuple[np.ndarray, Sym2]:
         c = self.config
-        Bd = self._model.at(dt)[1]
+        Bd = self.model.at(dt)[1]
         disturbance = np.array([0.0, c.sigma_roll_accel * dt])
         Q = np.outer(Bd, Bd) * c.sigma_ay**2 + np.diag(disturbance**2)
-        return Q, packed(Q)
+        return Q, packed2(Q)
 
-    def _process_noise(self, dt: float, Bd: np.ndarray) -> np.ndarray:
-        """Qd for a step of `dt` s (`Bd` is the model's at that dt)."""
+    def process_noise(self, dt: float) -> np.ndarray:
+        """Qd for a step of `dt` s."""
         return self._Q.get(dt)[0]
 
     def with_coefficients(self, coefficients: RollCoefficients) -> RollRateKF:
@@ -110,13 +118,13 @@ class RollRateKF:
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None) -> None:
         """One predict with a_y,m (m/s^2) and, if given, an update with p_m (rad/s)."""
-        Ad, (b0, b1) = self._model.floats_at(dt)
+        Ad, (b0, b1) = self.model.floats_at(dt)
         self.kf.predict(Ad, self._Q.get(dt)[1], (b0 * ay_m, b1 * ay_m))
         if roll_rate is not None:
             self.kf.update(_H_P, roll_rate, self._r)
 
     def reset(self) -> None:
-        self.kf.x, self.kf.P = (0.0, 0.0), packed(self._P0)
+        self.kf.x, self.kf.P = (0.0, 0.0), packed2(self._P0)
 
     @property
     def state(self) -> np.ndarray:

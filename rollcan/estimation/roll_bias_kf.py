@@ -21,7 +21,7 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import FloatKalmanFilter4, StepSizeCache, flat, packed
+from rollcan.estimation.kalman import FloatKalmanFilter4, StepSizeCache, Sym4, flat, packed4
 from rollcan.vehicle import RollCoefficients
 
 _H_P = (0.0, 1.0, 1.0, 0.0)
@@ -56,13 +56,18 @@ class RollBiasKF:
             )
             ** 2
         )
-        self._P0_packed = packed(self._P0)
+        self._P0_packed = packed4(self._P0)
         self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
         self._r_p = k.sigma_roll_rate**2
         self._r_straight = k.sigma_ay**2 + k.straight_ay_sigma**2
-        self._cache = StepSizeCache(self._make)
+        self.discretisations = StepSizeCache(self._make)
+        """Per step-size bin: (Ad, Bd, Qd) and the same as floats."""
 
-    def _make(self, dt: float) -> tuple[tuple[np.ndarray, ...], tuple[tuple[float, ...], ...]]:
+    def _make(
+        self, dt: float
+    ) -> tuple[
+        tuple[np.ndarray, np.ndarray, np.ndarray], tuple[tuple[float, ...], tuple[float, ...], Sym4]
+    ]:
         Ad, Bd = zoh(self._A, self._B, dt)
         k = self.config
         Bd = Bd[:, 0].copy()
@@ -75,16 +80,16 @@ class RollBiasKF:
             ]
         )
         Q = np.outer(Bd, Bd) * k.sigma_ay**2 + np.diag(disturbance**2)
-        return (Ad, Bd, Q), (flat(Ad), flat(Bd), packed(Q))
+        return (Ad, Bd, Q), (flat(Ad), flat(Bd), packed4(Q))
 
-    def _discretised(self, dt: float) -> tuple[np.ndarray, ...]:
-        """(Ad, Bd, Qd) for a step of `dt` s."""
-        return self._cache.get(dt)[0]
+    def discretised(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ad, Bd, Qd) for a step of `dt` s (cached per step-size bin)."""
+        return self.discretisations.get(dt)[0]
 
     def step(self, ay_m: float, dt: float, roll_rate: float | None, straight: bool) -> None:
         """Predict with a_y,m (m/s^2); update with p_m (rad/s) if given, and, while
         `straight`, with the pseudo-measurement that a_y,m is the accelerometer's bias."""
-        Ad, Bd, Q = self._cache.get(dt)[1]
+        Ad, Bd, Q = self.discretisations.get(dt)[1]
         self.kf.predict(Ad, Q, (Bd[0] * ay_m, Bd[1] * ay_m, Bd[2] * ay_m, Bd[3] * ay_m))
         if roll_rate is not None:
             self.kf.update(_H_P, roll_rate, self._r_p)
@@ -105,10 +110,10 @@ class RollBiasKF:
         than the configured initial uncertainty; the roll and its rate are left alone."""
         phi, p, _, _ = self.kf.x
         self.kf.x = (phi, p, gyro, accel)
-        P = list(self._P0_packed)
-        P[7] = min(max(gyro_var, 0.0), P[7])
-        P[9] = min(max(accel_var, 0.0), P[9])
-        self.kf.P = tuple(P)  # type: ignore[assignment]
+        p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self._P0_packed
+        p22 = min(max(gyro_var, 0.0), p22)
+        p33 = min(max(accel_var, 0.0), p33)
+        self.kf.P = (p00, p01, p02, p03, p11, p12, p13, p22, p23, p33)
 
     @property
     def state(self) -> np.ndarray:

@@ -24,7 +24,9 @@ _REAR = ((int(Input.WHEEL_RL), "wheel_rl"), (int(Input.WHEEL_RR), "wheel_rr"))
 _STEER = int(Input.STEER)
 
 
-def _mean_of_usable(inputs: Inputs, wheels: tuple, usable: int) -> float | None:
+def _mean_of_usable(
+    inputs: Inputs, wheels: tuple[tuple[int, str], ...], usable: int
+) -> float | None:
     values = [getattr(inputs, name) for flag, name in wheels if usable & flag]
     return sum(values) / len(values) if values else None
 

@@ -14,7 +14,14 @@ import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
-from rollcan.estimation.kalman import FloatKalmanFilter4, dt_bin, flat, packed
+from rollcan.estimation.kalman import (
+    FloatKalmanFilter4,
+    StepSizeCache,
+    Sym4,
+    Vec4,
+    flat,
+    packed4,
+)
 from rollcan.estimation.yaw_roll_model import yaw_roll_matrices
 from rollcan.vehicle import VehicleParams
 
@@ -22,61 +29,72 @@ _H_R = (0.0, 1.0, 0.0, 0.0)
 _H_P = (0.0, 0.0, 0.0, 1.0)
 
 
+_Entry = tuple[np.ndarray, np.ndarray, np.ndarray, tuple[tuple[float, ...], Vec4, Sym4]]
+"""(Ad, Bd, Qd) and the same as Python floats (Ad row-major, Bd, Qd packed)."""
+
+
 class YawRollDiscretisations:
     """The 3-DOF model discretised per (v_x quantum, step size), made on first use.
 
-    E1 and E3 run the same model with the same noises, so the bank gives both one
-    instance: each new speed quantum costs one discretisation (a scipy expm, the dearest
-    thing a step can do; docs/performance.md), not two.
+    One StepSizeCache per speed quantum. E1 and E3 run the same model with the same
+    noises, so the bank gives both one instance: each new speed quantum costs one
+    discretisation (a scipy expm, the dearest thing a step can do; docs/performance.md),
+    not two.
     """
+
+    LIMIT = 4096
+    """Discretisations held at most (all are dropped past it: a jittery replay's dt)."""
 
     def __init__(self, vehicle: VehicleParams, config: EstimatorConfig) -> None:
         self.vehicle = vehicle
         self.config = config
-        self._cache: dict[tuple[float, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        # The same discretisations as plain floats (Ad row-major, Bd, Qd packed) for the step.
-        self._floats: dict[tuple[float, int], tuple[tuple[float, ...], ...]] = {}
+        self._by_speed: dict[float, StepSizeCache[_Entry]] = {}
+        self._held = 0
 
-    def _key(self, vx: float, dt: float) -> tuple[float, int]:
-        # dt by its 0.1 % bin (kalman.dt_bin): a jittery dt shares the bin's first
-        # discretisation instead of missing the cache at every step.
+    def __len__(self) -> int:
+        """The discretisations held (speed quanta times step-size bins)."""
+        return self._held
+
+    def _entries(self, vx: float) -> StepSizeCache[_Entry]:
         q = self.config.vx_quantum
-        return (round(vx / q) if q > 0 else vx, dt_bin(dt))
+        key = round(vx / q) if q > 0 else vx
+        cache = self._by_speed.get(key)
+        if cache is None:
+            vx_model = key * q if q > 0 else vx
+            cache = self._by_speed[key] = StepSizeCache(
+                lambda dt: self._make(vx_model, dt), limit=self.LIMIT
+            )
+        return cache
 
-    def arrays(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum.
-
-        Qd combines the steering-angle noise through Bd and white model disturbances on
-        the three accelerations (config sigmas), each held over one step.
-        """
-        q = self.config.vx_quantum
-        key = self._key(vx, dt)
-        hit = self._cache.get(key)
-        if hit is not None:
-            return hit
-        vx_model = key[0] * q if q > 0 else vx
-        A, B = yaw_roll_matrices(self.vehicle, vx_model)
+    def _make(self, vx: float, dt: float) -> _Entry:
+        if self._held >= self.LIMIT:
+            self._by_speed.clear()  # the cache being filled lives on until its next miss
+            self._held = 0
+        self._held += 1
+        A, B = yaw_roll_matrices(self.vehicle, vx)
         Ad, Bd = zoh(A, B, dt)
         c = self.config
         disturbance = np.diag(
             [c.sigma_lateral_accel * dt, c.sigma_yaw_accel * dt, 0.0, c.sigma_roll_accel * dt]
         )
         Qd = Bd @ Bd.T * c.sigma_delta**2 + disturbance @ disturbance
-        entry = (Ad, Bd[:, 0].copy(), Qd)
-        if len(self._cache) > 4096:  # bound memory if dt keeps changing (jittery replay)
-            self._cache.clear()
-            self._floats.clear()
-        self._cache[key] = entry
-        return entry
+        bd = Bd[:, 0].copy()
+        b0, b1, b2, b3 = flat(bd)
+        return Ad, bd, Qd, (flat(Ad), (b0, b1, b2, b3), packed4(Qd))
 
-    def floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], ...]:
+    def arrays(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum
+        and step-size bin (kalman.dt_bin: a jittery dt shares its bin's first one).
+
+        Qd combines the steering-angle noise through Bd and white model disturbances on
+        the three accelerations (config sigmas), each held over one step.
+        """
+        Ad, Bd, Qd, _ = self._entries(vx).get(dt)
+        return Ad, Bd, Qd
+
+    def floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], Vec4, Sym4]:
         """arrays(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats."""
-        key = self._key(vx, dt)
-        hit = self._floats.get(key)
-        if hit is None:
-            Ad, Bd, Qd = self.arrays(vx, dt)
-            hit = self._floats[key] = (flat(Ad), flat(Bd), packed(Qd))
-        return hit
+        return self._entries(vx).get(dt)[3]
 
 
 class YawRollKF:
@@ -102,7 +120,7 @@ class YawRollKF:
             np.diag([c.initial_sigma_vy, c.initial_sigma_r, c.initial_sigma_phi, c.initial_sigma_p])
             ** 2
         )
-        self._P0_packed = packed(self._P0)
+        self._P0_packed = packed4(self._P0)
         self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
         self._r_r = c.sigma_yaw_rate**2
         self._r_p = c.sigma_roll_rate**2

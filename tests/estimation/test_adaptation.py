@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Inputs
+from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Inputs, States
 from rollcan.estimation.adaptation import (
     KINEMATICS,
     NOISY_ACCELEROMETER,
@@ -172,3 +172,35 @@ def test_the_bank_switches_to_the_adapted_model_and_keeps_it_across_a_restart():
     assert roll_parameters(fresh.e5.coefficients)[0] == pytest.approx(gain, rel=0.005)
     with pytest.raises(ValueError):
         fresh.restore_adaptation({"gyro_bias": "x"})
+
+
+def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
+    """bank.reset() (a stall longer than max_dt) is a fresh bank given what was learnt."""
+    vehicle = VehicleParams(roll=RollCoefficients(d_r1=2.0, c_r1=12.0, c_r2=220.0))
+    ay_m, p_m, _ = drive(60.0)
+
+    def inputs(a: float, p: float) -> Inputs:
+        return Inputs(
+            wheel_fl=20,
+            wheel_fr=20,
+            wheel_rl=20,
+            wheel_rr=20,
+            ay_m=float(a),
+            roll_rate=float(p),
+            yaw_rate=float(a) / 20.0,
+            valid=ALL_INPUTS,
+        )
+
+    bank = EstimatorBank(vehicle, CONFIG)
+    for a, p in zip(ay_m, p_m, strict=True):
+        bank.step(inputs(a, p), DT)
+    learnt, choice = bank.adaptation_state(), bank.roll_choice
+    assert any(choice.adapted) and bank.last.e5_phi != 0.0
+    bank.reset()
+    assert bank.last == States()  # the step state is gone
+    assert bank.adaptation_state() == learnt and bank.roll_choice.adapted == choice.adapted
+    fresh = EstimatorBank(vehicle, CONFIG)
+    fresh.restore_adaptation(learnt)
+    assert fresh.roll_choice == bank.roll_choice  # chosen on what was learnt up to the reset
+    for a, p in zip(ay_m[:500], p_m[:500], strict=True):
+        assert bank.step(inputs(a, p), DT) == fresh.step(inputs(a, p), DT)

@@ -125,7 +125,7 @@ def _check_covariances(bank: EstimatorBank) -> None:
         P = unpacked(packed, n)  # stored packed: symmetric by construction
         assert np.all(np.isfinite(P)) and np.allclose(P, P.T)
         assert np.linalg.eigvalsh(P).min() > 0.0, P
-    p11, p12, p22 = bank.e6._p
+    p11, p12, p22 = bank.e6.covariance
     assert p11 > 0 and p22 > 0 and p11 * p22 - p12 * p12 > 0
 
 

@@ -71,8 +71,8 @@ def test_1dof_kf_reaches_noise_limited_rms():
     rng = np.random.default_rng(5)
     coeffs = VEHICLE.roll_coefficients()
     e2 = RollRateKF(coeffs, CONFIG)
-    Ad, Bd = e2._model.at(DT)
-    Q = e2._process_noise(DT, Bd)
+    Ad, Bd = e2.model.at(DT)
+    Q = e2.process_noise(DT)
     ay = 4.0 * np.sin(np.arange(N) * DT * 2 * np.pi * 0.4)
     x = np.zeros(2)
     errors = []

@@ -106,12 +106,11 @@ def test_a_jittery_dt_shares_the_discretisations() -> None:
         bank = EstimatorBank(VehicleParams())
         exact = EstimatorBank(VehicleParams())
         for _ in range(2000):
-            bank.step(turn(), 0.01 + rng.uniform(-jitter, jitter))
+            states = bank.step(turn(), 0.01 + rng.uniform(-jitter, jitter))
             reference = exact.step(turn(), 0.01)
         # 0.1 % bins: +-20 us around 10 ms spans at most 5 of them.
-        assert len(bank.e1.model._cache) <= 5
-        assert len(bank.e4._model._cache._entries) <= 5
+        assert len(bank.e1.model) <= 5
+        assert len(bank.e4.model.cache) <= 5
         # Sharing a bin costs nothing visible against the exact steps.
-        states = bank._last
         assert states.e1_phi == pytest.approx(reference.e1_phi, rel=1e-3)
         assert states.e2_phi == pytest.approx(reference.e2_phi, rel=1e-3)

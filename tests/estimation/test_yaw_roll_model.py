@@ -75,8 +75,8 @@ def test_e1_and_e3_share_one_discretisation_and_filter_as_if_alone():
             kf.step(vx, delta, 0.01, r_m, p_m)
     for a, b in zip(shared, alone, strict=True):
         assert a.kf.x == b.kf.x and a.kf.P == b.kf.P
-    quanta = len(bank.e1.model._floats)
-    assert quanta == len(alone[0].model._floats) > 100
+    quanta = len(bank.e1.model)
+    assert quanta == len(alone[0].model) > 100
 
 
 def test_exact_mode_discretises_every_speed():

@@ -1,7 +1,7 @@
 """Each plain-float estimator gives the numbers of filterpy (or numpy) run on its own matrices.
 
-The estimators keep their numpy discretisations (`discretised`, `_model.at`,
-`_process_noise`, `_discretised`); here filterpy's KalmanFilter is run on those same
+The estimators keep their numpy discretisations (`discretised`, `model.at`,
+`process_noise`); here filterpy's KalmanFilter is run on those same
 matrices and inputs, step by step, and the states must agree to 1e-9.
 """
 
@@ -74,8 +74,8 @@ def test_e2_and_e4_match_filterpy_and_numpy():
         p_m = 0.05 * math.cos(k / 50.0) + rng.normal(0.0, 0.003) if k % 3 else None
         e2.step(ay, dt, p_m)
         e4.step(ay, dt)
-        Ad, Bd = e2._model.at(dt)
-        _predict(ref, Ad, Bd, e2._process_noise(dt, Bd), ay)
+        Ad, Bd = e2.model.at(dt)
+        _predict(ref, Ad, Bd, e2.process_noise(dt), ay)
         if p_m is not None:
             _update(ref, p_m, [0, 1], CONFIG.sigma_roll_rate**2)
         _close(e2.state, ref)
@@ -93,7 +93,7 @@ def test_e5_matches_filterpy_with_gyro_and_straight_updates():
         p_m = 0.003 + rng.normal(0.0, 0.003) if k % 4 else None
         straight = k % 400 <= 200
         e5.step(ay, DT, p_m, straight)
-        Ad, Bd, Q = e5._discretised(DT)
+        Ad, Bd, Q = e5.discretised(DT)
         _predict(ref, Ad, Bd, Q, ay)
         if p_m is not None:
             _update(ref, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
@@ -132,10 +132,10 @@ def test_a_live_loops_wobbling_dt_reuses_one_discretisation_with_the_same_number
         e1.step(20.0, delta, dt, r_m, p_m)
         # The reference is discretised afresh at every step's own dt.
         fresh2, fresh5 = RollRateKF(coeffs, CONFIG), RollBiasKF(coeffs, CONFIG)
-        Ad, Bd = fresh2._model.at(dt)
-        _predict(ref2, Ad, Bd, fresh2._process_noise(dt, Bd), ay)
+        Ad, Bd = fresh2.model.at(dt)
+        _predict(ref2, Ad, Bd, fresh2.process_noise(dt), ay)
         _update(ref2, p_m, [0, 1], CONFIG.sigma_roll_rate**2)
-        _predict(ref5, *fresh5._discretised(dt), ay)
+        _predict(ref5, *fresh5.discretised(dt), ay)
         _update(ref5, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
         fresh1 = YawRollKF(VEHICLE, CONFIG, uses_roll_rate=True)
         _predict(ref1, *fresh1.discretised(20.0, dt), delta)
@@ -144,15 +144,15 @@ def test_a_live_loops_wobbling_dt_reuses_one_discretisation_with_the_same_number
         _close(e2.state, ref2)
         _close(e5.state, ref5)
         _close(e1.state, ref1)
-    assert len(e2._model._cache._entries) == 1
-    assert len(e5._cache._entries) == 1
-    assert len(e1.model._cache) == 1
+    assert len(e2.model.cache) == 1
+    assert len(e5.discretisations) == 1
+    assert len(e1.model) == 1
 
 
 def test_a_constant_dt_gives_exactly_the_fresh_discretisation():
     e2 = RollRateKF(VEHICLE.roll_coefficients(), CONFIG)
     e2.step(1.0, 0.02, None)
     e2.step(1.0, 0.01, None)
-    Ad, Bd = e2._model.at(0.01)
-    exact_A, exact_B = zoh(e2._model.A, e2._model.B, 0.01)
+    Ad, Bd = e2.model.at(0.01)
+    exact_A, exact_B = zoh(e2.model.A, e2.model.B, 0.01)
     assert Ad.tolist() == exact_A.tolist() and Bd.tolist() == exact_B[:, 0].tolist()

@@ -85,8 +85,8 @@ def test_two_states_match_filterpy_on_the_roll_model():
     """E2's matrices, a_y,m input and roll-rate measurement, 3,000 steps."""
     config = EstimatorConfig()
     e2 = RollRateKF(VehicleParams().roll_coefficients(), config)
-    Ad, Bd = e2._model.at(0.01)
-    Q = e2._process_noise(0.01, Bd)
+    Ad, Bd = e2.model.at(0.01)
+    Q = e2.process_noise(0.01)
     P0 = np.diag([0.03, 0.08]) ** 2
     ref = _filterpy(Ad, Bd, Q, np.zeros(2), P0, 1)
     ref.H, ref.R = np.array([[0.0, 1.0]]), np.array([[config.sigma_roll_rate**2]])
