@@ -63,6 +63,17 @@ def _positive(text: str) -> float:
     return value
 
 
+def _positive_int(text: str) -> int:
+    """An argparse type: a whole number > 0."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number > 0")
+    return value
+
+
 class UsageError(Exception):
     """A command-line value that cannot work; main() prints it and exits with status 2."""
 
@@ -226,10 +237,32 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
         "replay", help="run a recorded CAN log through the gateway's step on log time"
     )
     p.add_argument(
-        "log", help="a CAN log: .log (candump -L) .asc .blf .csv .trc, .mf4 (asammdf), .gz"
+        "log",
+        nargs="+",
+        metavar="LOG",
+        help="a CAN log: .log (candump -L) .asc .blf .csv .trc, .mf4 (asammdf), .gz; several "
+        "logs, a DIR of logs or @LIST (a file of paths or fsspec URLs) replay a fleet into "
+        "OUT/<log name>/ with OUT/fleet.json, fleet.parquet, episodes.parquet, fleet.md",
     )
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="output directory")
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        metavar="N",
+        help="fleet: local worker processes (default: the core count)",
+    )
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="fleet: run the logs on this Dask distributed scheduler (tcp://HOST:8786)",
+    )
+    p.add_argument(
+        "--per-frame",
+        action="store_true",
+        help="one log: feed the frames one by one (run_frames) instead of in numpy blocks; "
+        "the same files, slower",
+    )
     p.add_argument(
         "--channel",
         metavar="NAME",
@@ -244,11 +277,49 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_cmd_replay)
 
 
+def _one_log(logs: list[str]) -> bool:
+    """One plain log file: today's replay (not a list, a directory or a URL)."""
+    (log,) = logs if len(logs) == 1 else ("@",)
+    return not log.startswith("@") and "://" not in log and not Path(log).is_dir()
+
+
+def _cmd_fleet(args: argparse.Namespace) -> int:
+    from rollcan.offline.fleet import FleetError, expand, run_fleet
+    from rollcan.vehicle import ConfigError
+
+    if args.channel or args.state or args.per_frame:
+        print("error: --channel, --state and --per-frame are for one log", file=sys.stderr)
+        return 2
+
+    def progress(entry: dict) -> None:
+        what = entry["status"] + (f": {entry['reason']}" if entry["reason"] else "")
+        print(f"{entry['name']}: {what}", file=sys.stderr)
+
+    try:
+        logs = expand(args.log)
+        summary = run_fleet(
+            logs, output_dir(args.output), args.config, args.workers, args.scheduler, progress
+        )
+    except (ConfigError, FleetError, ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    table = summary["table"]
+    failed = sum(r["status"] == "failed" for r in table)
+    print(
+        f"{len(table)} logs, {failed} failed, {sum(r['episodes'] for r in table)} warning "
+        f"episodes; wrote {args.output}/fleet.json, fleet.parquet, episodes.parquet, fleet.md"
+    )
+    return 0 if not failed and all(r["status"] == "ok" for r in table) else 1
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     from rollcan.gateway.config import load_config
     from rollcan.offline.replay import output_suffix, replay
     from rollcan.vehicle import ConfigError
 
+    if not _one_log(args.log) or args.workers or args.scheduler:
+        return _cmd_fleet(args)
+    args.log = args.log[0]
     try:
         summary = replay(
             args.log,
@@ -256,6 +327,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             load_config(args.config),
             channel=args.channel,
             state_file=args.state,
+            columnar=False if args.per_frame else None,
         )
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -1,0 +1,194 @@
+"""`rollcan replay` of a fleet: local workers, a Dask LocalCluster, and a `dask scheduler`
+with two `dask worker` processes on 127.0.0.1, all giving the same fleet.json."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+from rollcan.cli import main
+from rollcan.offline.fleet import ENTRY_FILE, expand, names
+from rollcan.sim.scenarios import generate
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> list[Path]:
+    """Two drives (one gzip-compressed, one in a sub-folder) and one log that cannot be read."""
+    root = tmp_path_factory.mktemp("fleet-logs")
+    fishhook = generate("rollover", root / "sim1", seed=2, fmt="log").log
+    straight = generate("straight", root / "sim2", seed=4, fmt="asc").log
+    logs = root / "logs"
+    (logs / "day2").mkdir(parents=True)
+    (logs / "rollover.log.gz").write_bytes(gzip.compress(fishhook.read_bytes()))
+    shutil.copy(straight, logs / "day2" / "straight.asc")
+    (logs / "broken.blf").write_bytes(b"not a blf file at all")
+    return sorted(p for p in logs.rglob("*") if p.is_file())
+
+
+def fleet(args: list[str], capsys) -> tuple[int, str]:
+    code = main(["replay", *args])
+    return code, capsys.readouterr().out
+
+
+def test_a_directory_replays_every_log_and_reports_the_closest_calls(logs, tmp_path, capsys):
+    out = tmp_path / "out"
+    code, text = fleet([str(logs[0].parent), "-o", str(out), "--workers", "2"], capsys)
+    assert code == 1  # one log failed
+    assert "3 logs, 1 failed" in text
+    summary = json.loads((out / "fleet.json").read_text())
+    by_name = {e["name"]: e for e in summary["logs"]}
+    assert set(by_name) == {"broken", "rollover", "straight"}
+    assert by_name["broken"]["status"] == "failed" and "blf" in by_name["broken"]["reason"]
+    roll = by_name["rollover"]
+    assert roll["status"] == "ok" and roll["frames_decoded"] > 0 and roll["episodes"]
+    episode = max(roll["episodes"], key=lambda e: e["peak_index"])
+    assert episode["start"] <= episode["end"] and episode["level"] in ("WARNING", "CRITICAL")
+    assert by_name["straight"]["episodes"] == []  # the no-warning case
+    # The bulky outputs are the single-log replay's, written by the workers.
+    single = tmp_path / "single"
+    assert main(["replay", str(logs[-1]), "-o", str(single)]) == 0
+    capsys.readouterr()
+    estimates = (out / "rollover" / "estimates.csv").read_bytes()
+    assert estimates == (single / "estimates.csv").read_bytes()
+    table = pq.read_table(out / "fleet.parquet").to_pylist()
+    assert [r["name"] for r in table] == [e["name"] for e in summary["logs"]]
+    episodes = pq.read_table(out / "episodes.parquet").to_pylist()
+    assert episodes[0]["peak_index"] == max(e["peak_index"] for e in episodes)
+    report = (out / "fleet.md").read_text()
+    assert report.index("rollover") < report.index("broken")  # closest calls first
+
+
+def test_a_second_run_skips_what_is_done_and_a_new_config_replays_again(logs, tmp_path, capsys):
+    out = tmp_path / "out"
+    listing = tmp_path / "logs.txt"
+    listing.write_text("# the fleet\n" + "\n".join(str(p) for p in logs[1:]) + "\n")
+    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    first = (out / "fleet.json").read_bytes()
+    stamp = (out / "rollover" / "estimates.csv").stat().st_mtime_ns
+    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    assert (out / "fleet.json").read_bytes() == first
+    assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp  # skipped
+    config = tmp_path / "rollcan.toml"
+    config.write_text("rate_hz = 50.0\n")
+    assert fleet([f"@{listing}", "-o", str(out), "--config", str(config)], capsys)[0] == 0
+    assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns != stamp
+    record = json.loads((out / "rollover" / ENTRY_FILE).read_text())
+    assert record["config"] == json.loads((out / "fleet.json").read_text())["config"]
+
+
+def test_names_are_unique_and_lists_and_directories_expand(tmp_path) -> None:
+    assert names(["a/drive.log", "b/drive.log.gz", "c/drive.asc"]) == [
+        "drive",
+        "drive-2",
+        "drive-3",
+    ]
+    (tmp_path / "x.log").write_text("")
+    (tmp_path / "notes.txt").write_text("")
+    assert expand([str(tmp_path)]) == [str(tmp_path / "x.log")]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _local_summary(logs, tmp_path, capsys) -> dict:
+    out = tmp_path / "local"
+    fleet([*map(str, logs), "-o", str(out), "--workers", "2"], capsys)
+    return json.loads((out / "fleet.json").read_text())
+
+
+def test_a_dask_local_cluster_gives_the_same_summary_bit_for_bit(logs, tmp_path, capsys):
+    from distributed import LocalCluster
+
+    local = _local_summary(logs, tmp_path, capsys)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        out = tmp_path / "dask"
+        code, _ = fleet(
+            [*map(str, logs), "-o", str(out), "--scheduler", cluster.scheduler_address], capsys
+        )
+    assert code == 1
+    assert json.loads((out / "fleet.json").read_text()) == local
+
+
+def test_a_dask_scheduler_and_two_workers_give_the_same_summary(logs, tmp_path, capsys):
+    local = _local_summary(logs, tmp_path, capsys)
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    bin_dir = Path(sys.executable).parent
+    procs = [
+        subprocess.Popen(
+            [
+                str(bin_dir / "dask"),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
+    try:
+        for _ in range(2):
+            procs.append(
+                subprocess.Popen(
+                    [
+                        str(bin_dir / "dask"),
+                        "worker",
+                        address,
+                        "--nthreads",
+                        "1",
+                        "--no-dashboard",
+                        "--host",
+                        "127.0.0.1",
+                    ],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                )
+            )
+        from distributed import Client
+
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                with Client(address, timeout=5) as client:
+                    client.wait_for_workers(2, timeout=max(1, deadline - time.monotonic()))
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        out = tmp_path / "cluster"
+        code, _ = fleet([*map(str, logs), "-o", str(out), "--scheduler", address], capsys)
+        assert code == 1
+        assert json.loads((out / "fleet.json").read_text()) == local
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def test_a_missing_extra_is_one_line_naming_it() -> None:
+    from rollcan.offline.fleet import FleetError, needs
+
+    with pytest.raises(FleetError, match=r"no_such_module.*pip install 'rollcan\[fleet\]'"):
+        needs("no_such_module")
