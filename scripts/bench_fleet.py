@@ -1,0 +1,156 @@
+"""Section 6: `rollcan replay` as a user runs it (whole process), one log and a fleet.
+
+- one log: `rollcan replay LOG -o OUT` in a fresh process on the one-hour bench log
+  (the columnar path, the default), and with --per-frame; wall and CPU time of the child
+  (getrusage), frames/s and times real time, against the baseline (python-can LogReader +
+  cantools decode of every frame, in this process, right after);
+- fleet: 16 copies of the ten-minute bench log, `--workers 1` against `--workers 2`
+  (wall time of the whole command);
+- peak RSS of `rollcan replay` on a log of about 2 GB (the one-hour log written over and
+  over, each copy's stamps moved on by its length), the child's ru_maxrss.
+
+Usage: .venv/bin/python scripts/bench_fleet.py [--skip-rss] (prints the figures as JSON).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+sys.path.insert(0, str(HERE))
+
+import bench_log  # noqa: E402
+import can  # noqa: E402
+
+ROLLCAN = [sys.executable, "-m", "rollcan"]
+
+
+def child(args: list[str]) -> dict[str, float]:
+    """Wall s, CPU s (user + system) and peak RSS MB of one child process."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    subprocess.run(args, check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall": wall, "cpu": cpu, "rss_mb": after.ru_maxrss / 1024}
+
+
+def baseline(log: Path, db) -> dict[str, float]:
+    """LogReader + cantools decode of every frame, in this process."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    n = 0
+    decode = db.decode_message
+    with can.LogReader(log) as reader:
+        for msg in reader:
+            decode(msg.arbitration_id, msg.data)
+            n += 1
+    return {"wall": time.perf_counter() - wall, "cpu": time.process_time() - cpu, "frames": n}
+
+
+def single(cache: Path, repeats: int) -> dict:
+    log, traffic = bench_log.one_hour_log(cache, 3600.0)
+    _, db = bench_log.bench_database(cache)
+    out = cache / "single-out"
+    runs = []
+    for _ in range(repeats):
+        shutil.rmtree(out, ignore_errors=True)
+        columnar = child([*ROLLCAN, "replay", str(log), "-o", str(out)])
+        shutil.rmtree(out, ignore_errors=True)
+        base = baseline(log, db)
+        runs.append({"columnar": columnar, "baseline": base})
+    shutil.rmtree(out, ignore_errors=True)
+    per_frame = child([*ROLLCAN, "replay", str(log), "-o", str(out), "--per-frame"])
+    seconds = float(traffic.t[-1] - traffic.t[0])
+    return {"frames": len(traffic), "log_seconds": seconds, "runs": runs, "per_frame": per_frame}
+
+
+def fleet(cache: Path, repeats: int) -> dict:
+    log, _ = bench_log.one_hour_log(cache, 600.0)
+    logs = cache / "fleet-logs"
+    logs.mkdir(exist_ok=True)
+    for k in range(16):
+        target = logs / f"drive{k:02d}.log"
+        if not target.exists():
+            shutil.copy(log, target)
+    runs = []
+    for _ in range(repeats):
+        row = {}
+        for workers in (1, 2):
+            out = cache / f"fleet-out-{workers}"
+            shutil.rmtree(out, ignore_errors=True)
+            row[workers] = child(
+                [*ROLLCAN, "replay", str(logs), "-o", str(out), "--workers", str(workers)]
+            )
+        runs.append(row)
+    return {"logs": 16, "log_seconds_each": 600.0, "runs": runs}
+
+
+def big_log(cache: Path, gigabytes: float = 2.0) -> Path:
+    """The one-hour log repeated, stamps moved on, to about `gigabytes` (cached)."""
+    log, traffic = bench_log.one_hour_log(cache, 3600.0)
+    target = cache / f"bus-{gigabytes:g}GB.log"
+    if target.exists():
+        return target
+    text = log.read_bytes()
+    length = float(traffic.t[-1] - traffic.t[0]) + 0.01
+    copies = max(1, round(gigabytes * 1e9 / len(text)))
+    tmp = target.with_suffix(".tmp")
+    with tmp.open("wb") as out:
+        for k in range(copies):
+            if k == 0:
+                out.write(text)
+                continue
+            shift = k * length
+            out.write(b"\n".join(_shifted(line, shift) for line in text.split(b"\n")))
+    tmp.replace(target)
+    return target
+
+
+def _shifted(line: bytes, shift: float) -> bytes:
+    """A candump line with its stamp moved on by `shift` s."""
+    if not line:
+        return line
+    close = line.index(b")")
+    return b"(%.6f)%s" % (float(line[1:close]) + shift, line[close + 1 :])
+
+
+def rss(cache: Path) -> dict:
+    log = big_log(cache)
+    out = cache / "rss-out"
+    shutil.rmtree(out, ignore_errors=True)
+    result = child([*ROLLCAN, "replay", str(log), "-o", str(out)])
+    shutil.rmtree(out, ignore_errors=True)
+    return {"bytes": log.stat().st_size, **result}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--sections", default="single,fleet,rss")
+    args = parser.parse_args()
+    cache = ROOT / "out" / "bench"
+    cache.mkdir(parents=True, exist_ok=True)
+    result = {"load_at_start": os.getloadavg()}
+    sections = args.sections.split(",")
+    if "single" in sections:
+        result["single"] = single(cache, args.repeats)
+    if "fleet" in sections:
+        result["fleet"] = fleet(cache, args.repeats)
+    if "rss" in sections:
+        result["rss"] = rss(cache)
+    result["load_at_end"] = os.getloadavg()
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
