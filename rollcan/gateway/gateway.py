@@ -75,8 +75,7 @@ class Gateway:
         self._lock = threading.Lock()
         db = load_database(config.dbc)
         self.decoder = InputDecoder(db, config.inputs, self.counts)
-        order = [m.name for m in config.inputs]
-        self.store = SignalStore(self.decoder.states, self.counts, order)
+        self.store = SignalStore(config.inputs, self.counts, self.decoder.states)
         self.encoder = OutputEncoder(load_database(config.output.dbc), config.output, self.counts)
         self.bank = bank if bank is not None else make_bank(config.vehicle, config.estimator)
         self._mapped = Input(0)

@@ -68,6 +68,11 @@ class InputSlot:
     sensor_valid: bool = False
     stale: bool = True
 
+    @classmethod
+    def of(cls, mapping: InputMapping) -> InputSlot:
+        """An empty slot for `mapping`'s input."""
+        return cls(mapping.name, int(INPUT_OF_FIELD[mapping.name]), mapping.timeout)
+
     def clear(self) -> None:
         """Forget the value (after a reconnect nothing old must count as fresh)."""
         self.value, self.stamp, self.sensor_valid = math.nan, -math.inf, False
@@ -122,9 +127,7 @@ class MessageState:
         if self.counter is not None:
             self.counter_modulo = 1 << message.get_signal_by_name(self.counter).length
         self.max_delta = first.max_delta_counter
-        self.slots = {
-            m.name: InputSlot(m.name, int(INPUT_OF_FIELD[m.name]), m.timeout) for m in mappings
-        }
+        self.slots = {m.name: InputSlot.of(m) for m in mappings}
         """Input name -> its latest good value."""
         # Resynchronise the counter after a gap: a message silent for longer than its
         # shortest timeout may restart anywhere (ECU reset), which is not a fault.

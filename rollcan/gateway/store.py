@@ -12,20 +12,27 @@ from collections.abc import Iterable
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.message_state import InputSlot, MessageState
+from rollcan.gateway.schema import InputMapping
 
 
 class SignalStore:
-    """Latest value per input; an input is valid if fresh, sensor-valid and finite.
+    """Latest value per input of `mappings` (in their order); an input is valid if fresh,
+    sensor-valid and finite.
 
-    `order`: the input names in the order they are judged and listed (default: the
-    states' order).
+    Each input's slot is its message's (`states`: the decoder's receive states) where one
+    carries it, else the store's own with the same rule.
     """
 
     def __init__(
-        self, states: Iterable[MessageState], counts: Counts, order: Iterable[str] = ()
+        self,
+        mappings: Iterable[InputMapping],
+        counts: Counts,
+        states: Iterable[MessageState] = (),
     ) -> None:
-        slots = {name: slot for state in states for name, slot in state.slots.items()}
-        self._slots: dict[str, InputSlot] = {name: slots[name] for name in order} or slots
+        owned = {name: slot for state in states for name, slot in state.slots.items()}
+        self._slots: dict[str, InputSlot] = {
+            m.name: owned.get(m.name) or InputSlot.of(m) for m in mappings
+        }
         self._entries = tuple(self._slots.values())
         self._went_stale = counts.went_stale
 

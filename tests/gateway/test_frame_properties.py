@@ -20,7 +20,6 @@ from rollcan.estimation.signals import ALL_INPUTS, PLAUSIBLE_LIMIT, Input, Input
 from rollcan.gateway import e2e
 from rollcan.gateway.config import INPUT_FLAGS, config_from_dict, crc_byte_index, load_database
 from rollcan.gateway.counts import Reject
-from rollcan.gateway.decoder import InputDecoder
 from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.input_frames import InputFrameEncoder
 from rollcan.gateway.store import SignalStore
@@ -308,8 +307,7 @@ def test_the_store_marks_valid_only_fresh_finite_sensor_valid_values(
 ) -> None:
     from rollcan.gateway.counts import Counts
 
-    decoder = InputDecoder(load_database(project_config.dbc), project_config.inputs, Counts())
-    store = SignalStore(decoder.states, decoder.counts)
+    store = SignalStore(project_config.inputs, Counts())
     last = {}
     for name, value, sensor_valid, stamp in updates:
         store.update(name, value, sensor_valid, stamp)
