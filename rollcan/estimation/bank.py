@@ -33,6 +33,7 @@ from rollcan.estimation.adaptation import (
     roll_parameters,
 )
 from rollcan.estimation.config import EstimatorConfig
+from rollcan.estimation.frozen import FrozenInputs
 from rollcan.estimation.lateral_velocity import (
     AnchoredIntegrator,
     HeldFlag,
@@ -91,6 +92,7 @@ class EstimatorBank:
         self._configured_rel = configured_rel_std(vehicle.roll is not None, c)
         self.straight_bias = StraightBias()
         self.kinematics = KinematicCheck(c.e6_linear_limit)
+        self.frozen_inputs = FrozenInputs()
         self.roll_choice = RollChoice(roll, (False, False, False))
         self._since_choice = 0.0
         self._last = States()
@@ -180,14 +182,16 @@ class EstimatorBank:
             return states
         self._dt = dt
         usable = int(inputs.usable_set()) & _USED_BY_BANK
+        last = self._last
         # Python floats from here on: the filters run on plain floats (numpy scalars work
         # but are slower, and the outputs are floats either way).
+        delta = float(inputs.delta_f) if usable & _STEER else None
+        frozen = self.frozen_inputs.step(inputs, usable, delta, last.vx, dt)
+        usable &= ~frozen
         ay = float(inputs.ay_m) if usable & _AY else None
         r_m = float(inputs.yaw_rate) if usable & _R else None
         p_m = float(inputs.roll_rate) if usable & _P else None
-        delta = float(inputs.delta_f) if usable & _STEER else None
-        last = self._last
-        out = States(used=Input(usable))
+        out = States(used=Input(usable), frozen=Input(frozen))
 
         # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
         vx_m, vx_wheels = wheel_speed_vx(inputs, usable, self.vehicle.driven_axle)
@@ -214,7 +218,8 @@ class EstimatorBank:
             if self._since_choice >= self.config.adapt_apply_interval:
                 self._since_choice = 0.0
                 self._choose_roll_model()
-            out.adaptation_fault = self.adaptation.fault is not None
+            # a frozen sensor is a fault too, though the adaptation sees it only as missing
+            out.adaptation_fault = self.adaptation.fault is not None or bool(frozen)
         out.roll_adapted = self.roll_choice.any_adapted
         # The filters' states are tuples of Python floats (the inputs are converted above).
         out.e2_phi, out.e2_p = self.e2.kf.x

@@ -148,6 +148,9 @@ class States:
     warning_level: WarningLevel = WarningLevel.NONE
     used: Input = NO_INPUTS
     """The inputs that were usable and used this step."""
+    frozen: Input = NO_INPUTS
+    """Inputs marked valid whose value has stopped moving while the car moves (stuck
+    sensors): not used, and reported as faults (rollcan.estimation.frozen)."""
     low_speed: bool = False
     """True while v_x is below the 3-DOF model's minimum speed (E1/E3 held)."""
     roll_adapted: bool = False

@@ -155,8 +155,9 @@ class Gateway:
             bus_fault = seq > self._bus_fault_cleared
             self.counts.steps += 1
         mapped = self._mapped_bits
-        faults = Input((int(stale) | rejected | (mapped & ~int(inputs.usable_set()))) & mapped)
+        faults = (int(stale) | rejected | (mapped & ~int(inputs.usable_set()))) & mapped
         states = self.bank.step(inputs, dt)
+        faults = Input(faults | (int(states.frozen) & mapped))  # stuck sensors, as the bank saw
         with self._lock:
             if states.restarted:
                 self.counts.estimator_restarts += 1

@@ -43,7 +43,12 @@ from rollcan.vehicle import VehicleParams, load_vehicle
 
 WARM_SCENARIOS = ("fishhook", "rollover", "dlc", "sine-dwell", "j-turn", "straight")
 LOAD_KG, LOAD_ABOVE_ROOF = 400.0, 0.5
-FAULTS = ("yaw gyro +5 deg/s", "roll-rate sensor stuck", "accelerometer noise x10")
+YAW_BIAS, STUCK_ROLL_RATE, NOISY_ACCELEROMETER = (
+    "yaw gyro +5 deg/s",
+    "roll-rate sensor stuck",
+    "accelerometer noise x10",
+)
+FAULTS = (YAW_BIAS, STUCK_ROLL_RATE, NOISY_ACCELEROMETER)
 FAULT_WINDOW = (40.0, 100.0)
 """s of the 200 s fault drive during which the fault is on."""
 RECOVERED = (140.0, 200.0)
@@ -141,7 +146,7 @@ def _doubled(truth):
     return type(truth)(**parts)
 
 
-def _fault_edit(fault: str, seed: int):
+def _fault_edit(fault: str, seed: int, sensors):
     """A function that puts `fault` into the sensor samples during FAULT_WINDOW."""
     rng = np.random.default_rng(seed + 100)
     lo, hi = FAULT_WINDOW
@@ -149,10 +154,11 @@ def _fault_edit(fault: str, seed: int):
     def edit(samples) -> None:
         imu = samples["IMU_YAW_ACCEL"]
         on = (imu.t >= lo) & (imu.t < hi)
-        if fault == FAULTS[0]:
+        if fault == YAW_BIAS:
             imu.signals["YawRate"] = imu.signals["YawRate"] + 5.0 * on
-        elif fault == FAULTS[2]:
-            noise = rng.normal(0.0, 9.0 * 0.08, on.sum())  # +9x: 10x in all
+        elif fault == NOISY_ACCELEROMETER:
+            # ten times the rms in all: independent noise adds in quadrature
+            noise = rng.normal(0.0, math.sqrt(99.0) * sensors.lat_noise, on.sum())
             imu.signals["LatAccel"] = imu.signals["LatAccel"].copy()
             imu.signals["LatAccel"][on] += noise
         else:
@@ -272,7 +278,11 @@ def _fault_case(vehicle: int, fault: str, folder: Path, config: GatewayConfig) -
     sensors = SensorModel()
     clean = _write_log(folder / "clean.log", truth, sensors, EVALUATION_SEED)
     faulty = _write_log(
-        folder / "faulty.log", truth, sensors, EVALUATION_SEED, _fault_edit(fault, vehicle)
+        folder / "faulty.log",
+        truth,
+        sensors,
+        EVALUATION_SEED,
+        _fault_edit(fault, vehicle, sensors),
     )
     undisturbed = _replay(clean, folder / "clean", config)
     gateway = Gateway(config)

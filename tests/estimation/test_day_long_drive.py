@@ -192,12 +192,6 @@ def test_a_day_of_driving_stays_finite_bounded_and_flagged() -> None:
         assert peaks[name] < bound, (name, peaks[name])
 
 
-@pytest.mark.xfail(
-    reason="nothing detects a frozen sensor value that keeps its valid bit and its alive "
-    "counter: E6 then drifts to about 15 m/s with vy_valid set (stuck-sensor detection is "
-    "not built yet)",
-    strict=True,
-)
 def test_a_stuck_sensor_interval_is_flagged() -> None:
     rng = np.random.default_rng(5)
     bank = EstimatorBank(VehicleParams())
