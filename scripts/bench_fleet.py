@@ -30,6 +30,8 @@ sys.path.insert(0, str(HERE))
 
 import bench_log  # noqa: E402
 import can  # noqa: E402
+import numpy as np  # noqa: E402
+from bench_common import Figure  # noqa: E402
 
 ROLLCAN = [sys.executable, "-m", "rollcan"]
 
@@ -131,6 +133,101 @@ def rss(cache: Path) -> dict:
     result = child([*ROLLCAN, "replay", str(log), "-o", str(out)])
     shutil.rmtree(out, ignore_errors=True)
     return {"bytes": log.stat().st_size, **result}
+
+
+def figures(result: dict) -> list[Figure]:
+    """The section's figures from `single`, `fleet` and `rss` results."""
+    figs = []
+    if "single" in result:
+        r = result["single"]
+        n, seconds = r["frames"], r["log_seconds"]
+        runs = r["runs"]
+        note = f"{n:,} frames, {seconds:,.0f} s of log; `rollcan replay LOG -o OUT`, a new process"
+        rate = Figure(
+            "6 replay",
+            "rollcan replay (process), frames/s",
+            "frames/s",
+            [n / x["columnar"]["wall"] for x in runs],
+            note=note,
+        )
+        rate.extra["peer"] = float(np.median([n / x["baseline"]["wall"] for x in runs]))
+        figs += [
+            rate,
+            Figure(
+                "6 replay",
+                "baseline LogReader + cantools decode all, frames/s",
+                "frames/s",
+                [n / x["baseline"]["wall"] for x in runs],
+            ),
+            Figure(
+                "6 replay",
+                "rollcan replay (process), x real time",
+                "x",
+                [seconds / x["columnar"]["wall"] for x in runs],
+            ),
+            Figure(
+                "6 replay",
+                "rollcan replay (process), CPU",
+                "s",
+                [x["columnar"]["cpu"] for x in runs],
+                note="user + system of the process",
+            ),
+            Figure("6 replay", "baseline, CPU", "s", [x["baseline"]["cpu"] for x in runs]),
+            Figure(
+                "6 replay",
+                "rollcan replay --per-frame (process), x real time",
+                "x",
+                [seconds / r["per_frame"]["wall"]],
+                note=f"CPU {r['per_frame']['cpu']:.1f} s",
+            ),
+            Figure(
+                "6 replay",
+                "rollcan replay (process), peak RSS",
+                "MB",
+                [x["columnar"]["rss_mb"] for x in runs],
+            ),
+        ]
+    if "fleet" in result:
+        runs = result["fleet"]["runs"]
+        one = Figure(
+            "6 fleet",
+            "16 ten-minute logs, --workers 1, wall",
+            "s",
+            [x["1"]["wall"] if "1" in x else x[1]["wall"] for x in runs],
+        )
+        two = Figure(
+            "6 fleet",
+            "16 ten-minute logs, --workers 2, wall",
+            "s",
+            [x["2"]["wall"] if "2" in x else x[2]["wall"] for x in runs],
+        )
+        speedup = Figure(
+            "6 fleet",
+            "speedup --workers 2 / --workers 1",
+            "x",
+            [a / b for a, b in zip(one.runs, two.runs, strict=True)],
+            note="each pair run back to back",
+        )
+        figs += [one, two, speedup]
+    if "rss" in result:
+        r = result["rss"]
+        figs.append(
+            Figure(
+                "6 rss",
+                "rollcan replay of a 2 GB log, peak RSS",
+                "MB",
+                [r["rss_mb"]],
+                note=f"{r['bytes'] / 1e9:.2f} GB, {r['wall']:.0f} s wall, {r['cpu']:.0f} s CPU",
+            )
+        )
+    return figs
+
+
+def run(cache: Path, repeats: int = 2) -> list[Figure]:
+    """Section 6 for scripts/bench."""
+    return figures(
+        {"single": single(cache, repeats), "fleet": fleet(cache, repeats), "rss": rss(cache)}
+    )
 
 
 def main() -> None:

@@ -177,6 +177,10 @@ class InputDecoder:
                 values.append(SignalValue(name, si, False))
         return values
 
+    def mark_rejected(self, names: list[str]) -> None:
+        """Count inputs as rejected for the next step (a columnar reader's frames)."""
+        self._rejected.update(names)
+
     def take_rejected(self) -> set[str]:
         """Inputs with a frame or signal rejected since the last call."""
         rejected, self._rejected = self._rejected, set()

@@ -116,23 +116,21 @@ class ColumnarRun:
         self.fallback: dict[str, str] = {}
         """Message name -> why it stays on the per-frame path."""
         self.per_frame_keys: set[int] = set()
-        for (frame_id, extended), state in decoder._decoders.items():
-            why = problem(state)
-            key = frame_id + (1 << 32 if extended else 0)
+        for state in decoder.states:
+            why = "J1939 (matched by PGN)" if state.j1939 else problem(state)
+            key = state.message.frame_id + (1 << 32 if state.message.is_extended_frame else 0)
             if why is None:
                 self.columns[key] = MessageColumns(state, gateway.counts)
             else:
                 self.fallback[state.name] = why
-                self.per_frame_keys.add(key)
-        for state in decoder.states:
-            if state.j1939:
-                self.fallback[state.name] = problem(state) or "J1939"
+                if not state.j1939:
+                    self.per_frame_keys.add(key)
         self.j1939 = decoder.has_j1939()
         columnar = {rule[0] for c in self.columns.values() for rule in c.state.inputs}
         self.mappings = {m.name: m for m in gateway.config.inputs if m.name in columnar}
         self.store = ColumnStore(gateway.config.inputs, columnar, gateway.counts)
         gateway.store = self.store
-        self.bits = {name: int(INPUT_FLAGS[name]) for name in gateway._bit_of}
+        self.bits = {m.name: int(INPUT_FLAGS[m.name]) for m in gateway.config.inputs}
         self.carried = {name: _Carried() for name in self.mappings}
         self.stale_before = {name: True for name in self.mappings}
         self.pending = 0  # rejected bits of frames fed after the last step
@@ -324,7 +322,7 @@ class ColumnarRun:
                 item += 1
             bits = rejected_list[s]
             if bits:
-                decoder._rejected.update(self._names(bits))
+                decoder.mark_rejected(self._names(bits))
             yield gateway.step(t0 + (k_lo + s) * period, period)
         for _, pos, msg in items[item:]:  # fed after the last step of this piece
             gateway.on_frame(msg, float(t[pos]))
