@@ -566,13 +566,36 @@ def _output(table: Any, base_dir: Path, source: str) -> tuple[OutputConfig, Data
 
 
 def _message(db: Database, name: Any, source: str, key: str) -> Message:
+    """The message `name` of `db`; an AUTOSAR container, or a PDU inside one, is refused.
+
+    A container frame carries a varying set of PDUs, each behind its own header (ID and
+    length), so the frame has no fixed length, checksum, counter or layout, and one frame
+    would be many receive states and many counts. rollcan's rules are one message per
+    frame (docs/gateway.md, "Container messages").
+    """
     if not isinstance(name, str):
         raise ConfigError(f"{source}: {key} = {name!r}: must be a message name (a string)")
     try:
-        return db.get_message_by_name(name)
+        message = db.get_message_by_name(name)
     except KeyError:
+        for container in db.messages:
+            if any(c.name == name for c in container.contained_messages or ()):
+                raise ConfigError(
+                    f"{source}: {key} = {name!r}: a PDU inside the AUTOSAR container "
+                    f"{container.name}; container messages are not supported (a frame of "
+                    "them has no fixed layout, length, checksum or counter): map a plain "
+                    "message"
+                ) from None
         known = ", ".join(sorted(m.name for m in db.messages))
         raise ConfigError(f"{source}: {key} = {name!r}: no such message; known: {known}") from None
+    if message.is_container:
+        pdus = ", ".join(c.name for c in message.contained_messages or ())
+        raise ConfigError(
+            f"{source}: {key} = {name!r}: an AUTOSAR container (of {pdus or 'no PDU'}); "
+            "container messages are not supported (a frame of them has no fixed layout, "
+            "length, checksum or counter): map a plain message"
+        )
+    return message
 
 
 def _signal_name(message: Message, table: dict[str, Any], key: str, source: str, prefix: str):
