@@ -9,6 +9,7 @@ from pathlib import Path
 
 import can
 import pytest
+from crccheck.crc import Crc8SaeJ1850
 
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.config import config_from_dict, load_database
@@ -16,6 +17,7 @@ from rollcan.gateway.counts import Reject
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.message_state import j1939_pgn
 from tests.gateway.features_car import DBC, MAPPING
 
 
@@ -137,3 +139,21 @@ def test_two_buses_outputs_go_to_the_output_bus(tmp_path) -> None:
         if m.name.startswith("ROLLCAN_")
     } & {m.arbitration_id for m in on_out}
     assert on_in == []  # nothing was sent on the input bus
+
+
+def test_j1939_outputs_go_out_on_the_configured_pgn_source_address_and_priority(
+    tmp_path,
+) -> None:
+    output = {"source_address": 0x80, "priority": 6, "state_pgn": 0xFF10, "warning_pgn": 0xFF11}
+    config = config_from_dict({"output": output}, "test", base_dir=tmp_path)
+    frames = Gateway(config).step(0.0).frames
+    assert [(f.is_extended_id, j1939_pgn(f.arbitration_id)) for f in frames] == [
+        (True, 0xFF10),
+        (True, 0xFF11),
+    ]
+    assert all(f.arbitration_id >> 26 == 6 and f.arbitration_id & 0xFF == 0x80 for f in frames)
+    # The checksum is the project's, with the DBC message's data ID, as rollcan reads it.
+    db = load_database(config.output.dbc)
+    for f, name in zip(frames, ("ROLLCAN_STATE", "ROLLCAN_WARNING"), strict=True):
+        data_id = db.get_message_by_name(name).frame_id & 0xFF
+        assert f.data[0] == Crc8SaeJ1850.calc(bytes(f.data[1:]) + bytes([data_id]))
