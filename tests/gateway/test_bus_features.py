@@ -11,6 +11,7 @@ import can
 import pytest
 from crccheck.crc import Crc8SaeJ1850
 
+from rollcan.cli import main
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.config import config_from_dict, load_database
 from rollcan.gateway.counts import Reject
@@ -19,6 +20,7 @@ from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.input_frames import InputFrameEncoder
 from rollcan.gateway.message_state import j1939_pgn
 from tests.gateway.features_car import DBC, MAPPING
+from tests.gateway.maker_layouts import LAYOUTS, maker_dbc, output_keys
 
 
 @pytest.fixture
@@ -157,3 +159,34 @@ def test_j1939_outputs_go_out_on_the_configured_pgn_source_address_and_priority(
     for f, name in zip(frames, ("ROLLCAN_STATE", "ROLLCAN_WARNING"), strict=True):
         data_id = db.get_message_by_name(name).frame_id & 0xFF
         assert f.data[0] == Crc8SaeJ1850.calc(bytes(f.data[1:]) + bytes([data_id]))
+
+
+def test_check_config_prints_every_bus_key(tmp_path, capsys) -> None:
+    (tmp_path / "car.dbc").write_text(DBC)
+    layout = LAYOUTS["toyota"]
+    lines = ['dbc = "car.dbc"', "[bus]", 'interface = "virtual"', "fd = true"]
+    lines += ["[output_bus]", 'interface = "virtual"', 'channel = "out"', "[output]"]
+    keys = {**output_keys(layout, maker_dbc(layout, tmp_path)), "source_address": 0x80,
+            "priority": 6, "state_pgn": 0xFF10, "warning_pgn": 0xFF11}  # fmt: skip
+    lines += [f"{k} = {v!r}".replace("'", '"') for k, v in keys.items()]
+    for section, tables in MAPPING.items():
+        for name, table in tables.items():
+            lines.append(f"[{section}.{name}]")
+            lines += [f"{k} = {v!r}".replace("'", '"') for k, v in table.items()]
+    lines += ["range_check = false"]  # on the last input (wheel_fr)
+    path = tmp_path / "car.toml"
+    path.write_text("\n".join(lines) + "\n")
+    assert main(["check-config", str(path)]) == 0
+    out = capsys.readouterr().out
+    for expected in (
+        "fd=True",
+        "out bus  interface=virtual channel=out",
+        "as J1939 source_address=128 priority=6 state_pgn=65296 warning_pgn=65297",
+        "crc=CHECKSUM:toyota:data_id=none counter=COUNTER",
+        "IMU_MUX.RollRate scale=0.0174532925 offset=0 period=10 ms timeout=50 ms mux=0 "
+        "counter=Counter:max_delta=1 crc=Crc:crc8_sae_j1850:data_id=none",
+        "VDC2.YawRate scale=1 offset=0 period=10 ms timeout=50 ms j1939 source_address=11",
+        "WHEELS_FD.FR scale=0.277777778 offset=0 period=10 ms timeout=50 ms "
+        "counter=Counter:max_delta=1 crc=Crc16:autosar_p05:data_id=4660 range_check=false",
+    ):
+        assert expected in out, expected
