@@ -258,6 +258,13 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
         help="fleet: run the logs on this Dask distributed scheduler (tcp://HOST:8786)",
     )
     p.add_argument(
+        "--estimates",
+        choices=("csv", "parquet"),
+        default="csv",
+        help="estimates.csv (default) or estimates.parquet (the same values, faster to "
+        "write; needs pyarrow: the fleet extra)",
+    )
+    p.add_argument(
         "--per-frame",
         action="store_true",
         help="one log: feed the frames one by one (run_frames) instead of in numpy blocks; "
@@ -298,7 +305,13 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     try:
         logs = expand(args.log)
         summary = run_fleet(
-            logs, output_dir(args.output), args.config, args.workers, args.scheduler, progress
+            logs,
+            output_dir(args.output),
+            args.config,
+            args.workers,
+            args.scheduler,
+            progress,
+            estimates=args.estimates,
         )
     except (ConfigError, FleetError, ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -328,6 +341,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             channel=args.channel,
             state_file=args.state,
             columnar=False if args.per_frame else None,
+            estimates=args.estimates,
         )
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -338,7 +352,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
         f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
         f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
-        f"wrote {args.output}/estimates.csv, output{output_suffix(Path(args.log))}, "
+        f"wrote {args.output}/estimates.{args.estimates}, output{output_suffix(Path(args.log))}, "
         "summary.json"
     )
     return 0 if summary.complete else 1

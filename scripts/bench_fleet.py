@@ -36,15 +36,38 @@ from bench_common import Figure  # noqa: E402
 ROLLCAN = [sys.executable, "-m", "rollcan"]
 
 
+def _peak_rss_mb(pid: int) -> float | None:
+    """VmHWM of a running process, MB (None once it is gone)."""
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
+
+
 def child(args: list[str]) -> dict[str, float]:
-    """Wall s, CPU s (user + system) and peak RSS MB of one child process."""
+    """Wall s, CPU s (user + system) and peak RSS MB of one child process.
+
+    The peak is the child's own VmHWM, read every 50 ms while it runs (a high-water mark:
+    the last read is within 50 ms of its end): getrusage's ru_maxrss of children also
+    counts the parent's pages a forked child had before its exec.
+    """
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    subprocess.run(args, check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peak = 0.0
+    while proc.poll() is None:
+        hwm = _peak_rss_mb(proc.pid)
+        if hwm is not None:
+            peak = max(peak, hwm)
+        time.sleep(0.05)
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"wall": wall, "cpu": cpu, "rss_mb": after.ru_maxrss / 1024}
+    return {"wall": wall, "cpu": cpu, "rss_mb": peak, "status": proc.returncode}
 
 
 def baseline(log: Path, db) -> dict[str, float]:

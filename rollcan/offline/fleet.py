@@ -199,7 +199,14 @@ def _local_copy(log: str, workdir: Path) -> Path:
     return target
 
 
-def replay_one(log: str, name: str, out: str, config_path: str | None, config_key: str) -> dict:
+def replay_one(
+    log: str,
+    name: str,
+    out: str,
+    config_path: str | None,
+    config_key: str,
+    estimates: str = "csv",
+) -> dict:
     """Replay one log into OUT/<name>/ (or find it done), on whichever worker runs it.
 
     Returns the log's entry; never raises for a log that cannot be replayed.
@@ -216,7 +223,12 @@ def replay_one(log: str, name: str, out: str, config_path: str | None, config_ke
                     return saved["entry"]
             episodes = _Episodes()
             result = replay(
-                path, out_dir, load_config(config_path), progress=None, on_step=episodes.step
+                path,
+                out_dir,
+                load_config(config_path),
+                progress=None,
+                on_step=episodes.step,
+                estimates=estimates,  # type: ignore[arg-type]
             )
             episodes.close(result.last_t or 0.0)
             summary = result.as_dict()
@@ -240,6 +252,7 @@ def run_fleet(
     workers: int | None = None,
     scheduler: str | None = None,
     on_entry: Callable[[dict], None] | None = None,
+    estimates: str = "csv",
 ) -> dict[str, Any]:
     """Replay every log (see the module docstring); returns the fleet summary written as
     OUT/fleet.json. `workers`: local processes (default: the core count); `scheduler`: a
@@ -247,7 +260,7 @@ def run_fleet(
     pa = needs("pyarrow")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    key = config_hash(config_path)
+    key = config_hash(config_path) + ("" if estimates == "csv" else f"-{estimates}")
     entries: list[dict | None] = [None] * len(logs)
     tasks = list(zip(logs, names(logs), strict=True))
     absolute = str(out.resolve())
@@ -255,7 +268,9 @@ def run_fleet(
         distributed = needs("distributed")
         with distributed.Client(scheduler) as client:
             futures = {
-                client.submit(replay_one, log, name, absolute, config_path, key, pure=False): i
+                client.submit(
+                    replay_one, log, name, absolute, config_path, key, estimates, pure=False
+                ): i
                 for i, (log, name) in enumerate(tasks)
             }
             for future in distributed.as_completed(futures):
@@ -266,7 +281,7 @@ def run_fleet(
     else:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
             futures = {
-                pool.submit(replay_one, log, name, absolute, config_path, key): i
+                pool.submit(replay_one, log, name, absolute, config_path, key, estimates): i
                 for i, (log, name) in enumerate(tasks)
             }
             for future in as_completed(futures):

@@ -18,6 +18,7 @@ written.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import itertools
 import json
@@ -39,6 +40,7 @@ from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.gateway import Gateway, StepResult, run_frames
 from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.offline.columnar import run_blocks
+from rollcan.offline.estimates_parquet import ParquetEstimates
 from rollcan.offline.frame_blocks import FrameBlock
 from rollcan.offline.logfile import LogError, LogFile
 
@@ -293,6 +295,7 @@ def replay(
     channel: str | None = None,
     state_file: str | Path | None = None,
     columnar: bool | None = None,
+    estimates: Literal["csv", "parquet"] = "csv",
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
 
@@ -302,6 +305,8 @@ def replay(
     loaded first if it is there and saved after, so a recorded drive can warm it up.
     `columnar`: the frames in numpy blocks (rollcan.offline.columnar: the same steps, the
     same files) or one by one through run_frames; None: columnar unless `channel`.
+    `estimates`: estimates.csv, or estimates.parquet (rollcan.offline.estimates_parquet:
+    the same values, no decimal text; needs pyarrow).
 
     LogError if the log cannot be read at all or holds no frame (nothing written then).
     """
@@ -334,11 +339,8 @@ def replay(
             raise LogError(_no_frames(reader))
         clock = _clock(config, reader)
         out_dir.mkdir(parents=True, exist_ok=True)
-        with (
-            can.Logger(output_path) as writer,
-            (out_dir / "estimates.csv").open("w", newline="") as csv_file,
-        ):
-            outputs = _Outputs(summary, writer, csv_file, bar, on_step, reader, channel)
+        with can.Logger(output_path) as writer, _estimates(out_dir, estimates) as rows:
+            outputs = _Outputs(summary, writer, rows, bar, on_step, reader, channel)
             if columnar:
                 blocks = _counted_blocks(itertools.chain([first], frames), summary)
                 results = run_blocks(gateway, blocks, clock)
@@ -385,6 +387,35 @@ def roll_model_dict(bank: object, state_loaded: bool = False) -> dict[str, Any]:
     }
 
 
+class _CsvEstimates:
+    """estimates.csv, a line a step (`estimate_line`)."""
+
+    def __init__(self, path: Path) -> None:
+        self.file = path.open("w", newline="")
+        csv.writer(self.file).writerow(ESTIMATE_COLUMNS)
+        self._write = self.file.write
+
+    def write(self, result: StepResult) -> None:
+        self._write(estimate_line(result))
+
+    def close(self) -> None:
+        self.file.close()
+
+
+@contextlib.contextmanager
+def _estimates(out_dir: Path, kind: str) -> Iterator[_CsvEstimates | ParquetEstimates]:
+    if kind == "csv":
+        rows: _CsvEstimates | ParquetEstimates = _CsvEstimates(out_dir / "estimates.csv")
+    elif kind == "parquet":
+        rows = ParquetEstimates(out_dir / "estimates.parquet", ESTIMATE_COLUMNS, _state_values)
+    else:
+        raise ValueError(f"estimates: {kind!r}; csv or parquet")
+    try:
+        yield rows
+    finally:
+        rows.close()
+
+
 class _Outputs:
     """Writes each step's estimates line and frames; tracks faults, warnings, progress."""
 
@@ -392,7 +423,7 @@ class _Outputs:
         self,
         summary: ReplaySummary,
         writer: can.Listener,
-        csv_file: TextIO,
+        rows: _CsvEstimates | ParquetEstimates,
         bar: _Progress | None,
         on_step: Callable[[StepResult], None] | None,
         reader: LogFile,
@@ -403,8 +434,7 @@ class _Outputs:
         self.channel = channel
         self.faults = _FaultTracker()
         self.level = WarningLevel.NONE
-        csv.writer(csv_file).writerow(ESTIMATE_COLUMNS)
-        self.write_row = csv_file.write
+        self.write_row = rows.write
 
     def write(self, result: StepResult) -> None:
         summary = self.summary
@@ -412,7 +442,7 @@ class _Outputs:
             summary.first_t = result.now
         summary.last_t = result.now
         summary.steps += 1
-        self.write_row(estimate_line(result))
+        self.write_row(result)
         for frame in result.frames:
             if self.channel is not None:
                 frame.channel = self.channel

@@ -222,3 +222,38 @@ def test_messages_left_to_the_per_frame_path_give_the_same_files(car, tmp_path) 
     run = ColumnarRun(Gateway(config), None)  # type: ignore[arg-type]
     if car != "vw_mqb":
         assert run.fallback, "some message of this car stays on the per-frame path"
+
+
+def test_estimates_parquet_holds_the_csv_values_to_the_last_bit(faulty, tmp_path) -> None:
+    import csv
+    import math
+    import struct
+
+    import pyarrow.parquet as pq
+
+    log = write(faulty, tmp_path / "faulty.log")
+    replay(log, tmp_path / "csv", progress=None, columnar=False)
+    replay(log, tmp_path / "pq", progress=None, estimates="parquet")
+    with (tmp_path / "csv" / "estimates.csv").open() as f:
+        rows = list(csv.reader(f))
+    table = pq.read_table(tmp_path / "pq" / "estimates.parquet")
+    assert table.column_names == rows[0]
+    columns = table.to_pydict()
+    assert len(rows) - 1 == table.num_rows > 100
+
+    def bits(x: float) -> bytes:
+        return struct.pack("<d", x)
+
+    for j, name in enumerate(rows[0]):
+        got = columns[name]
+        for i, row in enumerate(rows[1:]):
+            text = row[j]
+            if isinstance(got[i], float):
+                assert bits(got[i]) == bits(float(text)) or (
+                    math.isnan(got[i]) and text == "nan"
+                ), (name, i)
+            else:
+                assert str(got[i]) == text, (name, i)
+    assert (tmp_path / "csv" / "output.log").read_bytes() == (
+        tmp_path / "pq" / "output.log"
+    ).read_bytes()
