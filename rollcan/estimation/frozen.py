@@ -20,10 +20,11 @@ WATCHED = (
 """(bit, Inputs field) of the sensors watched: the ones whose noise never lets them sit still."""
 FROZEN_AFTER = 0.5
 """s a value may repeat exactly while the car moves."""
-STEER_MOVED = math.radians(0.5)
-"""rad of road-wheel angle, or ..."""
-SPEED_MOVED = 1.0
-"""... m/s of speed, that count as the car moving since the value last changed."""
+STEER_MOVED = math.radians(2.0)
+"""rad of road-wheel angle (some 30 deg at the handwheel), or ..."""
+SPEED_MOVED = 3.0
+"""... m/s of speed, that count as the car moving since the value last changed: enough
+that a coarse, well-filtered production signal moves by several of its steps too."""
 
 
 class FrozenInputs:

@@ -15,7 +15,7 @@ DT = 0.01
 
 def _inputs(k: int, rng: np.random.Generator, yaw: float | None = None) -> Inputs:
     t = k * DT
-    delta = 0.03 * math.sin(2 * math.pi * 0.3 * t)
+    delta = 0.06 * math.sin(2 * math.pi * 0.5 * t)
     ay = 20.0 * 20.0 * delta / 2.5
     return Inputs(
         delta_f=delta,

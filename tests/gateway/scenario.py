@@ -15,6 +15,12 @@ from rollcan.vehicle import VehicleParams
 _ROLL_GAIN = VehicleParams().roll_coefficients().roll_gain  # rad per m/s^2, quasi-static
 
 
+def _noise(t: float, scale: float) -> float:
+    """A deterministic stand-in for sensor noise, a few DBC steps (real sensors are never
+    exact: the bank takes a value that repeats to the bit while the car moves as stuck)."""
+    return scale * (math.sin(397.0 * t) + math.sin(811.0 * t + 1.0))
+
+
 def left_turn(t: float) -> Inputs:
     """A steady left turn at 15 m/s, steering ramped in over 1 s: a_y,m about 3.3 m/s^2.
 
@@ -33,10 +39,10 @@ def left_turn(t: float) -> Inputs:
         wheel_fr=v + 0.15 * ramp,
         wheel_rl=v - 0.15 * ramp,
         wheel_rr=v + 0.15 * ramp,
-        yaw_rate=r,
-        ay_m=ay_m,
+        yaw_rate=r + _noise(t, 3e-4),
+        ay_m=ay_m + _noise(t, 0.005),
         ax_m=0.0,
-        roll_rate=_ROLL_GAIN * slope,
+        roll_rate=_ROLL_GAIN * slope + _noise(t, 3e-4),
         valid=ALL_INPUTS,
     )
 

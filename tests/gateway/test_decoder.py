@@ -35,7 +35,7 @@ def test_good_frames_are_decoded_to_si(gw, encoder) -> None:
     assert gw.counts.received == 4 and gw.counts.decoded == 4 and gw.counts.total_rejected() == 0
     assert result.inputs.valid == Input(511)
     assert result.faults == 0
-    assert result.inputs.yaw_rate == pytest.approx(0.2, abs=1e-4)
+    assert result.inputs.yaw_rate == pytest.approx(left_turn(2.0).yaw_rate, abs=1e-4)
     assert result.inputs.wheel_fr == pytest.approx(15.15, abs=0.01)
     assert result.inputs.delta_f == pytest.approx(0.05, abs=1e-4)
 
@@ -51,7 +51,8 @@ def test_bad_crc_is_counted_and_ignored(gw, encoder) -> None:
     assert gw.counts.rejected == {Reject.CRC: 1}
     assert gw.counts.decoded == 4
     result = gw.step(0.015)
-    assert result.inputs.roll_rate == pytest.approx(0.0)  # still the last good value
+    # still the last good value (to the DBC's 0.01 deg/s)
+    assert result.inputs.roll_rate == pytest.approx(left_turn(2.0).roll_rate, abs=2e-4)
     assert result.faults == Input.ROLL_RATE  # flagged for the step that saw the bad frame
     # The next frame's counter skips the corrupt one's: a counter error too (strict E2E).
     gw.on_frame(encoder.encode(turn, 0.02, "IMU_ROLL"), 0.02)
