@@ -148,6 +148,17 @@ class LogClock:
         self, msg: Any, stamp: float, where: Callable[[], str]
     ) -> list[tuple[Any, float, int]] | tuple[tuple[Any, float, int], ...]:
         """The (frame, arrival s, kind) this frame releases (none while it is held)."""
+        # The usual frame first: on time or later by up to G, nothing held (a NaN fails).
+        t = stamp + self.report.offset
+        if self._held is None and 0.0 <= t - self.last <= self.report.gap:
+            self.index += 1
+            self.last = t
+            return ((msg, t, SAME),)
+        return self._push(msg, stamp, where)
+
+    def _push(
+        self, msg: Any, stamp: float, where: Callable[[], str]
+    ) -> list[tuple[Any, float, int]] | tuple[tuple[Any, float, int], ...]:
         report, period, gap = self.report, self.report.period, self.report.gap
         self.index += 1
         index = self.index

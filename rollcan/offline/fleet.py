@@ -71,6 +71,7 @@ def _is_log(path: Path) -> bool:
 def expand(args: Iterable[str]) -> list[str]:
     """The logs named by LOG, DIR (its logs, recursively, sorted) and @LIST (one a line)."""
     logs: list[str] = []
+    args = list(args)
     for arg in args:
         if arg.startswith("@"):
             listing = Path(arg[1:])
@@ -83,7 +84,7 @@ def expand(args: Iterable[str]) -> list[str]:
         else:
             logs.append(arg)
     if not logs:
-        raise FleetError("no logs to replay")
+        raise FleetError(f"no logs to replay in {' '.join(args)}")
     return logs
 
 

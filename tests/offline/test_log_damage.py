@@ -187,9 +187,9 @@ def test_an_unreadable_log_is_refused(tmp_path, capsys) -> None:
     assert main(["replay", str(link), "-o", str(tmp_path / "out")]) == 2
     assert "cannot read" in capsys.readouterr().err
     folder = tmp_path / "folder.log"
-    folder.mkdir()
+    folder.mkdir()  # a directory is a fleet of the logs in it: here none
     assert main(["replay", str(folder), "-o", str(tmp_path / "out")]) == 2
-    assert "not a file" in capsys.readouterr().err
+    assert f"no logs to replay in {folder}" in capsys.readouterr().err
 
 
 # --- the replay time rule, end to end -----------------------------------------------------
