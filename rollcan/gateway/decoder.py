@@ -37,6 +37,11 @@ class SignalValue(NamedTuple):
     sensor_valid: bool
 
 
+new_value = tuple.__new__
+"""SignalValue(*fields) without the NamedTuple's Python-level __new__ (a call a value
+on the per-frame path)."""
+
+
 class InputDecoder:
     """Decodes frames of the mapped messages of `db`; counts into `counts`."""
 
@@ -168,13 +173,13 @@ class InputDecoder:
             elif valid_signal is not None and not decoded[valid_signal]:
                 reason = Reject.SENSOR_INVALID
             else:
-                values.append(SignalValue(name, si, True))
+                values.append(new_value(SignalValue, (name, si, True)))
                 continue
             counts.signal_rejected[(name, reason)] += 1
             self._rejected.add(name)
             if reason is Reject.SENSOR_INVALID:
                 # The sensor says "do not use": that is fresh news, not silence.
-                values.append(SignalValue(name, si, False))
+                values.append(new_value(SignalValue, (name, si, False)))
         return values
 
     def mark_rejected(self, names: list[str]) -> None:
