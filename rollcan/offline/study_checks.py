@@ -222,3 +222,21 @@ def findings(study: Study) -> list[tuple[str, bool, str]]:
         )
     )
     return out
+
+
+def regressions(
+    checked: list[Target], pinned: dict[tuple[int, str], float], margin: float = 0.1
+) -> list[str]:
+    """What a study's test refuses: a missed target not in `pinned` ((vehicle, name) ->
+    the figure it was missed by when pinned), or a pinned one now more than `margin`
+    (relative) worse than its pin."""
+    problems = []
+    for t in checked:
+        if t.met:
+            continue
+        pin = pinned.get((t.vehicle, t.name))
+        if pin is None:
+            problems.append(f"{t.vehicle}: {t.name}: missed, {t.figure}")
+        elif t.value < (1 - margin) * pin if t.at_least else t.value > (1 + margin) * pin:
+            problems.append(f"{t.vehicle}: {t.name}: {t.figure}, worse than its pin {pin}")
+    return problems

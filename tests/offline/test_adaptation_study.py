@@ -8,6 +8,7 @@ import pytest
 
 from rollcan.offline.adaptation_study import adaptation_targets, run_adaptation_study
 from rollcan.offline.study import VEHICLES
+from rollcan.offline.study_checks import regressions
 
 pytestmark = pytest.mark.slow
 
@@ -34,12 +35,7 @@ def results(tmp_path_factory):
 def test_every_target_is_met_or_pinned_at_its_measured_figure(results):
     checked = adaptation_targets(results)
     assert {t.vehicle for t in checked} == set(VEHICLES)
-    missed = {(t.vehicle, t.name): t for t in checked if not t.met}
-    unexpected = {k: t.figure for k, t in missed.items() if k not in MISSED}
-    assert not unexpected, unexpected
-    for key, pinned in MISSED.items():
-        if key in missed:  # a missed target may not get more than 10 % worse
-            assert missed[key].value <= 1.1 * pinned, (key, missed[key].figure)
+    assert not regressions(checked, MISSED)  # a pinned miss may get at most 10 % worse
 
 
 def test_a_load_is_learnt_and_warns_earlier(results):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from rollcan.offline.study import SCENARIOS, VEHICLES, run_study
-from rollcan.offline.study_checks import findings, targets
+from rollcan.offline.study_checks import findings, regressions, targets
 from rollcan.offline.study_report import results_markdown, write_results
 from rollcan.vehicle import load_vehicle
 
@@ -69,14 +69,7 @@ def study(tmp_path_factory):
 def test_every_target_is_met_or_pinned_at_its_measured_figure(study):
     checked = targets(study)
     assert {t.vehicle for t in checked} == set(VEHICLES)
-    missed = {(t.vehicle, t.name): t for t in checked if not t.met}
-    unexpected = {k: t.figure for k, t in missed.items() if k not in MISSED}
-    assert not unexpected, unexpected
-    for key, pinned in MISSED.items():
-        if key in missed:  # a missed target may not get more than 10 % worse
-            t = missed[key]
-            worse = t.value < 0.9 * pinned if t.at_least else t.value > 1.1 * pinned
-            assert not worse, (key, t.figure)
+    assert not regressions(checked, MISSED)  # a pinned miss may get at most 10 % worse
 
 
 def test_the_papers_six_findings_hold(study):
