@@ -151,6 +151,7 @@ class RollAdaptation:
         self.start = start
         self._filter = _BandFilter(config.adapt_bandwidth)
         self._noise_dt = -1.0
+        self._per_step = StepSizeCache(self._make_per_step)
         self._restart_filters()
         self.clear()
 
@@ -190,10 +191,9 @@ class RollAdaptation:
     ) -> None:
         """Feed one step of a_y,m (m/s^2) and p_m (rad/s), None where not usable.
 
-        `kinematics_ok` is False while the lateral kinematics disagree (E6's flag: a biased
-        or stuck yaw gyro); nothing is learnt then.
+        `kinematics_ok` is False while the lateral kinematics disagree (a biased or stuck
+        yaw gyro, `lateral_velocity.KinematicCheck`); nothing is learnt then.
         """
-        c = self.config
         if ay_m is None or p_m is None:
             self._restart_filters()
             self.frozen = "no roll-rate sensor" if p_m is None else "no lateral acceleration"
@@ -202,7 +202,7 @@ class RollAdaptation:
             self._restart_filters()
             self.frozen = "beyond the linear range"
             return
-        a, b, _ = self._filter.matrices(dt)
+        a, b, fade, lam, threshold = self._per_step.get(dt)
         self._xp = _advance(self._xp, a, b, p_m)
         self._xa = _advance(self._xa, a, b, ay_m)
         self._since_restart += dt
@@ -213,26 +213,36 @@ class RollAdaptation:
             reason = "settling"
         _, p_f, dp_f, ddp_f = self._xp
         da_f = self._xa[2]
-        fade = math.exp(-dt / EXCITATION_MEMORY)
         self._excitation = fade * self._excitation + (1.0 - fade) * da_f * da_f
-        if reason is None and self._excitation < EXCITATION**2 * self._noise_terms(dt)[0][2, 2]:
+        if reason is None and self._excitation < threshold:
             reason = "too little excitation"
         self.frozen = reason
         if reason is not None:
             return
-        lam = math.exp(-dt / c.adapt_memory)
+        # the regressor (-p_f', -p_f, a_f') and the target p_f'': sums written out
+        r0, r1, r2 = -dp_f, -p_f, da_f
         s = self.sums
-        regressor = (-dp_f, -p_f, da_f)
-        k = 0
-        for i in range(3):
-            for j in range(i, 3):
-                s[k] = lam * s[k] + regressor[i] * regressor[j]
-                k += 1
-        for i in range(3):
-            s[6 + i] = lam * s[6 + i] + regressor[i] * ddp_f
+        s[0] = lam * s[0] + r0 * r0
+        s[1] = lam * s[1] + r0 * r1
+        s[2] = lam * s[2] + r0 * r2
+        s[3] = lam * s[3] + r1 * r1
+        s[4] = lam * s[4] + r1 * r2
+        s[5] = lam * s[5] + r2 * r2
+        s[6] = lam * s[6] + r0 * ddp_f
+        s[7] = lam * s[7] + r1 * ddp_f
+        s[8] = lam * s[8] + r2 * ddp_f
         s[9] = lam * s[9] + ddp_f * ddp_f
         s[10] = lam * s[10] + 1.0
         self.dt = dt
+
+    def _make_per_step(self, dt: float) -> tuple:
+        """(filter Ad, Bd, excitation fade, forgetting factor, excitation threshold (m/s^3)^2)
+        for a step of `dt` s."""
+        a, b, _ = self._filter.matrices(dt)
+        fade = math.exp(-dt / EXCITATION_MEMORY)
+        lam = math.exp(-dt / self.config.adapt_memory)
+        threshold = EXCITATION**2 * float(self._noise_terms(dt)[0][2, 2])
+        return a, b, fade, lam, threshold
 
     def _sensor_fault(self, ay_m: float, p_m: float, dt: float) -> str | None:
         """A noisy or stuck sensor, from second differences of the raw samples."""
