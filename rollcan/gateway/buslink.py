@@ -178,11 +178,11 @@ class BusLink:
         held = self._held
         if held:  # stamped after an earlier deadline
             self._held = []
-            for i, msg in enumerate(held):
-                if after < msg.timestamp <= ahead:
+            for i, waiting in enumerate(held):
+                if after < waiting.timestamp <= ahead:
                     self._held = held[i:]
                     break
-                on_frame(msg, now)
+                on_frame(waiting, now)
                 handed += 1
         bus = self._bus
         if bus is None:

@@ -32,6 +32,7 @@ from typing import BinaryIO
 
 import can
 from can.io.canutils import CAN_ERR_BUSERROR, CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI
+from can.io.generic import MessageReader
 
 _Message = can.Message
 
@@ -49,7 +50,7 @@ _LINES = re.compile(_LINE.encode())
 """One ordinary candump -L line: a 3- or 8-digit ID, single spaces, nothing after."""
 
 
-def _message(stamp: str, channel: str, frame: str, is_rx: bool, where: str) -> can.Message:
+def _message(stamp: str | bytes, channel: str, frame: str, is_rx: bool, where: str) -> can.Message:
     """The can.Message of one line's fields, by python-can's CanutilsLogReader's rules."""
     can_id_string, sep, data = frame.partition("#")
     if not sep:
@@ -90,6 +91,13 @@ def _message(stamp: str, channel: str, frame: str, is_rx: bool, where: str) -> c
 
 BadLine = Callable[[int, str, str], None]
 """Told of a line that is not a candump -L frame: (line number, the line, what is wrong)."""
+
+
+def _frame_line(line: bytes, where: str) -> can.Message:
+    """The message of a line the block's pattern matched as a frame line."""
+    msg = parse_line(line.decode(), where)
+    assert msg is not None  # not blank: the pattern matched a frame
+    return msg
 
 
 def parse_line(line: str, where: str = "candump log") -> can.Message | None:
@@ -266,7 +274,7 @@ class CandumpLog:
         if first:
             start = text.index(b"\n") + 1
             self._at = (base, text, 0)
-            yield parse_line(text[:start].decode(), f"{where}: line {base + 1}")
+            yield _frame_line(text[:start], f"{where}: line {base + 1}")
             built += 1
         if last and start < end:
             end = text.rfind(b"\n", 0, end - 1) + 1
@@ -278,7 +286,7 @@ class CandumpLog:
             built += 1
         if last and end < len(text):
             self._at = (base, text, end)
-            yield parse_line(text[end:].decode(), f"{where}: line {self.line_of_last()}")
+            yield _frame_line(text[end:], f"{where}: line {self.line_of_last()}")
             built += 1
         self.skipped += lines - built
 
@@ -304,6 +312,7 @@ class CandumpLog:
         One message is held back: the block's last one is kept if it is the file's last.
         """
         only = self._only
+        assert only is not None  # blocks are parsed by the selective reader only
         held: tuple[can.Message, int] | None = None
         index = 0
         for item in self._lines(text, base):
@@ -315,7 +324,11 @@ class CandumpLog:
             yield from self._keep(held, only, first and index == 0, last)
 
     def _keep(
-        self, item: tuple[can.Message, int], only, is_first: bool, is_last: bool
+        self,
+        item: tuple[can.Message, int],
+        only: Collection[tuple[int, bool]],
+        is_first: bool,
+        is_last: bool,
     ) -> Iterator[can.Message]:
         msg, number = item
         if (
@@ -332,7 +345,7 @@ class CandumpLog:
 
 def open_log(
     path: str | Path, only: Collection[tuple[int, bool]] | None = None
-) -> CandumpLog | can.LogReader:
+) -> CandumpLog | MessageReader:
     """A reader for any log python-can reads: CandumpLog for plain .log, else LogReader.
 
     `only` is a hint: CandumpLog then builds messages for those IDs only and counts the

@@ -33,7 +33,7 @@ import math
 import tomllib
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import can.interfaces
 import can.util
@@ -154,6 +154,15 @@ _INPUT_KEYS = _MESSAGE_KEYS | {
     "range_check",
     "sign_signal",
 }
+
+
+def decode_numbers(message: Message, data: bytes | bytearray) -> dict[str, float]:
+    """cantools' decode of a payload of `message` (not a container), scaled, without
+    choices: every value a number (an int where the signal's raw and scale are)."""
+    decoded = message.decode(bytes(data), decode_choices=False, scaling=True)
+    if not isinstance(decoded, dict):
+        raise ValueError(f"{message.name}: a container message (not decoded)")
+    return cast("dict[str, float]", decoded)  # no choices: ints and floats only
 
 
 def load_database(path: Path, source: str = "dbc", notes: list[str] | None = None) -> Database:
@@ -434,7 +443,9 @@ def _integer(
     return value
 
 
-def _bool(table: dict[str, Any], key: str, default: bool | None, source: str, prefix: str):
+def _bool(
+    table: dict[str, Any], key: str, default: bool | None, source: str, prefix: str
+) -> bool | None:
     value = table.get(key, default)
     if value is not None and not isinstance(value, bool):
         raise ConfigError(f"{source}: {prefix}.{key} = {value!r}: must be true/false")
@@ -509,7 +520,7 @@ def _bus(table: Any, source: str, key: str, fd_used: bool) -> BusConfig:
         raise ConfigError(f"{source}: {key}.kwargs: must be a table")
     lo = _number(table, "reopen_min", 0.1, source, key, lo=0.001, hi=60.0)
     hi = _number(table, "reopen_max", 10.0, source, key, lo=lo, hi=3600.0)
-    exit_on_error = _bool(table, "exit_on_error", False, source, key)
+    exit_on_error = _bool(table, "exit_on_error", False, source, key) is True
     fd = _bool(table, "fd", None, source, key)
     if fd is None and fd_used:
         fd = True
@@ -525,12 +536,17 @@ def _output(table: Any, base_dir: Path, source: str) -> tuple[OutputConfig, Data
     state = _string(table, "state_message", source, "output") or STATE_MESSAGE
     warning = _string(table, "warning_message", source, "output") or WARNING_MESSAGE
     defaults = OutputConfig()
-    names = {
-        key: _string(table, key, source, "output") or getattr(defaults, key)
-        for key in ("crc_signal", "counter_signal")
-    }
+    crc_signal = _string(table, "crc_signal", source, "output") or defaults.crc_signal
+    counter_signal = _string(table, "counter_signal", source, "output") or defaults.counter_signal
     algorithm = table.get("crc_algorithm", defaults.crc_algorithm)
-    draft = OutputConfig(dbc, state, warning, crc_algorithm=algorithm, **names)
+    draft = OutputConfig(
+        dbc,
+        state,
+        warning,
+        crc_algorithm=algorithm,
+        crc_signal=crc_signal,
+        counter_signal=counter_signal,
+    )
     reference = load_database(project_dbc_path(), "project dbc")
     data_id: DataId | str = FRAME_DATA_ID
     for key, name, ref in (
@@ -556,13 +572,15 @@ def _output(table: Any, base_dir: Path, source: str) -> tuple[OutputConfig, Data
         _, _, resolved = _checksum(message, checks, counter, source, prefix)
         if "data_id" in table or ALGORITHMS[algorithm].default_data_id != "frame":
             data_id = resolved
-    j1939 = {
-        "source_address": _integer(table, "source_address", source, "output", 0, 253),
-        "priority": _integer(table, "priority", source, "output", 0, 7),
-        "state_pgn": _integer(table, "state_pgn", source, "output", 0, 0x3FFFF),
-        "warning_pgn": _integer(table, "warning_pgn", source, "output", 0, 0x3FFFF),
-    }
-    return replace(draft, data_id=data_id, **j1939), db
+    output = replace(
+        draft,
+        data_id=data_id,
+        source_address=_integer(table, "source_address", source, "output", 0, 253),
+        priority=_integer(table, "priority", source, "output", 0, 7),
+        state_pgn=_integer(table, "state_pgn", source, "output", 0, 0x3FFFF),
+        warning_pgn=_integer(table, "warning_pgn", source, "output", 0, 0x3FFFF),
+    )
+    return output, db
 
 
 def _message(db: Database, name: Any, source: str, key: str) -> Message:
@@ -598,7 +616,9 @@ def _message(db: Database, name: Any, source: str, key: str) -> Message:
     return message
 
 
-def _signal_name(message: Message, table: dict[str, Any], key: str, source: str, prefix: str):
+def _signal_name(
+    message: Message, table: dict[str, Any], key: str, source: str, prefix: str
+) -> str | None:
     name = _string(table, key, source, prefix)
     if name is None:
         return None
@@ -623,7 +643,13 @@ def _mux(
                 f"{source}: {prefix}.mux = {mux}: {message.name}.{signal} is not multiplexed"
             )
         return None
-    if message.get_signal_by_name(sig.multiplexer_signal).multiplexer_ids:
+    selector = sig.multiplexer_signal
+    if selector is None:
+        raise ConfigError(
+            f"{source}: {prefix}.signal = {signal!r}: has multiplexer values but no "
+            "multiplexer signal"
+        )
+    if message.get_signal_by_name(selector).multiplexer_ids:
         raise ConfigError(
             f"{source}: {prefix}.signal = {signal!r}: nested multiplexing is not supported"
         )

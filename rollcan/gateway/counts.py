@@ -12,6 +12,7 @@ import copy
 from collections import Counter
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 
 class Reject(StrEnum):
@@ -92,7 +93,7 @@ class Counts:
         return copy.deepcopy(self)
 
 
-def _fmt(counter: Counter) -> str:
+def _fmt(counter: Counter[Any]) -> str:
     names = {(":".join(k) if isinstance(k, tuple) else str(k)): v for k, v in counter.items()}
     items = sorted(names.items())
     return ",".join(f"{k}={v}" for k, v in items if v) or "0"

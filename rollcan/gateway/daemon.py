@@ -78,6 +78,13 @@ def open_bus_config(bus: BusConfig, filters: list[dict[str, Any]] | None) -> can
     return open_can_bus(bus.interface, bus.channel, **kwargs)
 
 
+def _open_output_bus(config: GatewayConfig) -> can.BusABC:
+    """can.Bus of the [output_bus] table (no receive filters: its frames are only counted)."""
+    if config.output_bus is None:
+        raise ValueError("no [output_bus] in the config")
+    return open_bus_config(config.output_bus, None)
+
+
 class Daemon:
     """The running gateway. `run()` blocks until `stop()` (or a signal); returns the status.
 
@@ -103,9 +110,7 @@ class Daemon:
         self.config_path = config_path
         self.bus_overrides = bus_overrides or {}
         self._open_bus = open_bus
-        self._open_output_bus = open_output_bus or (
-            lambda config: open_bus_config(config.output_bus, None)
-        )
+        self._open_output_bus = open_output_bus or _open_output_bus
         self.notifier = notifier if notifier is not None else SystemdNotifier()
         self._bank_factory = bank_factory
         self._gateway_factory = gateway_factory

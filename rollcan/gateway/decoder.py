@@ -22,7 +22,7 @@ import can
 from cantools.database.can import Database
 
 from rollcan.gateway.counts import Counts, Reject
-from rollcan.gateway.message_state import MessageState, j1939_filter, j1939_pgn
+from rollcan.gateway.message_state import Decoded, MessageState, j1939_filter, j1939_pgn
 from rollcan.gateway.schema import InputMapping
 from rollcan.gateway.unpacker import Unpacker
 
@@ -86,7 +86,7 @@ class InputDecoder:
             state = self._j1939.get((pgn, arbitration_id & 0xFF)) or self._j1939.get((pgn, None))
         return state
 
-    def signal_values(self, arbitration_id: int, extended: bool, data: bytes) -> dict:
+    def signal_values(self, arbitration_id: int, extended: bool, data: bytes) -> Decoded:
         """The mapped signals of a payload of a mapped message, unchecked and uncounted:
         the codec alone (the Unpacker, or cantools where it does not apply)."""
         state = self.state_of(arbitration_id, extended)

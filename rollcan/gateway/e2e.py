@@ -28,7 +28,8 @@ class TableCrc8:
         if crc._reflect_input or crc._reflect_output:
             raise ValueError(f"{crc.__name__}: reflected CRCs are not tabulated")
         self.library = crc.calc
-        self.init, self.xorout = crc._initvalue, crc._xor_output
+        self.init: int = crc._initvalue
+        self.xorout: int = crc._xor_output
         table = []
         for byte in range(256):
             reg = byte

@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import can
 from cantools.database.can import Database, Message, Signal
@@ -33,6 +34,7 @@ from rollcan.gateway.config import OutputConfig, checksum_field
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.layout import lsb_shift
 from rollcan.gateway.message_state import is_fd_message
+from rollcan.gateway.signal_range import clip, clip_to_signal, dbc_range
 
 FAULT_SIGNALS: dict[Input, str] = {
     Input.STEER: "FaultSteer",
@@ -69,6 +71,9 @@ WARNING_INTS = (
 values (floats), then integers (valid bits, enumerations)."""
 
 _DEG = 180.0 / math.pi
+_Field = tuple[str, float, float, float, float, int, int, bool]
+"""A packed signal: name, DBC minimum and maximum, offset, scale, raw mask, shift in the
+payload int, big-endian."""
 _TABLE_MAX = 1 << 13
 """At most this many combinations of a message's integer signals are tabulated."""
 
@@ -118,7 +123,9 @@ class _Output:
         self.crc_byte = self.protection.byte
         self.crc_compute = self.protection.compute
 
-    def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
+    def frame(
+        self, values: tuple[float, ...], ints: tuple[int, ...], flags: int, now: float
+    ) -> can.Message:
         raise NotImplementedError
 
     def _message(self, payload: bytes, counter: int, now: float) -> can.Message:
@@ -142,21 +149,23 @@ class _Output:
 class _CantoolsOutput(_Output):
     """Encodes with cantools' Message.encode: the fallback, and the tests' reference."""
 
-    def __init__(self, *args, strict: bool = False) -> None:
+    def __init__(self, *args: Any, strict: bool = False) -> None:
         super().__init__(*args)
         self.strict = strict
 
-    def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
-        signals = dict(zip(self.value_names, values, strict=True))
+    def frame(
+        self, values: tuple[float, ...], ints: tuple[int, ...], flags: int, now: float
+    ) -> can.Message:
+        signals: dict[str, float] = dict(zip(self.value_names, values, strict=True))
         signals.update(zip(self.int_names, ints, strict=True))
         for bit, name in self.flag_bits:
             signals[name] = 1 if flags & bit else 0
         clipped = self.counts.clipped
         for name, value in signals.items():
-            lo, hi = self.limits[name]
-            if (lo is not None and value < lo) or (hi is not None and value > hi):
+            held = clip(value, *self.limits[name])
+            if held != value:
                 clipped[name] += 1
-                signals[name] = lo if lo is not None and value < lo else hi
+                signals[name] = held
         counter = self.counter
         signals[self.counter_signal] = counter
         signals[self.crc_signal] = 0
@@ -165,14 +174,6 @@ class _CantoolsOutput(_Output):
         # strict=True re-checks, at two thirds of encode's cost.
         payload = self.message.encode(signals, scaling=True, padding=False, strict=self.strict)
         return self._message(payload, counter, now)
-
-
-def _clip(signal: Signal, value: float) -> float:
-    """`value` clipped to the signal's DBC range, as `encode` clips."""
-    lo, hi = signal.minimum, signal.maximum
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        return lo if lo is not None and value < lo else hi
-    return value
 
 
 def _reverse(bits: int, length: int) -> int:
@@ -187,8 +188,9 @@ def _bits(signal: Signal, raw: int, length: int) -> int:
 
 
 def _raw(signal: Signal, value: float) -> int:
-    """cantools' scaled -> raw conversion of a numeric value."""
-    return signal.conversion.numeric_scaled_to_raw(value)
+    """cantools' scaled -> raw conversion of a numeric value (an int for integer signals,
+    which are all `_PackedOutput` packs: `packing_problem`)."""
+    return int(signal.conversion.numeric_scaled_to_raw(value))
 
 
 def packing_problem(
@@ -227,7 +229,7 @@ def packing_problem(
             return f"{s.name}: overlaps another signal"
         used |= field
         if s.name in flag_names:
-            values = [_clip(s, 0), _clip(s, 1)]
+            values = [clip_to_signal(s, 0), clip_to_signal(s, 1)]
         elif s.name in names:
             # A clipped value lies in [minimum, maximum] and scaled -> raw is monotonic,
             # so the raws of the two limits bound every raw.
@@ -268,7 +270,7 @@ class _PackedOutput(_Output):
     the counter.
     """
 
-    def __init__(self, *args) -> None:
+    def __init__(self, *args: Any) -> None:
         super().__init__(*args)
         message = self.message
         n = self.length = message.length
@@ -279,7 +281,9 @@ class _PackedOutput(_Output):
         self.has_big = any(s.byte_order == "big_endian" for s in message.signals)
         # The int values -> their bits, for every combination within the DBC ranges.
         self.int_table: dict[tuple[int, ...], int] = {}
-        ranges = [range(math.ceil(s.minimum), math.floor(s.maximum) + 1) for s in int_signals]
+        ranges = [
+            range(math.ceil(lo), math.floor(hi) + 1) for lo, hi in map(dbc_range, int_signals)
+        ]
         if math.prod(len(r) for r in ranges) <= _TABLE_MAX:
             per_value = [
                 {v: _bits(s, _raw(s, v), n) for v in r}
@@ -300,21 +304,23 @@ class _PackedOutput(_Output):
         # flags & flag_mask -> (bits of the flag signals, names they clip).
         self.flag_table: dict[int, tuple[int, tuple[str, ...]]] = {}
         flag_signals = [(bit, by_name[name]) for bit, name in self.flag_bits]
-        for combo in range(1 << len(flag_signals)):
+        for pattern in range(1 << len(flag_signals)):
             flags, bits, clipped = 0, 0, []
             for k, (bit, s) in enumerate(flag_signals):
-                value = (combo >> k) & 1
+                value = (pattern >> k) & 1
                 flags |= bit if value else 0
-                if _clip(s, value) != value:
+                held = clip_to_signal(s, value)
+                if held != value:
                     clipped.append(s.name)
-                bits |= _bits(s, _raw(s, _clip(s, value)), n)
+                bits |= _bits(s, _raw(s, held), n)
             self.flag_table[flags] = (bits, tuple(clipped))
 
-    def _field(self, s: Signal) -> tuple:
+    def _field(self, s: Signal) -> _Field:
+        lo, hi = dbc_range(s)
         return (
             s.name,
-            s.minimum,
-            s.maximum,
+            lo,
+            hi,
             s.conversion.offset,
             s.conversion.scale,
             (1 << s.length) - 1,
@@ -322,12 +328,16 @@ class _PackedOutput(_Output):
             s.byte_order == "big_endian",
         )
 
-    def frame(self, values: tuple, ints: tuple, flags: int, now: float) -> can.Message:
+    def frame(
+        self, values: tuple[float, ...], ints: tuple[int, ...], flags: int, now: float
+    ) -> can.Message:
         clipped = self.counts.clipped
-        bits = self.int_table.get(ints)
+        table_bits = self.int_table.get(ints)
         big = 0
-        if bits is None:  # an integer outside the table: packed and clipped one by one
+        if table_bits is None:  # an integer outside the table: packed and clipped one by one
             bits, big = self._pack(ints, self.int_fields, 0, 0)
+        else:
+            bits = table_bits
         bits, big = self._pack(values, self.fields, bits, big)
         flag_bits, flags_clipped = self.flag_table[flags & self.flag_mask]
         if flags_clipped:
@@ -341,22 +351,21 @@ class _PackedOutput(_Output):
             bits |= _reverse(big, n)
         return self._message(bits.to_bytes(n, "little"), counter, now)
 
-    def _pack(self, values: Sequence, fields: tuple, bits: int, big: int) -> tuple[int, int]:
+    def _pack(
+        self, values: Sequence[float], fields: tuple[_Field, ...], bits: int, big: int
+    ) -> tuple[int, int]:
         """`values` clipped, counted and converted, ORed into (little bits, big bits)."""
         clipped = self.counts.clipped
         for value, (name, lo, hi, offset, scale, mask, shift, is_big) in zip(
             values, fields, strict=True
         ):
-            if value < lo:
+            held = clip(value, lo, hi)
+            if held != value:
                 clipped[name] += 1
-                value = lo
-            elif value > hi:
-                clipped[name] += 1
-                value = hi
             if is_big:
-                big |= (round((value - offset) / scale) & mask) << shift
+                big |= (round((held - offset) / scale) & mask) << shift
             else:
-                bits |= (round((value - offset) / scale) & mask) << shift
+                bits |= (round((held - offset) / scale) & mask) << shift
         return bits, big
 
 
@@ -399,7 +408,8 @@ class OutputEncoder:
                 out.frame_id = j1939_id(out.frame_id, pgn, output.source_address, output.priority)
                 out.is_extended_id = True
                 out.protect(out.frame_id)
-        self._ttr_max = self.warning.limits["TimeToRollover"][1]
+        ttr_max = self.warning.limits["TimeToRollover"][1]
+        self._ttr_max = ttr_max if ttr_max is not None else math.inf
 
     def _output(
         self,
@@ -424,8 +434,8 @@ class OutputEncoder:
     ) -> list[can.Message]:
         """The frames for one step, stamped `now` (s). `faults`: inputs stale or rejected."""
         isfinite = math.isfinite
-        values = (states.phi * _DEG, states.p * _DEG, states.vy, states.vx)
-        valid = (
+        values: tuple[float, ...] = (states.phi * _DEG, states.p * _DEG, states.vy, states.vx)
+        valid: tuple[int, ...] = (
             int(states.phi_valid),
             int(states.p_valid),
             int(states.vy_valid),

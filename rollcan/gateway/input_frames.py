@@ -46,7 +46,7 @@ class InputFrameEncoder:
     def mux_values(self, message: str) -> list[int | None]:
         """The multiplexer values the inputs of `message` use ([None]: not multiplexed)."""
         values = sorted({m.mux for m in self._groups[message][1] if m.mux is not None})
-        return values or [None]
+        return [*values] if values else [None]
 
     def encode(
         self, inputs: Inputs, now: float, message: str, mux: int | None = None
@@ -90,7 +90,7 @@ class InputFrameEncoder:
             counter = self._counters[message] % modulo
             values[first.counter_signal] = counter
         self._counters[message] += 1
-        data = msg.encode(values, scaling=True, padding=False, strict=False)
+        data: bytes | bytearray = msg.encode(values, scaling=True, padding=False, strict=False)
         protection = self._protection.get(message)
         if protection is not None:
             data = protection.apply(data, counter)

@@ -31,6 +31,10 @@ FRAME_REASONS[COUNTER_REPEATED] = Reject.COUNTER_REPEATED
 _SIGNAL_REASONS = (Reject.NOT_FINITE, Reject.RANGE, Reject.IMPLAUSIBLE, Reject.SENSOR_INVALID)
 
 
+_TableCrc = tuple[np.ndarray, int, int, np.ndarray | None]
+"""A table CRC-8 for arrays: the table, initial value, output XOR, data IDs by counter."""
+
+
 def _exact(value: float | int | None) -> bool:
     return value is None or abs(value) < _EXACT
 
@@ -56,7 +60,7 @@ def problem(state: MessageState) -> str | None:
         if length > 52 or not _exact(2**length * abs(scale)) or not _exact(offset):
             return f"{name}: values not exact in float64"
     for rule in state.inputs:
-        _name, _signal, lo, hi, _valid, scale, offset, _plausible, _sign = rule
+        _name, _signal, lo, hi, _valid, scale, offset, _plausible, _sign_signal = rule
         if not all(_exact(v) for v in (lo, hi, scale, offset)):
             return f"{rule[0]}: limits or scale not exact in float64"
     return None
@@ -84,7 +88,7 @@ class MessageColumns:
         self.fields = state.unpack.fields
         self.big_endian = state.unpack.big_endian
         prot = state.protection
-        self.crc = None
+        self.crc: _TableCrc | None = None
         if prot is not None:
             table = ALGORITHMS[prot.algorithm].table
             assert table is not None and prot.byte is not None
@@ -115,14 +119,15 @@ class MessageColumns:
         values = {}
         for name, is_big, shift, mask, sign, scale, offset in self.fields:
             word = big if is_big else little
+            assert word is not None  # the big-endian words exist where a field is big-endian
             raw = ((word >> np.uint64(shift)) & np.uint64(mask)).astype(np.int64)
             if sign:
                 raw = np.where(raw & sign, raw - (sign << 1), raw)
             values[name] = raw.astype(np.float64) * scale + offset
         return values
 
-    def _crc_ok(self, data: np.ndarray, counter: np.ndarray) -> np.ndarray:
-        table, init, xorout, ids = self.crc
+    def _crc_ok(self, crc: _TableCrc, data: np.ndarray, counter: np.ndarray) -> np.ndarray:
+        table, init, xorout, ids = crc
         state = self.state
         skip = state.crc_byte
         reg = np.full(data.shape[0], init, dtype=np.int64)
@@ -131,7 +136,8 @@ class MessageColumns:
                 reg = table[reg ^ data[:, i]]
         if ids is not None:
             reg = table[reg ^ ids[counter & 0xF]]
-        return data[:, skip].astype(np.int64) == (reg ^ xorout)
+        ok: np.ndarray = data[:, skip].astype(np.int64) == (reg ^ xorout)
+        return ok
 
     def _counter(self, value: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Counter verdicts of the frames reaching the check, in order; updates the state."""
@@ -166,7 +172,9 @@ class MessageColumns:
         if st.counter is not None:
             counter = decoded[st.counter].astype(np.int64)  # int() truncates, as astype
         if self.crc is not None:
-            crc_ok = self._crc_ok(data[good], counter if counter is not None else 0 * good)
+            crc_ok = self._crc_ok(
+                self.crc, data[good], counter if counter is not None else 0 * good
+            )
             reason[good[~crc_ok]] = CRC
             keep = crc_ok
         else:
@@ -175,10 +183,10 @@ class MessageColumns:
             reason[good[keep]] = self._counter(counter[keep], t[good[keep]])
         frame_rejected = reason != OK
         rejected = {m.name: frame_rejected.copy() for m in st.mappings}
-        for code, why in FRAME_REASONS.items():
+        for code, frame_reason in FRAME_REASONS.items():
             k = int(np.count_nonzero(reason == code))
             if k:
-                counts.rejected[why] += k
+                counts.rejected[frame_reason] += k
         ok = reason[good] == OK
         n_ok = int(np.count_nonzero(ok))
         if n_ok:

@@ -23,14 +23,17 @@ from cantools.database.can import Message
 
 from rollcan.estimation.signals import INPUT_OF_FIELD, PLAUSIBLE_LIMIT, Inputs
 from rollcan.gateway.checksums import bind
-from rollcan.gateway.config import checksum_field
+from rollcan.gateway.config import checksum_field, decode_numbers
 from rollcan.gateway.counts import Counts, Reject
 from rollcan.gateway.schema import InputMapping
 from rollcan.gateway.unpacker import Unpacker
 
-InputRule = tuple
+InputRule = tuple[str, str, float | None, float | None, str | None, float, float, float, str | None]
 """(input name, signal, DBC min, DBC max, valid signal, scale, offset, plausible limit,
 sign signal)."""
+
+Decoded = dict[str, float]
+"""A payload's signals by name: physical values (ints where the DBC's are)."""
 
 J1939_PDU1_LIMIT = 240
 """PDU format values below it are PDU1: the PDU-specific byte is a destination address."""
@@ -96,6 +99,10 @@ class InputSlot:
         return 0, 0
 
 
+def _no_checksum(data: bytes | bytearray) -> int:
+    raise ValueError("the message has no checksum")
+
+
 def is_fd_message(message: Message) -> bool:
     """A CAN FD message: marked so in the DBC, or longer than a classical frame."""
     return bool(message.is_fd) or message.length > 8
@@ -121,7 +128,7 @@ class MessageState:
         prot = self.protection
         self.crc_compute = prot.compute if prot is not None else None
         self.crc_byte = prot.byte if prot is not None else None
-        self.crc_read = prot.read if prot is not None else None
+        self.crc_read = prot.read if prot is not None else _no_checksum
         self.counter = first.counter_signal
         self.counter_modulo = 1
         if self.counter is not None:
@@ -152,20 +159,20 @@ class MessageState:
         """The rules of the inputs every frame carries (all of them without a multiplexer)."""
         self.by_mux = {value: always + tuple(group) for value, group in rules.items()}
         """Multiplexer value -> the rules of the inputs its frames carry."""
-        needed = [m.signal for m in mappings] + [m.valid_signal for m in mappings]
-        needed += [m.sign_signal for m in mappings]
-        needed += [self.counter, self.mux_signal]
-        needed = [name for name in needed if name is not None]
+        maybe = [m.signal for m in mappings] + [m.valid_signal for m in mappings]
+        maybe += [m.sign_signal for m in mappings]
+        maybe += [self.counter, self.mux_signal]
+        needed = [name for name in maybe if name is not None]
         problem = Unpacker.problem(message, needed)
         self.unpack = Unpacker(message, needed) if problem is None else None
         """The fast decoder, or None: cantools' Message.decode (`problem` says why)."""
         self.unpack_problem = problem
 
-    def decode(self, data: bytes) -> dict[str, int | float]:
+    def decode(self, data: bytes) -> Decoded:
         """The needed signals of a payload of the right length (cantools may raise)."""
         if self.unpack is not None:
             return self.unpack(data)
-        return self.message.decode(data, decode_choices=False, scaling=True)
+        return decode_numbers(self.message, data)
 
     def check_counter(self, value: int, now: float) -> Reject | None:
         """Judge the alive counter `value` of a frame received at `now` (s)."""
@@ -186,7 +193,7 @@ class MessageState:
         self.counts.counter_jumps[self.name] += 1  # accepted: frames were lost between
         return None
 
-    def accepts(self, msg_is_fd: bool, data: bytes, now: float) -> tuple[Reject | None, dict]:
+    def accepts(self, msg_is_fd: bool, data: bytes, now: float) -> tuple[Reject | None, Decoded]:
         """(reason, decoded): the first rule `data` fails (None: it passed) and its signals."""
         if msg_is_fd and not self.is_fd:
             return Reject.FD_NOT_MAPPED, {}
@@ -210,7 +217,7 @@ class MessageState:
                 return reason, decoded
         return None, decoded
 
-    def rules_for(self, decoded: dict) -> tuple[InputRule, ...] | None:
+    def rules_for(self, decoded: Decoded) -> tuple[InputRule, ...] | None:
         """The inputs this frame carries; None if its multiplexer value carries none."""
         if self.mux_signal is None:
             return self.inputs

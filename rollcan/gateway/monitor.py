@@ -23,7 +23,7 @@ from cantools.database.can import Message
 
 from rollcan.gateway import e2e
 from rollcan.gateway.buslink import open_can_bus
-from rollcan.gateway.config import GatewayConfig, load_database
+from rollcan.gateway.config import GatewayConfig, decode_numbers, load_database
 from rollcan.gateway.encoder import FAULT_SIGNALS
 
 RATE_WINDOW = 1.0
@@ -58,7 +58,7 @@ class MessageView:
             return
         if data[crc_byte] != e2e.compute_crc(data, crc_byte, _CRC, self.message.frame_id & 0xFF):
             self.crc_errors += 1
-        self.values = self.message.decode(data, decode_choices=False)
+        self.values = decode_numbers(self.message, data)
         counter = int(self.values[f"{name}_COUNTER"])
         modulo = 1 << self.message.get_signal_by_name(f"{name}_COUNTER").length
         if not e2e.counter_ok(self._counter, counter, modulo):
@@ -112,8 +112,9 @@ class OutputMonitor:
         return self.state.frames > 0 and self.warning.frames > 0
 
     def _choice(self, signal: str, value: Any) -> str:
-        choices = self.warning.message.get_signal_by_name(signal).choices or {}
-        return str(choices.get(int(value), int(value)))
+        choices = self.warning.message.get_signal_by_name(signal).choices
+        name = choices.get(int(value)) if choices else None
+        return str(name if name is not None else int(value))
 
     def fields(self) -> dict[str, str]:
         """The shown values as text, by label."""

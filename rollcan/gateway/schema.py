@@ -106,7 +106,7 @@ class InputMapping:
         return INPUT_FLAGS[self.name]
 
     @property
-    def checks(self) -> tuple:
+    def checks(self) -> tuple[object, ...]:
         """What inputs of one message must share."""
         return (
             self.counter_signal,

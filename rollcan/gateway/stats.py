@@ -22,7 +22,7 @@ import math
 import os
 import time
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -159,7 +159,9 @@ def _label(value: str) -> str:
     return value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
 
 
-def _rows(prefix: str, labels: tuple[str, ...], value: Any, got: tuple[str, ...] = ()):
+def _rows(
+    prefix: str, labels: tuple[str, ...], value: Any, got: tuple[str, ...] = ()
+) -> Iterator[str]:
     if isinstance(value, dict):
         for key, inner in value.items():
             yield from _rows(prefix, labels, inner, (*got, str(key)))
@@ -287,10 +289,11 @@ class DaemonStats:
     def write(self, stats: dict[str, Any]) -> None:
         """Write the files; a failure is logged once per file and never raised."""
         self.writes = stats["writes"]
-        for path, render in (
+        renders: tuple[tuple[Path | None, Callable[[], str]], ...] = (
             (self.stats_file, lambda: json.dumps(stats, indent=1) + "\n"),
             (self.prometheus_file, lambda: prometheus_text(stats)),
-        ):
+        )
+        for path, render in renders:
             if path is None:
                 continue
             try:
@@ -332,7 +335,7 @@ def is_current(stats: dict[str, Any], now: float | None = None) -> bool:
     """True if the daemon runs and wrote the file within three health intervals."""
     now = time.time() if now is None else now
     fresh = now - stats["time"] <= 3 * max(stats["health_interval"], 1.0) + 1.0
-    return stats["state"] != "stopped" and fresh
+    return bool(stats["state"] != "stopped" and fresh)
 
 
 def _pairs(d: dict[str, Any]) -> str:
