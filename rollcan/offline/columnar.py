@@ -186,8 +186,8 @@ class ColumnarRun:
         base = len(old)
         messages = dict(old.messages)
         messages.update({base + i: m for i, m in block.messages.items()})
-        self._pool = FrameBlock(
-            *(np.concatenate([getattr(old, f), getattr(block, f)]) for f in _ARRAYS),
+        self._pool = _block(
+            [np.concatenate([getattr(old, f), getattr(block, f)]) for f in _ARRAYS],
             messages=messages,
             unit=block.unit,
         )
@@ -198,8 +198,8 @@ class ColumnarRun:
         cut = released_upto - self._pool_first
         if pool is None or cut <= 0:
             return
-        self._pool = FrameBlock(
-            *(getattr(pool, f)[cut:] for f in _ARRAYS),
+        self._pool = _block(
+            [getattr(pool, f)[cut:] for f in _ARRAYS],
             messages={i - cut: m for i, m in pool.messages.items() if i >= cut},
             unit=pool.unit,
         )
@@ -417,11 +417,17 @@ class ColumnarRun:
 _ARRAYS = ("stamp", "arbitration_id", "extended", "length", "data", "position")
 
 
+def _block(arrays: list[np.ndarray], messages: dict[int, can.Message], unit: str) -> FrameBlock:
+    """A FrameBlock of the `_ARRAYS` in their order."""
+    stamp, arbitration_id, extended, length, data, position = arrays
+    return FrameBlock(stamp, arbitration_id, extended, length, data, position, messages, unit)
+
+
 def _take(block: FrameBlock, rows: np.ndarray) -> FrameBlock:
     """The frames `rows` of `block`, in that order (the messages renumbered)."""
     where = {int(r): i for i, r in enumerate(rows.tolist())} if block.messages else {}
-    return FrameBlock(
-        *(getattr(block, f)[rows] for f in _ARRAYS),
+    return _block(
+        [getattr(block, f)[rows] for f in _ARRAYS],
         messages={where[r]: m for r, m in block.messages.items() if r in where},
         unit=block.unit,
     )

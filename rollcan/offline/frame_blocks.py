@@ -216,5 +216,7 @@ class CandumpColumns(CandumpLog):
         where = str(self.path)
         for i in np.flatnonzero(block.extended & (block.arbitration_id > 0x1FFFFFFF)).tolist():
             line = text[s[i] : e[i]].decode()
-            block.messages[i] = parse_line(line, f"{where}: line {block.position[i]}")
+            msg = parse_line(line, f"{where}: line {block.position[i]}")
+            assert msg is not None  # a frame line: the pattern matched it
+            block.messages[i] = msg
         return block
