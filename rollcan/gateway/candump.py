@@ -28,7 +28,8 @@ import gzip
 import re
 from collections.abc import Callable, Collection, Iterator
 from pathlib import Path
-from typing import BinaryIO
+from types import TracebackType
+from typing import BinaryIO, Protocol
 
 import can
 from can.io.canutils import CAN_ERR_BUSERROR, CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI
@@ -137,6 +138,24 @@ def read_candump(path: str | Path, on_bad_line: BadLine | None = None) -> Iterat
     return iter(CandumpLog(path, on_bad_line=on_bad_line))
 
 
+class ByteFile(Protocol):
+    """What the reader needs of an opened log: read(n) bytes, lines, a context manager."""
+
+    def read(self, n: int = -1, /) -> bytes: ...
+
+    def __iter__(self) -> Iterator[bytes]: ...
+
+    def __enter__(self) -> ByteFile: ...
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+        /,
+    ) -> None: ...
+
+
 def _open_binary(path: Path) -> BinaryIO:
     """The file's bytes; decompressed if it is a .gz file."""
     if path.suffix.lower() == ".gz":
@@ -157,7 +176,7 @@ def _wanted_lines(only: Collection[tuple[int, bool]]) -> re.Pattern[bytes]:
     return re.compile(pattern.encode())
 
 
-def _blocks(file: BinaryIO, size: int) -> Iterator[tuple[bytes, bool, bool]]:
+def _blocks(file: ByteFile, size: int) -> Iterator[tuple[bytes, bool, bool]]:
     """(whole lines, is the last block, its last line had no line end) of a file, about
     `size` bytes at a time.
 
@@ -205,7 +224,7 @@ class CandumpLog:
         only: Collection[tuple[int, bool]] | None = None,
         block_bytes: int = BLOCK_BYTES,
         on_bad_line: BadLine | None = None,
-        opener: Callable[[Path], BinaryIO] | None = None,
+        opener: Callable[[Path], ByteFile] | None = None,
     ) -> None:
         self.path = Path(path)
         self.skipped = 0

@@ -26,7 +26,7 @@ from rollcan.gateway.counts import Counts
 from rollcan.gateway.decoder import InputDecoder
 from rollcan.gateway.encoder import OutputEncoder
 from rollcan.gateway.log_time import RESTART, SAME, LogClock, gap_limit
-from rollcan.gateway.store import SignalStore
+from rollcan.gateway.store import SignalStore, Store
 from rollcan.vehicle import VehicleParams
 
 
@@ -75,7 +75,7 @@ class Gateway:
         self._lock = threading.Lock()
         db = load_database(config.dbc)
         self.decoder = InputDecoder(db, config.inputs, self.counts)
-        self.store = SignalStore(config.inputs, self.counts, self.decoder.states)
+        self.store: Store = SignalStore(config.inputs, self.counts, self.decoder.states)
         self.encoder = OutputEncoder(load_database(config.output.dbc), config.output, self.counts)
         self.bank = bank if bank is not None else make_bank(config.vehicle, config.estimator)
         self._mapped = Input(0)

@@ -8,11 +8,24 @@ them. Not thread-safe on its own: `Gateway` holds one lock around every call.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from typing import Protocol
 
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.message_state import InputSlot, MessageState
 from rollcan.gateway.schema import InputMapping
+
+
+class Store(Protocol):
+    """What the gateway asks of a store (SignalStore; the columnar replay has its own)."""
+
+    def update(self, name: str, value: float, sensor_valid: bool, now: float) -> None: ...
+
+    def snapshot(self, now: float) -> tuple[Inputs, Input]: ...
+
+    def stale_names(self) -> list[str]: ...
+
+    def clear(self) -> None: ...
 
 
 class SignalStore:

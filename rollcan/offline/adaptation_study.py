@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from rollcan.estimation.adaptation import BANDS, roll_parameters
+from rollcan.estimation.bank import EstimatorBank
 from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.gateway.gateway import Gateway
 from rollcan.offline.evaluate import evaluate, read_columns
@@ -120,12 +121,21 @@ def _first_warning(estimates: Path) -> float | None:
     return float(est["t"][hits[0]]) if hits.size else None
 
 
+def _rms_of(load: dict[str, float | None], key: str) -> float:
+    """A roll RMS of the load case (always measured; the warning times may be None)."""
+    value = load[key]
+    if value is None:
+        raise ValueError(f"load case: no {key} figure")
+    return value
+
+
 def _trace(log: Path, config: GatewayConfig) -> dict[str, np.ndarray]:
-    gateway = Gateway(config)
+    bank = EstimatorBank(config.vehicle, config.estimator)
+    gateway = Gateway(config, bank)
     rows = []
     for result in steps(log, gateway=gateway):
         if round(result.now * 100) % 100 == 0:
-            rows.append((result.now, *roll_parameters(gateway.bank.roll_choice.coefficients)))
+            rows.append((result.now, *roll_parameters(bank.roll_choice.coefficients)))
     t, gain, w_n, zeta = (np.array(c) for c in zip(*rows, strict=True))
     return {"t": t, "K": gain, "w_n": w_n, "zeta": zeta}
 
@@ -285,13 +295,14 @@ def _fault_case(vehicle: int, fault: str, folder: Path, config: GatewayConfig) -
         _fault_edit(fault, vehicle, sensors),
     )
     undisturbed = _replay(clean, folder / "clean", config)
-    gateway = Gateway(config)
+    bank = EstimatorBank(config.vehicle, config.estimator)
+    gateway = Gateway(config, bank)
     lo, hi = FAULT_WINDOW
     flagged = steps_in_window = 0
     in_band = True
     start = roll_parameters(config.vehicle.roll_coefficients())
     for result in steps(faulty, gateway=gateway):
-        used = roll_parameters(gateway.bank.roll_choice.coefficients)
+        used = roll_parameters(bank.roll_choice.coefficients)
         for value, base, (low, high) in zip(used, start, BANDS.values(), strict=True):
             in_band &= low - 1e-9 <= value / base <= high + 1e-9
         # the detectors need a moment: judged from 2 s into the window
@@ -331,8 +342,11 @@ def plot_convergence(results: list[VehicleAdaptation], out_png: Path) -> Path:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(3, len(results), figsize=(4.2 * len(results), 8), squeeze=False)
-    scales = (("K", "roll gain K (deg/g)", math.degrees(9.81)), ("w_n", "w_n (Hz)", 0.5 / math.pi))
-    scales += (("zeta", "damping ratio", 1.0),)
+    scales = (
+        ("K", "roll gain K (deg/g)", math.degrees(9.81)),
+        ("w_n", "w_n (Hz)", 0.5 / math.pi),
+        ("zeta", "damping ratio", 1.0),
+    )
     for col, r in enumerate(results):
         for row, (key, label, scale) in enumerate(scales):
             ax = axes[row][col]
@@ -390,14 +404,17 @@ def adaptation_targets(results: list[VehicleAdaptation]):  # -> list[study_check
                 )
             )
         load = r.load
+        adapted_rms, loaded_rms, unloaded_rms = (
+            _rms_of(load, k) for k in ("adapted", "loaded calibration", "unloaded calibration")
+        )
         out.append(
             Target(
                 v,
                 f"loaded, warmed by a gentle drive <= {LOAD_FACTOR}x a loaded calibration",
-                load["adapted"] / load["loaded calibration"],
+                adapted_rms / loaded_rms,
                 LOAD_FACTOR,
-                f"{load['adapted']:.3f} vs {load['loaded calibration']:.3f} deg (unloaded "
-                f"calibration: {load['unloaded calibration']:.3f})",
+                f"{adapted_rms:.3f} vs {loaded_rms:.3f} deg (unloaded "
+                f"calibration: {unloaded_rms:.3f})",
             )
         )
         adapted, unloaded = load["warning adapted"], load["warning unloaded calibration"]

@@ -22,6 +22,7 @@ outputs byte for byte). What it does differently is only how the frames get into
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 from collections.abc import Iterable, Iterator
 
@@ -84,7 +85,8 @@ class ColumnStore:
             stale |= int(fb_stale)
             inputs.valid = self._flag(valid)
         else:
-            inputs = Inputs(*self._rows[i], self._flag(valid))
+            inputs = Inputs(*self._rows[i])
+            inputs.valid = self._flag(valid)
         self._last_stale = stale
         return inputs, self._flag(stale)
 
@@ -170,7 +172,7 @@ class ColumnarRun:
                     kinds.append(np.full(taken, SAME))
                     i += taken
                 for j in range(i, min(i + _PUSHED_AFTER_ANOMALY, n)):
-                    add(clock.push(first + j, float(stamps[j]), lambda j=j: block.where(j)))
+                    add(clock.push(first + j, float(stamps[j]), functools.partial(block.where, j)))
                 i = min(i + _PUSHED_AFTER_ANOMALY, n) if i < n else i
             self._taken += n
         if not refs:

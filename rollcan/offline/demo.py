@@ -23,10 +23,15 @@ from pathlib import Path
 from typing import TextIO
 
 import can
-import cantools
 import numpy as np
 
-from rollcan.gateway.config import GatewayConfig, default_config, with_bus
+from rollcan.gateway.config import (
+    GatewayConfig,
+    decode_numbers,
+    default_config,
+    load_database,
+    with_bus,
+)
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
 from rollcan.offline.evaluate import evaluate, format_table, read_columns
@@ -67,15 +72,18 @@ class LiveSample:
 
 
 def play(bus: can.BusABC, log: Path, speed: float, start: float, stop: threading.Event) -> None:
-    """Send the frames of `log` onto `bus` at their own timing / speed from `start`.
+    """Send the frames of `log` onto `bus` at their own timing / speed from `start`
+    (python-can's MessageSync, no pause skipped), until `stop` is set.
 
     `start` is a time.monotonic() value; the first frame goes out then.
     """
     frames = list(can.LogReader(log))
-    first = frames[0].timestamp
     for msg in frames:
-        delay = start + (msg.timestamp - first) / speed - time.monotonic()
-        if delay > 0 and stop.wait(delay):
+        msg.timestamp /= speed  # MessageSync plays the stamps' own spacing
+    if stop.wait(max(start - time.monotonic(), 0.0)):
+        return
+    for msg in can.MessageSync(frames, timestamps=True, skip=0):
+        if stop.is_set():
             break
         bus.send(msg)
 
@@ -115,9 +123,10 @@ def run_demo(
     daemon_thread.start()
     if not daemon.running.wait(5.0):
         raise RuntimeError("the daemon did not start within 5 s")
-    db = cantools.database.load_file(config.output.dbc)
-    state_id = db.get_message_by_name(config.output.state_message).frame_id
-    warning_id = db.get_message_by_name(config.output.warning_message).frame_id
+    db = load_database(config.output.dbc)
+    state_message = db.get_message_by_name(config.output.state_message)
+    warning_message = db.get_message_by_name(config.output.warning_message)
+    state_id, warning_id = state_message.frame_id, warning_message.frame_id
     listener = can.Bus(
         interface="virtual",
         channel=channel,
@@ -147,7 +156,8 @@ def run_demo(
             msg = listener.recv(0.05)
             if msg is None:
                 continue
-            decoded = db.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
+            message = state_message if msg.arbitration_id == state_id else warning_message
+            decoded = decode_numbers(message, msg.data)
             if msg.arbitration_id == state_id:
                 last_state = decoded
                 continue

@@ -259,9 +259,10 @@ def _warning_figures(
     first_lift = float(truth["t"][lifted[0]]) if lifted.size else None
 
     def lead(name: str) -> float | None:
-        if first_lift is None or first[name] is None:
+        level_t = first[name]
+        if first_lift is None or level_t is None:
             return None
-        return first_lift - first[name]
+        return first_lift - level_t
 
     thresholds = {
         WarningLevel.CAUTION: config.ltr_caution,
@@ -315,9 +316,9 @@ def format_table(evaluation: Evaluation, title: str = "") -> str:
         f"false warnings (by the true LTR): {w.false_warnings}",
     ]
     if evaluation.ltr is not None:
-        e = evaluation.ltr
+        ltr = evaluation.ltr
         lines.append(
-            f"LTR against the true load transfer: RMS error {e.rms:.3f}, true peak "
-            f"{e.truth_peak:.3f}, error at the peak {e.error_at_peak:+.3f}"
+            f"LTR against the true load transfer: RMS error {ltr.rms:.3f}, true peak "
+            f"{ltr.truth_peak:.3f}, error at the peak {ltr.error_at_peak:+.3f}"
         )
     return "\n".join(lines)

@@ -276,9 +276,9 @@ def run_fleet(
             }
             for future in distributed.as_completed(futures):
                 i = futures[future]
-                entries[i] = _result(future, *tasks[i])
+                entries[i] = entry = _result(future, *tasks[i])
                 if on_entry is not None:
-                    on_entry(entries[i])
+                    on_entry(entry)
     else:
         with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
             futures = {
@@ -287,9 +287,9 @@ def run_fleet(
             }
             for future in as_completed(futures):
                 i = futures[future]
-                entries[i] = _result(future, *tasks[i])
+                entries[i] = entry = _result(future, *tasks[i])
                 if on_entry is not None:
-                    on_entry(entries[i])
+                    on_entry(entry)
     summary = fleet_summary([e for e in entries if e is not None], key)
     (out / "fleet.json").write_text(json.dumps(summary, indent=2) + "\n")
     write_tables(pa, summary, out)

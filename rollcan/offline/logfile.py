@@ -327,11 +327,15 @@ class LogFile:
             self._record(f"line {number}", reason.split(": ", 2)[-1], "1 line")
 
         opener = _open_tolerant if self.compressed else None
-        reader = CandumpColumns if columns else CandumpLog
-        log = reader(self.path, self.only, on_bad_line=bad_line, opener=opener)
+        log: CandumpLog
+        if columns:
+            assert self.only is not None  # blocks() takes this path only given `only`
+            log = CandumpColumns(self.path, self.only, on_bad_line=bad_line, opener=opener)
+        else:
+            log = CandumpLog(self.path, self.only, on_bad_line=bad_line, opener=opener)
         self._candump = log
         try:
-            yield from (log.blocks() if columns else log)  # type: ignore[attr-defined]
+            yield from (log.blocks() if isinstance(log, CandumpColumns) else log)
         except Exception as exc:  # gzip and I/O errors: what was read is kept
             self.bytes_unread = None
             self._record(f"after line {log.line_of_last()}", _describe(exc), "the rest of the file")

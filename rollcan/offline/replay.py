@@ -155,7 +155,8 @@ class ReplaySummary:
         return bool(self.log_file.get("complete", True))
 
     def as_dict(self) -> dict[str, Any]:
-        log_seconds = (self.last_t - self.first_t) if self.first_t is not None else 0.0
+        first, last = self.first_t, self.last_t
+        log_seconds = last - first if first is not None and last is not None else 0.0
         return {
             "log": self.log,
             "frames_read": self.frames_read,
@@ -174,7 +175,7 @@ class ReplaySummary:
         }
 
 
-_FAULT_BITS = tuple((int(flag), flag.name.lower()) for flag in Input)
+_FAULT_BITS = tuple((int(flag), (flag.name or str(int(flag))).lower()) for flag in Input)
 
 
 class _FaultTracker:
@@ -333,7 +334,8 @@ def replay(
     if columnar and channel is not None:
         raise ValueError("the columnar replay reads every channel: give no channel")
     with LogFile(log, only=gateway.mapped_ids()) as reader:
-        frames = reader.blocks() if columnar else iter(reader)
+        # FrameBlocks on the columnar path, can.Messages on the per-frame one.
+        frames: Iterator[Any] = reader.blocks() if columnar else iter(reader)
         first = next(frames, None)  # a log without a frame is refused before any output
         if first is None:
             raise LogError(_no_frames(reader))

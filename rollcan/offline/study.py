@@ -28,7 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rollcan.gateway.config import GatewayConfig, default_config
-from rollcan.offline.evaluate import Evaluation, evaluate
+from rollcan.offline.evaluate import Evaluation, LtrFigures, evaluate
 from rollcan.offline.replay import replay
 from rollcan.resources import package_data
 from rollcan.vehicle import VehicleParams, load_vehicle, vehicle_to_toml
@@ -71,6 +71,13 @@ class Row:
     def rms(self, column: str) -> float:
         """RMS error of an estimates.csv column, display units (deg, deg/s, m/s)."""
         return self.evaluation.figure(column).rms
+
+    @property
+    def ltr(self) -> LtrFigures:
+        """The LTR against the tyres' (every study replay writes the ltr column)."""
+        if self.evaluation.ltr is None:
+            raise ValueError(f"{self.key}: the estimates have no ltr column")
+        return self.evaluation.ltr
 
     @property
     def key(self) -> tuple[int, str, str, str]:

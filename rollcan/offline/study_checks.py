@@ -104,13 +104,13 @@ def targets(study: Study) -> list[Target]:
                 )
             for sensors in SENSOR_SETS:
                 rows = [study.row(v, vehicle_file, sensors, s) for s in SCENARIOS]
-                worst = max(rows, key=lambda r: r.evaluation.ltr.rms)
+                worst = max(rows, key=lambda r: r.ltr.rms)
                 tag = f"{vehicle_file}, {sensors}"
                 add(
                     f"{tag}: LTR RMS <= {LTR_RMS} in every scenario",
-                    worst.evaluation.ltr.rms,
+                    worst.ltr.rms,
                     LTR_RMS,
-                    f"worst {worst.evaluation.ltr.rms:.3f} ({worst.scenario})",
+                    f"worst {worst.ltr.rms:.3f} ({worst.scenario})",
                 )
                 false = {r.scenario: r.evaluation.warning.false_warnings for r in rows}
                 add(

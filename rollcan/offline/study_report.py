@@ -66,7 +66,7 @@ def headline_table(study: Study) -> str:
                 limit = [study.row(v, vehicle_file, sensors, s) for s in LIMIT_SCENARIOS]
                 every = [study.row(v, vehicle_file, sensors, s) for s in SCENARIOS]
                 roll, rate, vy = (_worst(limit, c) for c in ("phi", "p", "vy"))
-                ltr = max(every, key=lambda r: r.evaluation.ltr.rms)
+                ltr = max(every, key=lambda r: r.ltr.rms)
                 false = sum(r.evaluation.warning.false_warnings for r in every)
                 rollover = study.row(v, vehicle_file, sensors, "rollover")
                 lead = rollover.evaluation.warning.lead_warning
@@ -76,7 +76,7 @@ def headline_table(study: Study) -> str:
                     f"| {lin.rms('phi'):.3f} / {lin.rms('p'):.2f} / {lin.rms('vy'):.3f} "
                     f"| {roll.rms('phi'):.3f} ({roll.scenario}) / {rate.rms('p'):.2f} "
                     f"({rate.scenario}) / {vy.rms('vy'):.2f} ({vy.scenario}) "
-                    f"| {ltr.evaluation.ltr.rms:.3f} ({ltr.scenario}) | {false} | {lead_text} |"
+                    f"| {ltr.ltr.rms:.3f} ({ltr.scenario}) | {false} | {lead_text} |"
                 )
     return "\n".join(lines)
 
@@ -95,7 +95,7 @@ def vehicle_table(study: Study, vehicle: int, sensors: str) -> str:
     for scenario in SCENARIOS:
         for vehicle_file in VEHICLE_FILES:
             r = study.row(vehicle, vehicle_file, sensors, scenario)
-            w, ltr = r.evaluation.warning, r.evaluation.ltr
+            w, ltr = r.evaluation.warning, r.ltr
             spin = " (spin-out)" if r.spin_out else ""
             lines.append(
                 f"| {scenario}{spin} | {vehicle_file} | {r.rms('phi'):.3f} | {r.rms('p'):.3f} "

@@ -13,6 +13,7 @@ import bisect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -120,7 +121,7 @@ def _at_speed(
     ts: list[float] | tuple[float, ...],
     ys: list[float] | tuple[float, ...],
     v: float,
-    **options: object,
+    **options: Any,
 ) -> Manoeuvre:
     """A manoeuvre with steering breakpoints (ts, ys) and a constant speed demand v m/s."""
     steer_t, steer = tuple(float(x) for x in ts), tuple(float(y) for y in ys)
@@ -163,7 +164,8 @@ class _SumOfSinesDrive:
         t = np.arange(0.0, duration, 0.01)
         self.norm = float(np.max(np.abs(self._shape(t)[0])))
 
-    def _shape(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    def _shape(self, t: np.ndarray | float) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """The sum of the sines and its rate at `t` (an array, or a float for a float)."""
         pairs = tuple(zip(self.w, self.phases, strict=True))
         val = sum(np.sin(wk * t + ph) for wk, ph in pairs)
         rate = sum(wk * np.cos(wk * t + ph) for wk, ph in pairs)

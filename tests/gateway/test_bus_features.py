@@ -62,7 +62,7 @@ def test_mux_j1939_and_fd_inputs(config) -> None:
     for k, f in enumerate(mux):
         f.data = (
             InputFrameEncoder(db, config.inputs)
-            ._protection["IMU_MUX"]
+            .protection("IMU_MUX")
             .apply(bytes([(f.data[0] & 0x0F) | ((2 * k % 16) << 4)]) + bytes(f.data[1:]), 0)
         )
     for f in frames:

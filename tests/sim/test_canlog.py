@@ -9,13 +9,13 @@ import can
 import numpy as np
 import pytest
 
+from rollcan.gateway.config import load_database, project_dbc_path
 from rollcan.gateway.e2e import compute_crc, counter_ok, crc_function
-from rollcan.sim.canlog import load_database
 from rollcan.sim.scenarios import generate
 from rollcan.sim.sensors import SensorModel
 from rollcan.sim.truth import read_truth_csv
 
-DB = load_database()
+DB = load_database(project_dbc_path())
 CRC = crc_function("crc8_sae_j1850")
 INPUTS = {"STEERING", "WHEEL_SPEEDS", "IMU_YAW_ACCEL", "IMU_ROLL"}
 
@@ -159,7 +159,6 @@ def test_production_profile_quantises_and_has_no_roll_gyro(tmp_path) -> None:
     """The production profile's frames carry the coarse steps and no IMU_ROLL message."""
     import cantools
 
-    from rollcan.gateway.config import project_dbc_path
     from rollcan.sim.sensors import PRODUCTION
 
     files = generate("dlc", tmp_path, seed=1, sensors=PRODUCTION)
