@@ -12,6 +12,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from rollcan import __version__
 
@@ -145,6 +146,7 @@ def _add_check_config(subparsers: argparse._SubParsersAction) -> None:
         "check-config", help="validate a gateway config against its DBC, print the mapping"
     )
     p.add_argument("config", metavar="FILE", nargs="?", help="gateway TOML (default: defaults)")
+    p.add_argument("--json", action="store_true", help="the resolved config as JSON")
     p.set_defaults(func=_cmd_check_config)
 
 
@@ -157,7 +159,12 @@ def _cmd_check_config(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(describe(config))
+    if args.json:
+        from rollcan.jsonable import dumps
+
+        print(dumps(config))
+    else:
+        print(describe(config))
     return 0
 
 
@@ -213,6 +220,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     files = generate(
         args.scenario,
         output_dir(args.output),
+        progress=None if args.quiet else "stderr",
         seed=args.seed,
         fmt=args.format,
         vehicle=args.vehicle,
@@ -222,7 +230,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             roll_rate=PROFILES[args.sensors].roll_rate and not args.no_roll_rate,
         ),
     )
-    print(f"{files.log}\n{files.truth}\n{files.sidecar}\n({files.seconds:.1f} s)")
+    print(f"{files.log}\n{files.truth}\n{files.sidecar}")
+    if not args.quiet:
+        print(f"simulated {args.scenario} in {files.seconds:.1f} s", file=sys.stderr)
     return 0
 
 
@@ -276,6 +286,12 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
         help="replay only this channel of a multi-channel log and write the outputs on it",
     )
     p.add_argument(
+        "--output-format",
+        metavar="FORMAT",
+        help="one log: the output log's format: log, asc, blf, csv or trc, .gz added for a "
+        "compressed one but blf (default: the input's; blf for .blf.gz and .mf4)",
+    )
+    p.add_argument(
         "--state",
         metavar="FILE",
         help="what the estimators learnt of the car (as the daemon's state_file): loaded "
@@ -294,8 +310,11 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     from rollcan.offline.fleet import FleetError, expand, run_fleet
     from rollcan.vehicle import ConfigError
 
-    if args.channel or args.state or args.per_frame:
-        print("error: --channel, --state and --per-frame are for one log", file=sys.stderr)
+    if args.channel or args.state or args.per_frame or args.output_format:
+        print(
+            "error: --channel, --state, --per-frame and --output-format are for one log",
+            file=sys.stderr,
+        )
         return 2
 
     def progress(entry: dict) -> None:
@@ -327,7 +346,7 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from rollcan.gateway.config import load_config
-    from rollcan.offline.replay import output_suffix, replay
+    from rollcan.offline.replay import replay
     from rollcan.vehicle import ConfigError
 
     if not _one_log(args.log) or args.workers or args.scheduler:
@@ -342,6 +361,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             state_file=args.state,
             columnar=False if args.per_frame else None,
             estimates=args.estimates,
+            output_format=args.output_format,
+            progress=None if args.quiet else "stderr",
         )
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -352,8 +373,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
         f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
         f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
-        f"wrote {args.output}/estimates.{args.estimates}, output{output_suffix(Path(args.log))}, "
-        "summary.json"
+        f"wrote {d['estimates_file']}, {d['output_log']}, "
+        f"{Path(d['estimates_file']).with_name('summary.json')}"
     )
     return 0 if summary.complete else 1
 
@@ -398,6 +419,7 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--skip", type=_non_negative, default=1.0, help="seconds left out at the start (>= 0)"
     )
+    p.add_argument("--json", action="store_true", help="the figures as JSON")
     p.set_defaults(func=_cmd_evaluate)
 
 
@@ -409,8 +431,23 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(format_table(result, Path(args.truth).name.removesuffix(".truth.csv")))
+    title = Path(args.truth).name.removesuffix(".truth.csv")
+    if args.json:
+        from rollcan.jsonable import dumps
+
+        print(dumps({"scenario": title, "skip": args.skip, **_fields(result)}))
+    else:
+        print(format_table(result, title))
     return 0
+
+
+def _fields(result: object) -> dict[str, Any]:
+    """A result dataclass's fields, as `jsonable` writes them."""
+    from rollcan.jsonable import jsonable
+
+    fields = jsonable(result)
+    assert isinstance(fields, dict)
+    return fields
 
 
 _SUBCOMMANDS += [_add_replay, _add_evaluate]
@@ -427,6 +464,7 @@ def _add_calibrate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("log", help="a linear-range drive with roll-rate sensor, any python-can log")
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
     p.add_argument("-o", "--output", metavar="FILE", help="write the calibrated vehicle TOML")
+    p.add_argument("--json", action="store_true", help="the fit and its figures as JSON")
     p.set_defaults(func=_cmd_calibrate)
 
 
@@ -444,16 +482,28 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     try:
         if not Path(args.log).is_file():
             raise FileNotFoundError(f"no such log file: {args.log}")
-        result = calibrate(args.log, load_config(args.config))
+        result = calibrate(
+            args.log, load_config(args.config), progress=None if args.quiet else "stderr"
+        )
     except CalibrationRefused as exc:
         print(f"error: calibration refused ({exc.reason}): {exc}", file=sys.stderr)
         return 2
     except (ConfigError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    written = write_vehicle(result, output) if output is not None else None
+    if args.json:
+        from rollcan.estimation.adaptation import roll_parameters
+        from rollcan.jsonable import dumps
+
+        gain, w_n, zeta = roll_parameters(result.coefficients)
+        derived = {"K": gain, "w_n": w_n, "zeta": zeta, "I_eq": result.I_eq}
+        derived |= {"k_phi": result.k_phi, "c_phi": result.c_phi}
+        print(dumps({**_fields(result), "roll_model": derived, "written": written}))
+        return 0
     print(format_report(result))
-    if output is not None:
-        print(f"wrote {write_vehicle(result, output)}")
+    if written is not None:
+        print(f"wrote {written}")
     return 0
 
 

@@ -21,6 +21,7 @@ import numpy as np
 from cantools.database.can import Database
 
 from rollcan.gateway.config import project_dbc_path
+from rollcan.gateway.e2e import CRC_ALGORITHMS, TableCrc8
 
 CHANNEL = "can0"
 LOG_VERSION = 1  # bump when the generated traffic changes: the cache key includes it
@@ -80,28 +81,18 @@ def bench_database(cache_dir: Path) -> tuple[Path, Database]:
     return path, cantools.database.load_file(str(path), strict=True)
 
 
-def _crc8_table(poly: int = 0x1D) -> np.ndarray:
-    table = np.zeros(256, dtype=np.uint8)
-    for b in range(256):
-        crc = b
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table[b] = crc
-    return table
-
-
-_CRC_TABLE = _crc8_table()
+_J1850 = CRC_ALGORITHMS["crc8_sae_j1850"]
+assert isinstance(_J1850, TableCrc8)
+_CRC_TABLE = np.array(_J1850.table, dtype=np.uint8)
 
 
 def crc8_sae_j1850_rows(rows: np.ndarray) -> np.ndarray:
-    """CRC-8 SAE J1850 (poly 0x1D, init 0xFF, xorout 0xFF) of every row of uint8 `rows`.
-
-    Table-driven across all rows at once; tests/perf checks it against crccheck's.
-    """
-    crc = np.full(rows.shape[0], 0xFF, dtype=np.uint8)
+    """CRC-8 SAE J1850 of every row of uint8 `rows`: rollcan's table (rollcan.gateway.e2e)
+    run across all rows at once; tests/perf checks it against crccheck's."""
+    crc = np.full(rows.shape[0], _J1850.init, dtype=np.uint8)
     for col in range(rows.shape[1]):
         crc = _CRC_TABLE[crc ^ rows[:, col]]
-    return crc ^ np.uint8(0xFF)
+    return crc ^ np.uint8(_J1850.xorout)
 
 
 def pack_little_endian(message, raw: dict[str, np.ndarray], n: int) -> np.ndarray:

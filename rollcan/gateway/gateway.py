@@ -92,6 +92,11 @@ class Gateway:
         """python-can receive filters for the mapped IDs."""
         return self.decoder.can_filters()
 
+    @property
+    def mapped_inputs(self) -> Input:
+        """The inputs the config maps (a bit each)."""
+        return self._mapped
+
     def mapped_ids(self) -> frozenset[tuple[int, bool]]:
         """(arbitration ID, extended) of the messages this gateway decodes."""
         return self.decoder.message_ids()

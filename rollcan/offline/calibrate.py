@@ -41,6 +41,7 @@ from rollcan.offline.calibration_fits import (
     fit_roll,
     lowpass,
 )
+from rollcan.progress import Stream
 from rollcan.vehicle import G, RollCoefficients, VehicleParams, vehicle_to_toml
 
 LINEAR_LIMIT = 0.5 * G
@@ -137,18 +138,20 @@ def calibrate(
     log: str | Path,
     config: GatewayConfig | None = None,
     base_vehicle: VehicleParams | None = None,
+    progress: Stream = None,
 ) -> CalibrationResult:
     """Identify d_r1, c_r1, c_r2, C_f and C_r from `log` (any format python-can reads).
 
     `config` maps the log's frames (default: the project DBC and mapping); `base_vehicle`
-    supplies everything not fitted (default: the config's vehicle). Raises
+    supplies everything not fitted (default: the config's vehicle); `progress`: where to
+    report the reading of the log (rollcan.progress). Raises
     CalibrationRefused when the log lacks a required signal, excitation or linear range.
     """
     config = config or load_config(None)
     base = base_vehicle or config.vehicle
-    data = collect(log, config)
+    data = collect(log, config, progress)
     _check_signals(data)
-    roll_mask, corner_mask, nonlinear = _masks(data)
+    roll_mask, corner_mask, nonlinear = fit_masks(data)
     cutoff = _cutoff(data, roll_mask)
     roll = fit_roll(data.ay_m, data.roll_rate, roll_mask, data.dt, base.roll_coefficients(), cutoff)
     _check_roll(roll)
@@ -209,7 +212,7 @@ def _dilate(bad: np.ndarray, samples: int) -> np.ndarray:
     return np.convolve(bad.astype(float), kernel, mode="same") > 0.5
 
 
-def _masks(data: CalibrationData) -> tuple[np.ndarray, np.ndarray, float]:
+def fit_masks(data: CalibrationData) -> tuple[np.ndarray, np.ndarray, float]:
     """(roll-fit mask, cornering-fit mask, s of non-linear driving); refuses if too little."""
     guard = round(GUARD / data.dt)
     edge = np.zeros(data.n, dtype=bool)

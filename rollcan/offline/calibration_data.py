@@ -16,6 +16,7 @@ import numpy as np
 from rollcan.estimation.signals import Input
 from rollcan.gateway.config import GatewayConfig
 from rollcan.offline.replay import steps
+from rollcan.progress import Stream
 
 _SIGNALS = {
     "delta_f": Input.STEER,
@@ -58,12 +59,13 @@ class CalibrationData:
         return float(np.mean(self.usable[name])) if self.n else 0.0
 
 
-def collect(log: str | Path, config: GatewayConfig) -> CalibrationData:
-    """Run the gateway's steps over `log` and keep the calibration signals."""
+def collect(log: str | Path, config: GatewayConfig, progress: Stream = None) -> CalibrationData:
+    """Run the gateway's steps over `log` and keep the calibration signals (`progress`:
+    where to report the reading, rollcan.progress)."""
     t, vx, vx_ok = [], [], []
     values: dict[str, list[float]] = {name: [] for name in _SIGNALS}
     ok: dict[str, list[bool]] = {name: [] for name in _SIGNALS}
-    for result in steps(log, config):
+    for result in steps(log, config, progress=progress, label="calibrate: reading"):
         t.append(result.now)
         usable = result.inputs.usable_set()
         for name, flag in _SIGNALS.items():

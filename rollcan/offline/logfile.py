@@ -33,7 +33,7 @@ from typing import Any, BinaryIO
 
 import can
 
-from rollcan.gateway.candump import CandumpLog
+from rollcan.gateway.candump import ByteFile, CandumpLog
 from rollcan.offline.frame_blocks import CandumpColumns, FrameBlock, packed
 
 FORMATS = (".log", ".asc", ".blf", ".csv", ".trc", ".mf4")
@@ -237,6 +237,7 @@ class LogFile:
         self._candump: CandumpLog | None = None
         self._counting: _Counting | None = None
         self._files: list[Any] = []
+        self._raw: BinaryIO | None = None  # the file as opened, whose position is progress
 
     def __enter__(self) -> LogFile:
         return self
@@ -293,9 +294,21 @@ class LogFile:
 
     # --- reading ------------------------------------------------------------------------
 
+    def fraction_read(self) -> float | None:
+        """How much of the file is read, by its bytes (0..1); None where that cannot be
+        told (an MF4 file is read by asammdf)."""
+        raw = self._raw
+        if raw is None or self.size <= 0:
+            return None
+        try:
+            return min(raw.tell() / self.size, 1.0)
+        except (OSError, ValueError):  # closed: all of it was read
+            return 1.0
+
     def _open_raw(self) -> BinaryIO:
         raw = open(self.path, "rb")  # noqa: SIM115 - closed in __exit__
         self._files.append(raw)
+        self._raw = raw
         if not self.compressed:
             return raw
         self._gzip_raw = raw
@@ -326,7 +339,7 @@ class LogFile:
         def bad_line(number: int, line: str, reason: str) -> None:
             self._record(f"line {number}", reason.split(": ", 2)[-1], "1 line")
 
-        opener = _open_tolerant if self.compressed else None
+        opener = self._open_candump
         log: CandumpLog
         if columns:
             assert self.only is not None  # blocks() takes this path only given `only`
@@ -346,6 +359,12 @@ class LogFile:
                 "the last line has no line end: the file may be cut short",
                 "unknown",
             )
+
+    def _open_candump(self, path: Path) -> ByteFile:
+        raw = path.open("rb")
+        self._files.append(raw)
+        self._raw = raw
+        return TolerantGzip(raw) if self.compressed else raw
 
     def _read_with(self, reader_type: type, source: Any) -> Iterator[can.Message]:
         try:
@@ -439,10 +458,6 @@ class LogFile:
                 except (zlib.error, EOFError):
                     return False  # the damage itself is recorded already
         return b"end triggerblock" in tail.lower()
-
-
-def _open_tolerant(path: Path) -> TolerantGzip:
-    return TolerantGzip(path.open("rb"))
 
 
 class _Stopping:

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Literal, TextIO
 
 import can
+from can.typechecking import Channel
 
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
@@ -42,10 +43,11 @@ from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.offline.columnar import run_blocks
 from rollcan.offline.estimates_parquet import ParquetEstimates
 from rollcan.offline.frame_blocks import FrameBlock
+from rollcan.offline.log_span import last_stamp
 from rollcan.offline.logfile import LogError, LogFile
+from rollcan.progress import Progress, Stream
 
-ESTIMATE_COLUMNS = (
-    "t",
+_FLOAT_COLUMNS = (
     "E1_vy",
     "E1_r",
     "E1_phi",
@@ -71,41 +73,14 @@ ESTIMATE_COLUMNS = (
     "vy",
     "rollover_index",
     "ltr",
-    "warning_level",
-    "phi_source",
-    "vy_source",
-    "faults",
 )
+"""The States floats estimates.csv holds, in its order: each is the States attribute of
+the lower-cased name (E1_vy is States.e1_vy)."""
+
+ESTIMATE_COLUMNS = ("t", *_FLOAT_COLUMNS, "warning_level", "phi_source", "vy_source", "faults")
 """Columns of estimates.csv: t in s (log time), angles rad, rates rad/s, speeds m/s."""
 
-_STATE_FIELDS = (
-    "e1_vy",
-    "e1_r",
-    "e1_phi",
-    "e1_p",
-    "e2_phi",
-    "e2_p",
-    "e3_vy",
-    "e3_r",
-    "e3_phi",
-    "e3_p",
-    "e4_phi",
-    "e4_p",
-    "vy_old",
-    "vy_new",
-    "e5_phi",
-    "e5_p",
-    "e5_gyro_bias",
-    "e5_accel_bias",
-    "e6_vy",
-    "vx",
-    "phi",
-    "p",
-    "vy",
-    "rollover_index",
-    "ltr",
-)
-
+_STATE_FIELDS = tuple(column.lower() for column in _FLOAT_COLUMNS)
 
 _state_values = operator.attrgetter(*_STATE_FIELDS)
 
@@ -147,6 +122,10 @@ class ReplaySummary:
     log_file: dict[str, Any] = field(default_factory=dict)
     roll_model: dict[str, Any] = field(default_factory=dict)
     """The roll model the estimators ended on (`roll_model_dict`)."""
+    output_log: str = ""
+    """The output log written (its name as written, .gz and all)."""
+    estimates_file: str = ""
+    """estimates.csv or estimates.parquet, as written."""
     """What was read of the file and what was lost (rollcan.offline.logfile.LogFile)."""
 
     @property
@@ -172,6 +151,8 @@ class ReplaySummary:
             "time": self.time,
             "log_file": self.log_file,
             "roll_model": self.roll_model,
+            "output_log": self.output_log,
+            "estimates_file": self.estimates_file,
         }
 
 
@@ -226,34 +207,20 @@ def _counted_blocks(blocks: Iterable[FrameBlock], summary: ReplaySummary) -> Ite
         yield block
 
 
-class _Progress:
-    """A one-line progress report on stderr, only when stderr is a terminal."""
-
-    def __init__(self, stream: TextIO, interval: float = 0.5) -> None:
-        self.stream = stream
-        self.enabled = stream.isatty()
-        self.interval = interval
-        self.start = self.last = time.monotonic()
-
-    def update(self, summary: ReplaySummary, skipped: int) -> None:
-        if not self.enabled:
-            return
-        now = time.monotonic()
-        if now - self.last < self.interval:
-            return
-        self.last = now
-        log_s = (summary.last_t or 0.0) - (summary.first_t or 0.0)
-        wall = now - self.start
-        frames = summary.frames_read + skipped
-        self.stream.write(
-            f"\rreplay: {log_s:9.1f} s of log, {frames:>10,d} frames, "
-            f"{frames / wall:>9,.0f} frames/s, {log_s / wall:6.0f}x real time"
-        )
-        self.stream.flush()
-
-    def done(self) -> None:
-        if self.enabled:
-            self.stream.write("\n")
+def _report_progress(
+    bar: Progress, summary: ReplaySummary, reader: LogFile, end: float | None
+) -> None:
+    """The replay's progress line: the log time stepped of the log's (`end`: its last
+    stamp, where it is known), else how much of the file is read; frames, speed."""
+    first, now = summary.first_t or 0.0, summary.last_t or 0.0
+    log_s = now - first
+    wall = max(time.monotonic() - bar.start, 1e-9)
+    frames = summary.frames_read + reader.skipped
+    fraction = log_s / (end - first) if end is not None and end > first else None
+    bar.update(
+        fraction if fraction is not None else reader.fraction_read(),
+        f"{log_s:,.1f} s of log, {frames:,d} frames, {log_s / wall:,.0f}x real time",
+    )
 
 
 def log_suffix(path: Path) -> str:
@@ -261,20 +228,55 @@ def log_suffix(path: Path) -> str:
     return "".join(path.suffixes[-2:]) if path.suffix == ".gz" else path.suffix
 
 
-def output_suffix(path: Path) -> str:
-    """The output log's suffix: the input's, but python-can writes no .blf.gz."""
+OUTPUT_FORMATS = ("log", "log.gz", "asc", "asc.gz", "blf", "csv", "csv.gz", "trc", "trc.gz")
+"""What the output log may be written as (`output_format`): python-can's writers."""
+
+
+def output_suffix(path: Path, output_format: str | None = None) -> str:
+    """The output log's suffix: `output_format`'s, else the input's (python-can writes no
+    .blf.gz or .mf4: those give .blf)."""
+    if output_format is not None:
+        if output_format not in OUTPUT_FORMATS:
+            raise ValueError(f"output format {output_format!r}: one of {OUTPUT_FORMATS}")
+        return "." + output_format
     suffix = log_suffix(path).lower()
-    return ".blf" if suffix == ".blf.gz" else suffix
+    return suffix if suffix.lstrip(".") in OUTPUT_FORMATS else ".blf"
+
+
+def input_channel(log: Path, only: frozenset[tuple[int, bool]]) -> Channel | None:
+    """The channel the log's first mapped frame came on (of its first frames; else the
+    first frame's): the channel rollcan's outputs are written on."""
+    with LogFile(log, only=only) as reader:
+        first: can.Message | None = None
+        for msg in itertools.islice(reader, 1000):
+            if (msg.arbitration_id, bool(msg.is_extended_id)) in only:
+                return msg.channel
+            first = first or msg
+        return first.channel if first is not None else None
 
 
 def steps(
-    log: str | Path, config: GatewayConfig | None = None, gateway: Gateway | None = None
+    log: str | Path,
+    config: GatewayConfig | None = None,
+    gateway: Gateway | None = None,
+    progress: Stream = None,
+    label: str = "replay",
 ) -> Iterator[StepResult]:
     """The gateway's steps over a log file, on log time (no files written); `gateway` to
-    step one the caller holds (default: a new one for `config`)."""
+    step one the caller holds (default: a new one for `config`). `progress`: where to
+    report how much of the file is read (rollcan.progress), with `label`."""
     gateway = gateway or Gateway(config or load_config(None))
+    bar = Progress(label, progress)
     with LogFile(Path(log), only=gateway.mapped_ids()) as reader:
-        yield from run_frames(gateway, reader, clock=_clock(gateway.config, reader))
+        results = run_frames(gateway, reader, clock=_clock(gateway.config, reader))
+        if not bar.enabled:
+            yield from results
+            return
+        for k, result in enumerate(results):
+            if k % 100 == 0:
+                bar.update(reader.fraction_read(), f"{result.now:,.1f} s of log")
+            yield result
+    bar.done()
 
 
 def _clock(config: GatewayConfig, reader: LogFile) -> LogClock:
@@ -297,6 +299,7 @@ def replay(
     state_file: str | Path | None = None,
     columnar: bool | None = None,
     estimates: Literal["csv", "parquet"] = "csv",
+    output_format: str | None = None,
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
 
@@ -308,6 +311,9 @@ def replay(
     same files) or one by one through run_frames; None: columnar unless `channel`.
     `estimates`: estimates.csv, or estimates.parquet (rollcan.offline.estimates_parquet:
     the same values, no decimal text; needs pyarrow).
+    `output_format`: the output log's (OUTPUT_FORMATS; default the input's). Its frames are
+    rollcan's as sent (Tx) on the input's channel (`channel` if given, else the channel of
+    the log's mapped frames).
 
     LogError if the log cannot be read at all or holds no frame (nothing written then).
     """
@@ -325,10 +331,11 @@ def replay(
             except ValueError as exc:
                 logging.getLogger(__name__).warning("%s ignored: %s", state_file, exc)
     # sys.stderr as it is now, not as it was at import (a test's capture may have ended).
-    stream = sys.stderr if progress == "stderr" else progress
-    bar = _Progress(stream) if stream is not None else None
+    bar = Progress("replay", sys.stderr if progress == "stderr" else progress)
     started = time.perf_counter()
-    output_path = out_dir / ("output" + output_suffix(log))
+    output_path = out_dir / ("output" + output_suffix(log, output_format))
+    summary.output_log = str(output_path)
+    summary.estimates_file = str(out_dir / f"estimates.{estimates}")
     if columnar is None:
         columnar = channel is None
     if columnar and channel is not None:
@@ -340,9 +347,11 @@ def replay(
         if first is None:
             raise LogError(_no_frames(reader))
         clock = _clock(config, reader)
+        out_channel = channel if channel is not None else input_channel(log, gateway.mapped_ids())
         out_dir.mkdir(parents=True, exist_ok=True)
         with can.Logger(output_path) as writer, _estimates(out_dir, estimates) as rows:
-            outputs = _Outputs(summary, writer, rows, bar, on_step, reader, channel)
+            outputs = _Outputs(summary, writer, rows, bar, on_step, reader, out_channel)
+            outputs.end = last_stamp(log) if bar.enabled else None
             if columnar:
                 blocks = _counted_blocks(itertools.chain([first], frames), summary)
                 results = run_blocks(gateway, blocks, clock)
@@ -358,8 +367,7 @@ def replay(
         summary.frames_read += skipped
         gateway.count_skipped(skipped)
         summary.log_file = reader.report()
-    if bar is not None:
-        bar.done()
+    bar.done()
     summary.wall_seconds = time.perf_counter() - started
     summary.fault_intervals = outputs.faults.close(summary.last_t or 0.0)
     summary.counts = _counts_dict(gateway)
@@ -426,16 +434,18 @@ class _Outputs:
         summary: ReplaySummary,
         writer: can.Listener,
         rows: _CsvEstimates | ParquetEstimates,
-        bar: _Progress | None,
+        bar: Progress,
         on_step: Callable[[StepResult], None] | None,
         reader: LogFile,
-        channel: str | None = None,
+        channel: Channel | None = None,
     ) -> None:
         self.summary, self.writer, self.bar, self.on_step = summary, writer, bar, on_step
         self.reader = reader
         self.channel = channel
         self.faults = _FaultTracker()
         self.level = WarningLevel.NONE
+        self.end: float | None = None
+        """The log's last stamp, s (where it is known): the progress's total."""
         self.write_row = rows.write
 
     def write(self, result: StepResult) -> None:
@@ -445,9 +455,9 @@ class _Outputs:
         summary.last_t = result.now
         summary.steps += 1
         self.write_row(result)
-        for frame in result.frames:
-            if self.channel is not None:
-                frame.channel = self.channel
+        for frame in result.frames:  # as rollcan sends them, on the input's channel
+            frame.channel = self.channel
+            frame.is_rx = False
             self.writer.on_message_received(frame)
         summary.frames_written += len(result.frames)
         self.faults.update(result.faults, result.now)
@@ -456,8 +466,8 @@ class _Outputs:
             summary.warnings.append({"t": result.now, "level": self.level.name})
         if self.on_step is not None:
             self.on_step(result)
-        if self.bar is not None and summary.steps % 100 == 0:
-            self.bar.update(summary, self.reader.skipped)
+        if self.bar.enabled and summary.steps % 100 == 0:
+            _report_progress(self.bar, summary, self.reader, self.end)
 
 
 def _counts_dict(gateway: Gateway) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from rollcan.progress import Progress
 from rollcan.sim import traps
 from rollcan.sim.manoeuvres import Manoeuvre
 from rollcan.sim.plant import ROLL, VX, Plant
@@ -62,7 +63,7 @@ class Trajectory:
     lift_off_t: float | None
 
 
-def _accel_demand(plant: Plant, man: Manoeuvre, t: float, vx: float) -> float:
+def accel_demand(plant: Plant, man: Manoeuvre, t: float, vx: float) -> float:
     """The driver: hold the speed demand (feed-forward of its rate and of the resistance)."""
     demand = man.speed_at(t)
     if demand is None:
@@ -120,8 +121,14 @@ def _event(fn: Callable[[float, np.ndarray], float]) -> Callable[[float, np.ndar
     return fn
 
 
-def simulate(plant: Plant, man: Manoeuvre, settle_time: float = SETTLE_TIME) -> Trajectory:
-    """Settle at the manoeuvre's initial speed, then drive it and record every DT.
+def simulate(
+    plant: Plant,
+    man: Manoeuvre,
+    settle_time: float = SETTLE_TIME,
+    progress: Progress | None = None,
+) -> Trajectory:
+    """Settle at the manoeuvre's initial speed, then drive it and record every DT;
+    `progress` is told the share of the manoeuvre's duration simulated.
 
     A run ends at the manoeuvre's duration, or `man.lift_off_margin` s after a tyre first
     drops under LIFT_OFF_FORCE (the plant is not valid after lift-off, trap 2), or when
@@ -133,9 +140,13 @@ def simulate(plant: Plant, man: Manoeuvre, settle_time: float = SETTLE_TIME) -> 
         s, sr = man.steer_at(t)
         return -s, -sr  # ISO (+ left) to the model's SAE axes (+ right)
 
+    bar = progress if progress is not None and progress.enabled else None
+
     def f(t: float, x: np.ndarray) -> np.ndarray:
+        if bar is not None:
+            bar.update(t / man.duration, f"{t:.1f} of {man.duration:g} s")
         s, sr = steer_fn(t)
-        return plant.derivatives(x, s, sr, _accel_demand(plant, man, t, x[VX]))
+        return plant.derivatives(x, s, sr, accel_demand(plant, man, t, x[VX]))
 
     stops = {
         "standstill": _event(lambda _t, x: x[VX] - traps.V_MIN),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rollcan.progress import Progress, Stream
 from rollcan.sim import manoeuvres as m
 from rollcan.sim import traps
 from rollcan.sim.canlog import FORMATS, encode_frames, write_log
@@ -104,13 +105,20 @@ def manoeuvre_for(name: str, vehicle: int = 3, steering_ratio: float = 16.0) -> 
 
 
 def run_scenario(
-    name: str, vehicle: int = 3, sensors: SensorModel | None = None, load: Load | None = None
+    name: str,
+    vehicle: int = 3,
+    sensors: SensorModel | None = None,
+    load: Load | None = None,
+    progress: Stream = None,
 ) -> ScenarioRun:
-    """Simulate a named scenario (no files); `load` puts an extra mass on the body."""
+    """Simulate a named scenario (no files); `load` puts an extra mass on the body;
+    `progress`: where to report the simulated time (rollcan.progress)."""
     sensors = sensors or SensorModel()
     man = manoeuvre_for(name, vehicle, sensors.steering_ratio)
     plant = Plant(PlantConfig(vehicle=vehicle, load=load, friction_scale=man.friction_scale))
-    traj = simulate(plant, man)
+    bar = Progress(f"simulate {name}", progress)
+    traj = simulate(plant, man, progress=bar)
+    bar.done()
     truth = truth_from_trajectory(traj, plant.p.R_w)
     return ScenarioRun(name, man, plant, truth, traj.ended, traj.lift_off_t)
 
@@ -123,15 +131,17 @@ def generate(
     vehicle: int = 3,
     sensors: SensorModel | None = None,
     load: Load | None = None,
+    progress: Stream = None,
 ) -> ScenarioFiles:
-    """Write DIR/NAME.<fmt> (CAN log), DIR/NAME.truth.csv and DIR/NAME.json."""
+    """Write DIR/NAME.<fmt> (CAN log), DIR/NAME.truth.csv and DIR/NAME.json (`progress`:
+    where to report the simulation's, rollcan.progress)."""
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: must be one of {FORMATS}")
     sensors = sensors or SensorModel()
     start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    run = run_scenario(name, vehicle, sensors, load)
+    run = run_scenario(name, vehicle, sensors, load, progress)
     files = ScenarioFiles(out / f"{name}.{fmt}", out / f"{name}.truth.csv", out / f"{name}.json")
     write_log(files.log, encode_frames(sample(run.truth, sensors, seed)))
     write_truth_csv(files.truth, run.truth)

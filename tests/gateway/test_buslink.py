@@ -13,29 +13,10 @@ from rollcan.gateway.buslink import DRAIN_MAX, BusLink
 from rollcan.gateway.daemon import open_bus_config
 from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.schema import BusConfig
+from tests.gateway.flaky_bus import FlakyBus
 from tests.gateway.scenario import left_turn, synthesise
 
 UNMAPPED_IDS = (0x123, 0x7FE)
-
-
-class FlakyBus(can.BusABC):
-    """A real virtual bus whose receive raises can.CanOperationError while `fail` is set."""
-
-    def __init__(self, inner: can.BusABC, fail: threading.Event) -> None:
-        self.inner, self.fail = inner, fail
-        super().__init__(channel=inner.channel_info)
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout: float | None):
-        if self.fail.is_set():
-            raise can.CanOperationError("injected receive failure")
-        return self.inner._recv_internal(timeout)
-
-    def shutdown(self) -> None:
-        self.inner.shutdown()
-        super().shutdown()
 
 
 def _link(gateway: Gateway, open_bus, **kwargs) -> BusLink:
@@ -150,7 +131,7 @@ def test_a_receive_error_in_drain_marks_fault_bus_and_reopens(project_config, ch
     opened: list[FlakyBus] = []
 
     def open_bus() -> FlakyBus:
-        bus = FlakyBus(can.Bus(interface="virtual", channel=channel), fail)
+        bus = FlakyBus(can.Bus(interface="virtual", channel=channel), fail_recv=fail)
         opened.append(bus)
         return bus
 
@@ -185,7 +166,7 @@ def test_a_receive_error_with_exit_on_error_ends_the_link(project_config, channe
     fail = threading.Event()
     link = _link(
         gateway,
-        lambda: FlakyBus(can.Bus(interface="virtual", channel=channel), fail),
+        lambda: FlakyBus(can.Bus(interface="virtual", channel=channel), fail_recv=fail),
         exit_on_error=True,
     )
     try:

@@ -26,6 +26,7 @@ from rollcan.gateway.config import GatewayConfig, with_bus
 from rollcan.gateway.daemon import Daemon, open_python_can_bus
 from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.gateway.notify import SystemdNotifier
+from tests.gateway.flaky_bus import FlakyBus
 from tests.gateway.scenario import decode_outputs, left_turn, synthesise
 
 OUTPUT_IDS = {928, 929}
@@ -223,28 +224,6 @@ def test_end_to_end_on_a_simulated_scenario_log(project_config, channel, tmp_pat
     *_, off_state = _live_equals_offline(project_config, channel, log, p90=0.6, roll_tolerance=2.0)
     rolls = [d["RollAngle"] for d in off_state]
     assert max(rolls) > 2.0 and min(rolls) < -2.0  # deg: it rolled both ways
-
-
-class FlakyBus(can.BusABC):
-    """A real virtual bus whose send or receive raise can.CanOperationError on demand."""
-
-    def __init__(self, inner: can.BusABC, fail_send: threading.Event, fail_recv: threading.Event):
-        self.inner, self.fail_send, self.fail_recv = inner, fail_send, fail_recv
-        super().__init__(channel=inner.channel_info)
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        if self.fail_send.is_set():
-            raise can.CanOperationError("injected send failure")
-        self.inner.send(msg, timeout)
-
-    def _recv_internal(self, timeout: float | None):
-        if self.fail_recv.is_set():
-            raise can.CanOperationError("injected receive failure")
-        return self.inner.recv(timeout), True
-
-    def shutdown(self) -> None:
-        self.inner.shutdown()
-        super().shutdown()
 
 
 def test_bus_errors_do_not_end_the_daemon(project_config, channel) -> None:

@@ -70,7 +70,7 @@ def test_a_refused_reload_changes_nothing(tmp_path, channel, caplog) -> None:
         counts = gateway.counts_snapshot()
         assert counts.received == counts.decoded == len(log)
         assert counts.total_rejected() == 0
-        assert bank._last.phi > 0.01  # the bank that ran all along saw the left turn
+        assert bank.last.phi > 0.01  # the bank that ran all along saw the left turn
         # A good file is taken: a new gateway, counts from zero.
         _write_config(path, channel, "rate_hz = 50.0\n")
         daemon.request_reload()

@@ -146,5 +146,5 @@ def test_a_minute_of_garbage_at_ten_times_the_mapped_rate(project_config, channe
     assert counts.overruns - at_flood_end["counts"].overruns < 0.10 * (
         counts.steps - at_flood_end["counts"].steps
     )
-    assert gateway.bank._last.phi > 0.02  # rad: the steady left turn (about 1.5 deg)
+    assert gateway.bank.last.phi > 0.02  # rad: the steady left turn (about 1.5 deg)
     assert set(last) <= {m.name for m in config.inputs}

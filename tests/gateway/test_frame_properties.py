@@ -188,7 +188,7 @@ def test_any_traffic_is_counted_once_and_only_valid_values_reach_the_estimators(
     assert c.decoded <= kinds.count("sealed") + kinds.count("mapped")
     for result in results:
         assert len(result.frames) == 2
-        assert not (result.faults & ~gw._mapped)
+        assert not (result.faults & ~gw.mapped_inputs)
 
 
 def test_sealed_random_payloads_reach_every_signal_check(project_config) -> None:
@@ -418,6 +418,6 @@ def test_a_nan_arrival_time_is_rejected_and_the_input_goes_stale(project_config)
         gw.on_frame(frame, math.nan)
     result = gw.step(10.0)
     assert gw.counts.rejected == {Reject.TIME: 4}
-    assert result.inputs.valid == 0 and result.faults == gw._mapped
+    assert result.inputs.valid == 0 and result.faults == gw.mapped_inputs
     with pytest.raises(ValueError, match="finite"):
         gw.step(math.nan)

@@ -25,8 +25,8 @@ from rollcan.offline.calibrate import (
     LINEAR_LIMIT,
     CalibrationRefused,
     CalibrationResult,
-    _masks,
     calibrate,
+    fit_masks,
 )
 from rollcan.offline.calibration_data import CalibrationData
 from rollcan.offline.calibration_fits import fit_roll, roll_coefficients_of, simulate_roll_rate
@@ -236,13 +236,13 @@ def test_mostly_non_linear_driving_is_refused() -> None:
     data = _sine_drive(0.9)
     assert np.mean(np.abs(data.ay_m) > LINEAR_LIMIT) > 0.5
     with pytest.raises(CalibrationRefused, match=r"0\.5 g") as info:
-        _masks(data)
+        fit_masks(data)
     assert info.value.reason == "non-linear"
 
 
 def test_samples_beyond_the_linear_range_are_left_out() -> None:
     data = _sine_drive(0.2)
-    roll_mask, corner_mask, nonlinear_s = _masks(data)
+    roll_mask, corner_mask, nonlinear_s = fit_masks(data)
     beyond = np.abs(data.ay_m) > LINEAR_LIMIT
     assert nonlinear_s == pytest.approx(beyond.sum() * data.dt)
     assert not (roll_mask & beyond).any() and not (corner_mask & beyond).any()

@@ -76,7 +76,7 @@ def test_a_wrong_unpacker_is_caught():
 def test_the_decoder_uses_it_for_the_project_messages_and_cantools_otherwise():
     config = default_config()
     decoder = InputDecoder(load_database(config.dbc), config.inputs, Counts())
-    assert all(dec.unpack is not None for dec in decoder._decoders.values())
+    assert all(dec.unpack is not None for dec in decoder.states)
     float_dbc = MIXED_DBC.replace(
         "VAL_ 291",
         'BO_ 300 FLOATY: 8 ECU\n SG_ Value : 0|32@1- (1,0) [0|0] "" ECU\n\n'
@@ -94,15 +94,19 @@ def test_decoded_inputs_do_not_depend_on_the_path(payload):
     db = load_database(config.dbc)
     fast = InputDecoder(db, config.inputs, Counts())
     slow = InputDecoder(db, config.inputs, Counts())
-    for dec in slow._decoders.values():
+    for dec in slow.states:
         dec.unpack = None
     import can
 
     rng = random.Random(3)
     for k in range(2000):
-        for (frame_id, extended), dec in fast._decoders.items():
+        for dec in fast.states:
             data = bytes(rng.randrange(256) for _ in range(dec.message.length))
-            msg = can.Message(arbitration_id=frame_id, is_extended_id=extended, data=data)
+            msg = can.Message(
+                arbitration_id=dec.message.frame_id,
+                is_extended_id=bool(dec.message.is_extended_frame),
+                data=data,
+            )
             assert fast.decode(msg, k * 0.01) == slow.decode(msg, k * 0.01)
     assert fast.counts.rejected == slow.counts.rejected
     assert payload  # both payload cases run the same comparison on fresh decoders
@@ -113,9 +117,10 @@ def test_signal_values_is_the_codec_the_decoder_uses():
     db = load_database(config.dbc)
     decoder = InputDecoder(db, config.inputs, Counts())
     rng = random.Random(4)
-    for (frame_id, extended), dec in decoder._decoders.items():
+    for dec in decoder.states:
         data = bytes(rng.randrange(256) for _ in range(dec.message.length))
-        values = decoder.signal_values(frame_id, extended, data)
+        extended = bool(dec.message.is_extended_frame)
+        values = decoder.signal_values(dec.message.frame_id, extended, data)
         theirs = dec.message.decode(data, decode_choices=False)
         assert values and all(float(v) == float(theirs[k]) for k, v in values.items())
         assert {m.signal for m in dec.mappings} <= values.keys()

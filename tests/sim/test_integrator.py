@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from rollcan.sim.plant import ROLL, VX, VY, YAW_RATE, Plant, PlantConfig
-from rollcan.sim.run import RK4_DT, _accel_demand, rk4_step, settle, simulate
+from rollcan.sim.run import RK4_DT, accel_demand, rk4_step, settle, simulate
 from rollcan.sim.scenarios import manoeuvre_for
 
 
@@ -23,7 +23,7 @@ def test_rk45_matches_rk4_through_the_fishhook_steer() -> None:
     x = settle(plant, man.v0)
     ref = [x]
     for n in range(round(man.duration / RK4_DT)):
-        x = rk4_step(plant, x, n * RK4_DT, steer_fn, lambda t, vx: _accel_demand(plant, man, t, vx))
+        x = rk4_step(plant, x, n * RK4_DT, steer_fn, lambda t, vx: accel_demand(plant, man, t, vx))
         ref.append(x)
     ref = np.array(ref)[:: round(traj.t[1] / RK4_DT)]
     assert ref.shape == traj.x.shape

@@ -1,0 +1,118 @@
+"""The progress line: percentage and ETA on a terminal (a real pty), nothing elsewhere."""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import TextIO
+
+import pytest
+
+from rollcan.progress import Progress
+
+
+@contextmanager
+def terminal() -> Iterator[tuple[TextIO, TextIO]]:
+    """A pseudo-terminal: (the side a command writes to, the side that reads the screen)."""
+    main, side = os.openpty()
+    writer = os.fdopen(side, "w", buffering=1)
+    reader = os.fdopen(main, "r")
+    try:
+        yield writer, reader
+    finally:
+        writer.close()
+        reader.close()
+
+
+def _screen(reader: TextIO) -> str:
+    os.set_blocking(reader.fileno(), False)
+    try:
+        return os.read(reader.fileno(), 1 << 20).decode()
+    except BlockingIOError:
+        return ""
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_on_a_terminal_it_shows_percentage_and_eta() -> None:
+    clock = Clock()
+    with terminal() as (tty, screen):
+        bar = Progress("replay", tty, interval=0.5, clock=clock)
+        assert bar.enabled
+        clock.now = 10.0
+        bar.update(0.25, "30.0 s of log")
+        clock.now = 10.1
+        bar.update(0.5)  # within the interval: not drawn
+        clock.now = 20.0
+        bar.update(0.5, "60.0 s of log")
+        bar.done()
+        text = _screen(screen)
+    lines = [line for line in re.split(r"[\r\n]+", text) if line]
+    assert lines[0].startswith("replay:  25.0% 30.0 s of log, ETA 0:30 (0:10 so far)")
+    assert lines[1].startswith("replay:  50.0% 60.0 s of log, ETA 0:20 (0:20 so far)")
+    assert len(lines) == 2 and text.endswith("\n")
+
+
+def test_without_a_total_it_shows_what_is_done_without_eta() -> None:
+    bar = Progress("calibrate", None)
+    assert bar.line(None, "12.0 s of log", 5.0) == "calibrate: 12.0 s of log (0:05 so far)"
+    assert "ETA" not in bar.line(1.0, "", 65.0) and "100.0%" in bar.line(1.0, "", 65.0)
+    assert bar.line(0.5, "", 3725.0).endswith("ETA 1:02:05 (1:02:05 so far)")
+
+
+@pytest.mark.parametrize("stream", [io.StringIO(), None])
+def test_off_a_terminal_it_writes_nothing(stream) -> None:
+    clock = Clock()
+    bar = Progress("simulate", stream, clock=clock)
+    assert not bar.enabled
+    clock.now = 100.0
+    bar.update(0.5, "x")
+    bar.done()
+    assert stream is None or stream.getvalue() == ""
+
+
+@pytest.fixture(scope="module")
+def long_log(tmp_path_factory) -> Path:
+    """Two minutes of a steady left turn on the project DBC, as a candump log."""
+    import can
+
+    from rollcan.gateway.config import default_config
+    from tests.gateway.scenario import left_turn, synthesise
+
+    path = tmp_path_factory.mktemp("progress") / "turn.log"
+    with can.Logger(path) as writer:
+        for msg in synthesise(default_config(), left_turn, 120.0):
+            writer.on_message_received(msg)
+    return path
+
+
+def test_replay_reports_its_progress_on_a_terminal(tmp_path, long_log) -> None:
+    from rollcan.offline.replay import replay
+
+    with terminal() as (tty, screen):
+        replay(long_log, tmp_path / "out", progress=tty)
+        text = _screen(screen)
+    reports = re.findall(r"replay: +(\d+\.\d)% [\d.,]+ s of log, [\d,]+ frames", text)
+    assert reports, text
+    assert all(0.0 < float(p) <= 100.0 for p in reports)
+    assert "ETA" in text and text.endswith("\n")
+
+
+def test_simulate_reports_the_simulated_time_on_a_terminal() -> None:
+    scenarios = pytest.importorskip("rollcan.sim.scenarios", reason="needs rollcan[sim]")
+    with terminal() as (tty, screen):
+        scenarios.run_scenario("straight", progress=tty)
+        text = _screen(screen)
+    reports = re.findall(r"simulate straight: +(\d+\.\d)% ([\d.]+) of 20 s", text)
+    assert reports, text
+    assert "ETA" in text
