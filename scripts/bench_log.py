@@ -88,7 +88,7 @@ _CRC_TABLE = np.array(_J1850.table, dtype=np.uint8)
 
 def crc8_sae_j1850_rows(rows: np.ndarray) -> np.ndarray:
     """CRC-8 SAE J1850 of every row of uint8 `rows`: rollcan's table (rollcan.gateway.e2e)
-    run across all rows at once; tests/perf checks it against crccheck's."""
+    run across all rows at once; tests/equivalence checks it against crccheck's."""
     crc = np.full(rows.shape[0], _J1850.init, dtype=np.uint8)
     for col in range(rows.shape[1]):
         crc = _CRC_TABLE[crc ^ rows[:, col]]

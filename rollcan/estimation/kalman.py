@@ -3,7 +3,7 @@
 filterpy 2.0's KalmanFilter is the reference: for 2 to 4 states most of its predict plus
 update is per-call bookkeeping and numpy overhead on tiny matrices. The filters here write
 out the same equations (Joseph-form update included) at a fraction of the cost
-(docs/performance.md). tests/perf/test_float_kalman.py checks them against filterpy to 1e-9.
+(docs/performance.md). tests/equivalence/test_float_kalman.py checks them against filterpy to 1e-9.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ T = TypeVar("T")
 # (upper triangle, row by row) and kept exactly symmetric. Measurements are scalar: the
 # bank's noise covariances are diagonal, so sequential scalar updates give the batch
 # update's result. Each update is filterpy's Joseph form, written out for a scalar z.
-# tests/perf/test_float_kalman.py checks both against filterpy's KalmanFilter to 1e-9.
+# tests/equivalence/test_float_kalman.py checks both against filterpy's KalmanFilter to 1e-9.
 
 Vec2 = tuple[float, float]
 Sym2 = tuple[float, float, float]  # (p00, p01, p11)

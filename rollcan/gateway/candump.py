@@ -3,7 +3,7 @@
 python-can's CanutilsLogReader parses each payload byte with its own int() call, which
 dominates a long replay (docs/performance.md, "Notes"). This reader
 parses a line by the same rules but the payload with bytearray.fromhex, and yields equal
-can.Message objects (tests/perf/test_candump.py compares every field with python-can's on
+can.Message objects (tests/equivalence/test_candump.py compares every field with python-can's on
 files python-can wrote: standard, extended, remote, error and CAN FD frames, R/T
 direction or none). A line it cannot parse raises ValueError, as python-can's does.
 

@@ -19,7 +19,7 @@ class TableCrc8:
     crccheck's calc shifts bit by bit in Python (docs/performance.md, "Notes"), paid for
     every mapped frame received and every frame sent. The table is built from the class's
     own polynomial, initial value and output XOR, so the values are crccheck's
-    (tests/perf/test_e2e_crc.py checks every algorithm against crccheck).
+    (tests/equivalence/test_e2e_crc.py checks every algorithm against crccheck).
     """
 
     __slots__ = ("init", "library", "table", "xorout")

@@ -11,7 +11,7 @@ valid bit clear and is counted.
 (a dict of raws, a conversion call per signal, two bitstruct packs; docs/performance.md).
 `_PackedOutput` reads each signal's layout from the cantools Message once (scale, offset,
 range, bit position, length, signedness, byte order) and ORs the raw integers of a step
-into one int that becomes the payload: the same bytes (tests/perf/test_output_encoder.py
+into one int that becomes the payload: the same bytes (tests/equivalence/test_output_encoder.py
 compares them with cantools' for thousands of States, on the project DBC and on a
 Motorola-order one). A message it does not cover (container, multiplexed, float signals,
 overlapping signals, a signal the encoder does not fill, a value range whose raws could
@@ -388,7 +388,7 @@ class OutputEncoder:
 
     strict = False
     """cantools' strict range check on encode (cantools path only): redundant after the
-    clipping (tests/perf/test_output_encoder.py runs both and compares the bytes)."""
+    clipping (tests/equivalence/test_output_encoder.py runs both and compares the bytes)."""
 
     packed = True
     """Pack payloads with `_PackedOutput` where it covers the message; False, or strict:

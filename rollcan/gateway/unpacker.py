@@ -2,7 +2,7 @@
 
 cantools' Message.decode does a lot of per-signal Python work a frame; the Unpacker reads
 each signal's layout once and then int.from_bytes, shift, mask, raw * scale + offset
-(cantools' own formula). tests/perf/test_input_unpacker.py checks the values equal
+(cantools' own formula). tests/equivalence/test_input_unpacker.py checks the values equal
 cantools' on random payloads. A multiplexed message's signals are read regardless of the
 multiplexer value: the caller uses those of the frame's value only.
 """

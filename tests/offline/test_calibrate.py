@@ -299,3 +299,30 @@ def test_a_single_frequency_drive_sets_the_gain_and_leaves_the_resonance_to_the_
     assert "prior" in {coefficients["w_n"].source, coefficients["zeta"].source}
     for name in ("w_n", "zeta"):  # reported as known no better than the prior allows
         assert coefficients[name].rel_std_err <= coefficients[name].prior_rel_std + 1e-9
+
+
+def test_cli_json_is_the_fit(
+    logs: dict[str, Path],
+    calibrated: CalibrationResult,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """`calibrate --json`: the coefficients, fits and derived roll model, as JSON."""
+    import json
+
+    from rollcan.estimation.adaptation import roll_parameters
+
+    base = tmp_path / "springs-only.toml"
+    base.write_text(vehicle_to_toml(SPRINGS_ONLY))
+    config = tmp_path / "gateway.toml"
+    config.write_text(f'vehicle = "{base}"\n')
+    out = tmp_path / "vehicle.toml"
+    argv = ["calibrate", str(logs["linear1"]), "--config", str(config), "-o", str(out), "--json"]
+    assert main(argv) == 0
+    data = json.loads(capsys.readouterr().out)
+    c = calibrated.coefficients
+    assert data["roll"]["coefficients"] == {"d_r1": c.d_r1, "c_r1": c.c_r1, "c_r2": c.c_r2}
+    assert data["cornering"]["C_f"] == calibrated.cornering.C_f
+    assert data["roll_model"]["K"] == roll_parameters(c)[0]
+    assert data["roll_model"]["k_phi"] == calibrated.k_phi
+    assert data["written"] == str(out) and load_vehicle(out) == calibrated.vehicle
