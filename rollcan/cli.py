@@ -352,10 +352,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     if not _one_log(args.log) or args.workers or args.scheduler:
         return _cmd_fleet(args)
     args.log = args.log[0]
+    out = output_dir(args.output)
     try:
         summary = replay(
             args.log,
-            output_dir(args.output),
+            out,
             load_config(args.config),
             channel=args.channel,
             state_file=args.state,
@@ -373,8 +374,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
         f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
         f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
-        f"wrote {d['estimates_file']}, {d['output_log']}, "
-        f"{Path(d['estimates_file']).with_name('summary.json')}"
+        f"wrote {out / d['estimates_file']}, {out / d['output_log']}, {out / 'summary.json'}"
     )
     return 0 if summary.complete else 1
 

@@ -123,9 +123,9 @@ class ReplaySummary:
     roll_model: dict[str, Any] = field(default_factory=dict)
     """The roll model the estimators ended on (`roll_model_dict`)."""
     output_log: str = ""
-    """The output log written (its name as written, .gz and all)."""
+    """The output log's name as written (.gz and all), beside summary.json."""
     estimates_file: str = ""
-    """estimates.csv or estimates.parquet, as written."""
+    """estimates.csv or estimates.parquet, beside summary.json."""
     """What was read of the file and what was lost (rollcan.offline.logfile.LogFile)."""
 
     @property
@@ -334,8 +334,8 @@ def replay(
     bar = Progress("replay", sys.stderr if progress == "stderr" else progress)
     started = time.perf_counter()
     output_path = out_dir / ("output" + output_suffix(log, output_format))
-    summary.output_log = str(output_path)
-    summary.estimates_file = str(out_dir / f"estimates.{estimates}")
+    summary.output_log = output_path.name
+    summary.estimates_file = f"estimates.{estimates}"
     if columnar is None:
         columnar = channel is None
     if columnar and channel is not None:

@@ -213,6 +213,7 @@ def test_end_to_end_matches_offline_step(project_config, channel) -> None:
     assert all(d["FaultRollRate"] == 0 and d["FaultBus"] == 0 for d in steady)
 
 
+@pytest.mark.slow  # 7.5 s of log played in real time
 def test_end_to_end_on_a_simulated_scenario_log(project_config, channel, tmp_path) -> None:
     """The simulator's double lane change, written to a log file, read back and played."""
     scenarios = pytest.importorskip("rollcan.sim.scenarios", reason="needs rollcan[sim]")

@@ -252,16 +252,24 @@ def test_samples_beyond_the_linear_range_are_left_out() -> None:
     assert roll_mask[data.t > last_beyond + GUARD + EDGE].sum() > 0.5 * data.n
 
 
-def test_cli_writes_a_vehicle_that_loads_back(
-    logs: dict[str, Path],
-    calibrated: CalibrationResult,
-    tmp_path: Path,
-    capsys: pytest.CaptureFixture[str],
-) -> None:
+@pytest.fixture
+def springs_only_config(tmp_path: Path) -> Path:
+    """A gateway config whose vehicle is SPRINGS_ONLY (the `calibrated` fixture's base)."""
     base = tmp_path / "springs-only.toml"
     base.write_text(vehicle_to_toml(SPRINGS_ONLY))
     config = tmp_path / "gateway.toml"
     config.write_text(f'vehicle = "{base}"\n')
+    return config
+
+
+def test_cli_writes_a_vehicle_that_loads_back(
+    logs: dict[str, Path],
+    calibrated: CalibrationResult,
+    springs_only_config: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    config = springs_only_config
     out = tmp_path / "vehicle.toml"
     assert main(["calibrate", str(logs["linear1"]), "--config", str(config), "-o", str(out)]) == 0
     assert calibrated.report() in capsys.readouterr().out
@@ -304,6 +312,7 @@ def test_a_single_frequency_drive_sets_the_gain_and_leaves_the_resonance_to_the_
 def test_cli_json_is_the_fit(
     logs: dict[str, Path],
     calibrated: CalibrationResult,
+    springs_only_config: Path,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
@@ -312,12 +321,9 @@ def test_cli_json_is_the_fit(
 
     from rollcan.estimation.adaptation import roll_parameters
 
-    base = tmp_path / "springs-only.toml"
-    base.write_text(vehicle_to_toml(SPRINGS_ONLY))
-    config = tmp_path / "gateway.toml"
-    config.write_text(f'vehicle = "{base}"\n')
     out = tmp_path / "vehicle.toml"
-    argv = ["calibrate", str(logs["linear1"]), "--config", str(config), "-o", str(out), "--json"]
+    config = str(springs_only_config)
+    argv = ["calibrate", str(logs["linear1"]), "--config", config, "-o", str(out), "--json"]
     assert main(argv) == 0
     data = json.loads(capsys.readouterr().out)
     c = calibrated.coefficients

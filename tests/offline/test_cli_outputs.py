@@ -34,13 +34,15 @@ def _replay(capsys, *argv: str) -> tuple[int, str, dict]:
     status = main(["-q", "replay", *argv])
     out = capsys.readouterr().out
     out_dir = Path(argv[argv.index("-o") + 1])
-    return status, out, json.loads((out_dir / "summary.json").read_text())
+    summary = json.loads((out_dir / "summary.json").read_text())
+    summary["output_log"] = out_dir / summary["output_log"]  # beside summary.json
+    return status, out, summary
 
 
 def test_the_output_log_is_sent_on_the_inputs_channel(turn_log, tmp_path, capsys) -> None:
     status, out, summary = _replay(capsys, str(turn_log), "-o", str(tmp_path / "r"))
     assert status == 0
-    written = Path(summary["output_log"])
+    written = summary["output_log"]
     assert written == tmp_path / "r" / "output.log" and str(written) in out
     lines = written.read_text().splitlines()
     assert len(lines) == summary["frames_written"] > 0
@@ -54,7 +56,7 @@ def test_output_format_is_the_one_asked_for(turn_log, tmp_path, capsys, fmt) -> 
         capsys, str(turn_log), "-o", str(tmp_path / "r"), "--output-format", fmt
     )
     assert status == 0
-    written = Path(summary["output_log"])
+    written = summary["output_log"]
     assert written.name == f"output.{fmt}" and written.is_file() and str(written) in out
     frames = list(can.LogReader(written))
     assert len(frames) == summary["frames_written"]
@@ -69,7 +71,7 @@ def test_a_compressed_log_gives_the_output_it_names(turn_log, tmp_path, capsys) 
         shutil.copyfileobj(src, dst)
     status, out, summary = _replay(capsys, str(gz), "-o", str(tmp_path / "r"))
     assert status == 0
-    assert summary["output_log"] == str(tmp_path / "r" / "output.log.gz")
+    assert summary["output_log"] == tmp_path / "r" / "output.log.gz"
     assert f"{tmp_path / 'r' / 'output.log.gz'}," in out
     assert len(list(can.LogReader(summary["output_log"]))) == summary["frames_written"]
 

@@ -67,7 +67,7 @@ def fishhook(tmp_path_factory):
 
 
 # The two long calibration drives take half a minute each to simulate.
-LONG = {"linear", "linear-multisine"}
+LONG = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine"}
 
 
 @pytest.mark.parametrize(

@@ -2,9 +2,12 @@
 
 import io
 
+import pytest
+
 from rollcan.offline.demo import run_demo
 
 
+@pytest.mark.slow  # the fishhook in real time
 def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path):
     out = io.StringIO()
     figures = run_demo(tmp_path, "fishhook", speed=1.0, stream=out)

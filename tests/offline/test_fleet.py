@@ -123,6 +123,7 @@ def test_a_dask_local_cluster_gives_the_same_summary_bit_for_bit(logs, tmp_path,
     assert json.loads((out / "fleet.json").read_text()) == local
 
 
+@pytest.mark.slow  # a scheduler and two worker processes
 def test_a_dask_scheduler_and_two_workers_give_the_same_summary(logs, tmp_path, capsys):
     local = _local_summary(logs, tmp_path, capsys)
     port = _free_port()
