@@ -235,7 +235,9 @@ class RollAdaptation:
         s[10] = lam * s[10] + 1.0
         self.dt = dt
 
-    def _make_per_step(self, dt: float) -> tuple:
+    def _make_per_step(
+        self, dt: float
+    ) -> tuple[tuple[float, ...], tuple[float, ...], float, float, float]:
         """(filter Ad, Bd, excitation fade, forgetting factor, excitation threshold (m/s^3)^2)
         for a step of `dt` s."""
         a, b, _ = self._filter.matrices(dt)
