@@ -16,7 +16,7 @@ import bench_log
 from bench_common import Figure
 
 from rollcan.gateway.config import load_config
-from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.step import Gateway
 
 
 def _rate(fn, frames: list, repeats: int, prepare=None) -> list[float]:

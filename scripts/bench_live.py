@@ -37,8 +37,8 @@ import bench_log
 
 from rollcan.gateway.config import load_config
 from rollcan.gateway.daemon import Daemon
-from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.notify import SystemdNotifier
+from rollcan.gateway.step import Gateway
 
 STATE_ID = 0x3A0
 TICK = os.sysconf("SC_CLK_TCK")

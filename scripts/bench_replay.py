@@ -23,7 +23,7 @@ from bench_common import Figure
 
 from rollcan.gateway.candump import CandumpLog, read_candump
 from rollcan.gateway.config import load_config
-from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.step import Gateway, run_frames
 from rollcan.offline.replay import replay
 
 

@@ -24,7 +24,7 @@ from rollcan.estimation.speed import SpeedFilter
 from rollcan.estimation.yaw_roll_kf import YawRollKF
 from rollcan.gateway.config import OutputConfig, load_database
 from rollcan.gateway.counts import Counts
-from rollcan.gateway.encoder import OutputEncoder
+from rollcan.gateway.output_encoder import OutputEncoder
 from rollcan.vehicle import VehicleParams
 
 DT = 0.01

@@ -37,9 +37,9 @@ from rollcan.gateway.adapted_state import SAVE_INTERVAL, load_state, save_state
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink, open_can_bus
 from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
-from rollcan.gateway.gateway import Bank, Gateway, StepResult
 from rollcan.gateway.notify import SystemdNotifier
 from rollcan.gateway.stats import DaemonStats, states_dict, stop_summary
+from rollcan.gateway.step import Bank, Gateway, StepResult
 from rollcan.vehicle import ConfigError
 
 log = logging.getLogger(__name__)

@@ -24,7 +24,7 @@ from cantools.database.can import Message
 from rollcan.gateway import e2e
 from rollcan.gateway.buslink import open_can_bus
 from rollcan.gateway.config import GatewayConfig, decode_numbers, load_database
-from rollcan.gateway.encoder import FAULT_SIGNALS
+from rollcan.gateway.output_encoder import FAULT_SIGNALS
 
 RATE_WINDOW = 1.0
 """s of frames the shown frame rate is averaged over."""

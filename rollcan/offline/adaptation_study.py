@@ -29,7 +29,7 @@ import numpy as np
 from rollcan.estimation.adaptation import BANDS, roll_parameters
 from rollcan.estimation.bank import EstimatorBank
 from rollcan.gateway.config import GatewayConfig, default_config
-from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.step import Gateway
 from rollcan.offline.evaluate import evaluate, read_columns
 from rollcan.offline.replay import replay, steps
 from rollcan.offline.study import (

@@ -30,10 +30,10 @@ import can
 import numpy as np
 
 from rollcan.estimation.signals import Input, Inputs
-from rollcan.gateway.gateway import Gateway, StepResult
 from rollcan.gateway.log_time import RESTART, SAME, LogClock
 from rollcan.gateway.message_columns import MessageColumns, problem
 from rollcan.gateway.schema import INPUT_FLAGS, InputMapping
+from rollcan.gateway.step import Gateway, StepResult
 from rollcan.gateway.store import SignalStore
 from rollcan.offline.frame_blocks import FrameBlock
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rollcan.gateway.gateway import StepResult
+from rollcan.gateway.step import StepResult
 
 ROWS = 1 << 16
 """Steps per row group (about 11 minutes of log at 100 Hz)."""

@@ -34,7 +34,7 @@ from typing import Any
 from rollcan import __version__
 from rollcan.estimation.signals import WarningLevel
 from rollcan.gateway.config import load_config
-from rollcan.gateway.gateway import StepResult
+from rollcan.gateway.step import StepResult
 from rollcan.offline.logfile import FORMATS, LogError
 from rollcan.offline.replay import log_suffix, replay
 

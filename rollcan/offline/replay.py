@@ -1,6 +1,6 @@
 """`rollcan replay`: a recorded CAN log through the gateway's own step, on log time.
 
-The step is `rollcan.gateway.gateway.run_frames` over the log's frames
+The step is `rollcan.gateway.step.run_frames` over the log's frames
 (rollcan.offline.logfile: python-can's readers, or for candump -L .log files
 rollcan.gateway.candump's reader of the same messages, which builds only the mapped IDs'
 and counts the rest as the gateway would), the very code the daemon runs
@@ -38,8 +38,8 @@ from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
 from rollcan.gateway.adapted_state import load_state, save_state
 from rollcan.gateway.config import GatewayConfig, load_config
-from rollcan.gateway.gateway import Gateway, StepResult, run_frames
 from rollcan.gateway.log_time import LogClock, gap_limit
+from rollcan.gateway.step import Gateway, StepResult, run_frames
 from rollcan.offline.columnar import run_blocks
 from rollcan.offline.estimates_parquet import ParquetEstimates
 from rollcan.offline.frame_blocks import FrameBlock

@@ -1,6 +1,6 @@
 """Sensor samples -> the project DBC's input frames, and the log written with them.
 
-The frames are the gateway's own input encoding (rollcan.gateway.input_frames, the
+The frames are the gateway's own input encoding (rollcan.gateway.input_frame_encoder, the
 inverse of the decoder) on the built-in mapping of the project DBC: each message carries
 its alive counter and its CRC-8 SAE J1850 as the mapping defines them, the sensors' valid
 bits set, every value clipped to its signal's DBC range and rounded to its scale by
@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 
 from rollcan.gateway.config import GatewayConfig, default_config, load_database
-from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.input_frame_encoder import InputFrameEncoder
 from rollcan.sim.sensors import Samples
 
 FORMATS = ("log", "asc", "blf")

@@ -10,7 +10,7 @@ from crccheck.crc import Crc8SaeJ1850
 
 from rollcan.gateway import e2e
 from rollcan.gateway.config import load_config
-from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.step import Gateway
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
 import bench_log

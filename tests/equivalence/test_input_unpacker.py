@@ -9,7 +9,7 @@ import pytest
 
 from rollcan.gateway.config import default_config, load_database, project_dbc_path
 from rollcan.gateway.counts import Counts
-from rollcan.gateway.decoder import InputDecoder, Unpacker
+from rollcan.gateway.input_decoder import InputDecoder, Unpacker
 
 MIXED_DBC = """VERSION ""
 

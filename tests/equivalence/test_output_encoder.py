@@ -16,10 +16,10 @@ import cantools
 import pytest
 
 from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, States, WarningLevel
-from rollcan.gateway import encoder as encoder_module
+from rollcan.gateway import output_encoder as encoder_module
 from rollcan.gateway.config import OutputConfig, load_config, load_database
 from rollcan.gateway.counts import Counts
-from rollcan.gateway.encoder import OutputEncoder, packing_problem
+from rollcan.gateway.output_encoder import OutputEncoder, packing_problem
 
 
 class StrictEncoder(OutputEncoder):

@@ -9,7 +9,7 @@ import can
 
 from rollcan.estimation.signals import ALL_INPUTS, Inputs
 from rollcan.gateway.config import GatewayConfig, load_database
-from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.input_frame_encoder import InputFrameEncoder
 from rollcan.vehicle import VehicleParams
 
 _ROLL_GAIN = VehicleParams().roll_coefficients().roll_gain  # rad per m/s^2, quasi-static

@@ -16,9 +16,9 @@ from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.config import config_from_dict, load_database
 from rollcan.gateway.counts import Reject
 from rollcan.gateway.daemon import Daemon
-from rollcan.gateway.gateway import Gateway
-from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.input_frame_encoder import InputFrameEncoder
 from rollcan.gateway.message_state import j1939_pgn
+from rollcan.gateway.step import Gateway
 from tests.gateway.features_car import DBC, MAPPING
 from tests.gateway.maker_layouts import LAYOUTS, maker_dbc, output_keys
 

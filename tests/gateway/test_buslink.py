@@ -11,8 +11,8 @@ import pytest
 
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink
 from rollcan.gateway.daemon import open_bus_config
-from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.schema import BusConfig
+from rollcan.gateway.step import Gateway
 from tests.gateway.flaky_bus import FlakyBus
 from tests.gateway.scenario import left_turn, synthesise
 

@@ -24,8 +24,8 @@ import pytest
 from rollcan.estimation.signals import Estimator
 from rollcan.gateway.config import GatewayConfig, with_bus
 from rollcan.gateway.daemon import Daemon, open_python_can_bus
-from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.gateway.notify import SystemdNotifier
+from rollcan.gateway.step import Gateway, run_frames
 from tests.gateway.flaky_bus import FlakyBus
 from tests.gateway.scenario import decode_outputs, left_turn, synthesise
 

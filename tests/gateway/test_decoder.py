@@ -8,8 +8,8 @@ import pytest
 from rollcan.estimation.signals import Input
 from rollcan.gateway.config import load_database
 from rollcan.gateway.counts import Reject
-from rollcan.gateway.gateway import Gateway
-from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.input_frame_encoder import InputFrameEncoder
+from rollcan.gateway.step import Gateway
 from tests.gateway.scenario import left_turn
 
 

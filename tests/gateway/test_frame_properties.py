@@ -20,8 +20,8 @@ from rollcan.estimation.signals import ALL_INPUTS, PLAUSIBLE_LIMIT, Input, Input
 from rollcan.gateway import e2e
 from rollcan.gateway.config import INPUT_FLAGS, config_from_dict, crc_byte_index, load_database
 from rollcan.gateway.counts import Reject
-from rollcan.gateway.gateway import Gateway
-from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.input_frame_encoder import InputFrameEncoder
+from rollcan.gateway.step import Gateway
 from rollcan.gateway.store import SignalStore
 from tests.gateway.scenario import left_turn
 

@@ -9,7 +9,7 @@ import pytest
 
 from rollcan.estimation.signals import Estimator, Input, States
 from rollcan.gateway import e2e
-from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.step import Gateway, run_frames
 from tests.gateway.scenario import decode_outputs, left_turn, synthesise
 
 

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.gateway.log_time import ANCHOR, RESTART, SAME, LogClock
+from rollcan.gateway.step import Gateway, run_frames
 from tests.gateway.scenario import left_turn, synthesise
 
 P, G = 0.01, 1.0

@@ -18,7 +18,7 @@ import pytest
 from rollcan.estimation.signals import ALL_INPUTS, Inputs
 from rollcan.gateway import e2e
 from rollcan.gateway.config import load_config, load_database
-from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.step import Gateway, run_frames
 
 EXAMPLE = Path(__file__).parents[2] / "examples" / "foreign_car" / "rollcan.toml"
 DEG = math.pi / 180.0

@@ -14,9 +14,9 @@ import pytest
 from rollcan.cli import main
 from rollcan.gateway.config import GatewayConfig, with_bus
 from rollcan.gateway.daemon import Daemon
-from rollcan.gateway.gateway import Gateway
 from rollcan.gateway.monitor import OutputMonitor, run_monitor
 from rollcan.gateway.notify import SystemdNotifier
+from rollcan.gateway.step import Gateway
 from tests.gateway.scenario import left_turn, synthesise
 
 

@@ -17,7 +17,7 @@ from cantools.database.can import Database
 from opendbc.can.parser import CANParser
 
 from rollcan.gateway.config import config_from_dict, load_database
-from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.step import Gateway, run_frames
 from tests.gateway.maker_layouts import LAYOUTS, Layout, maker_dbc, output_keys
 from tests.gateway.scenario import left_turn, synthesise
 

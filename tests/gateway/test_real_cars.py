@@ -22,8 +22,8 @@ from opendbc.can.packer import CANPacker
 
 from rollcan.gateway.config import checksum_field, load_config, load_database
 from rollcan.gateway.counts import Reject
-from rollcan.gateway.gateway import Gateway, run_frames
 from rollcan.gateway.schema import GatewayConfig
+from rollcan.gateway.step import Gateway, run_frames
 from rollcan.resources import checkout_root
 
 CARS = checkout_root() / "examples" / "cars"

@@ -20,7 +20,7 @@ import pytest
 
 from rollcan.gateway.config import load_config, load_database
 from rollcan.gateway.e2e import compute_crc, crc_function
-from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.step import Gateway
 from rollcan.offline.columnar import ColumnarRun
 from rollcan.offline.replay import replay
 from rollcan.resources import checkout_root

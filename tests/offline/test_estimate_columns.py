@@ -6,7 +6,7 @@ import dataclasses
 
 from rollcan.estimation.signals import States
 from rollcan.gateway.config import default_config
-from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.step import Gateway
 from rollcan.offline.replay import ESTIMATE_COLUMNS, estimate_line
 
 

@@ -15,7 +15,7 @@ from rollcan.cli import main
 from rollcan.gateway.candump import read_candump
 from rollcan.gateway.config import default_config, project_dbc_path
 from rollcan.gateway.e2e import compute_crc, crc_function
-from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.step import Gateway, run_frames
 from rollcan.offline.evaluate import evaluate, format_table
 from rollcan.offline.replay import ESTIMATE_COLUMNS, estimate_line, replay
 from rollcan.sim.scenarios import generate
@@ -117,7 +117,7 @@ def test_estimate_lines_are_what_csv_writes():
     import io
 
     from rollcan.estimation.signals import Estimator, Input, Inputs, States, WarningLevel
-    from rollcan.gateway.gateway import StepResult
+    from rollcan.gateway.step import StepResult
 
     rng = np.random.default_rng(2)
     specials = [0.0, -0.0, 1e-300, -1e300, 5e-324, math.nan, math.inf, -math.inf, 0.1, 1 / 3]

@@ -35,7 +35,7 @@ import can
 from cantools.database.can import Database
 
 from rollcan.estimation import estimator_config_from_dict
-from rollcan.gateway.gateway import Gateway, run_frames
+from rollcan.gateway.step import Gateway, run_frames
 
 STATE_ID, WARNING_ID = 0x3A0, 0x3A1
 REACH = 2

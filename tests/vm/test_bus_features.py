@@ -22,8 +22,8 @@ from rollcan.estimation.signals import ALL_INPUTS, Inputs
 from rollcan.gateway.checksums import bind
 from rollcan.gateway.config import checksum_field, config_from_dict, load_config, load_database
 from rollcan.gateway.counts import Reject
-from rollcan.gateway.gateway import Gateway
-from rollcan.gateway.input_frames import InputFrameEncoder
+from rollcan.gateway.input_frame_encoder import InputFrameEncoder
+from rollcan.gateway.step import Gateway
 from tests.gateway.features_car import DBC, MAPPING
 from tests.gateway.maker_layouts import LAYOUTS, maker_dbc, output_keys
 from tests.vm.canbus import (

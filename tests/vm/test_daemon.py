@@ -28,7 +28,7 @@ import pytest
 
 from rollcan.gateway import e2e
 from rollcan.gateway.config import load_config
-from rollcan.gateway.gateway import Gateway
+from rollcan.gateway.step import Gateway
 from tests.vm.canbus import CHANNEL, Candump, cansend, ip_link
 from tests.vm.compare import REACH, compare_with_replay
 from tests.vm.daemon import STATE_ID, WARNING_ID, Daemon, Health, outputs

@@ -23,9 +23,9 @@ from rollcan.estimation import EstimatorBank, EstimatorConfig
 from rollcan.estimation.signals import Input, Inputs, States
 from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.counts import Counts
-from rollcan.gateway.decoder import InputDecoder
-from rollcan.gateway.encoder import OutputEncoder
+from rollcan.gateway.input_decoder import InputDecoder
 from rollcan.gateway.log_time import RESTART, SAME, LogClock, gap_limit
+from rollcan.gateway.output_encoder import OutputEncoder
 from rollcan.gateway.store import SignalStore, Store
 from rollcan.vehicle import VehicleParams
 
