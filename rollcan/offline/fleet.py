@@ -200,6 +200,22 @@ def _local_copy(log: str, workdir: Path) -> Path:
     return target
 
 
+def _recorded(out_dir: Path, content: str, config_key: str) -> dict | None:
+    """The entry OUT/<name>/ holds for this log's content and config, if its outputs are
+    all there (summary.json and the files it names); None: replay it."""
+    try:
+        saved = json.loads((out_dir / ENTRY_FILE).read_text())
+        summary = json.loads((out_dir / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if saved.get("content") != content or saved.get("config") != config_key:
+        return None
+    outputs = (summary.get("estimates_file"), summary.get("output_log"))
+    if not all(isinstance(f, str) and (out_dir / f).is_file() for f in outputs):
+        return None
+    return saved["entry"]
+
+
 def replay_one(
     log: str,
     name: str,
@@ -217,11 +233,9 @@ def replay_one(
         with tempfile.TemporaryDirectory() as tmp:
             path = _local_copy(log, Path(tmp)) if _is_url(log) else Path(log)
             content = _content_hash(path)
-            recorded = out_dir / ENTRY_FILE
-            if recorded.is_file():
-                saved = json.loads(recorded.read_text())
-                if saved.get("content") == content and saved.get("config") == config_key:
-                    return saved["entry"]
+            saved = _recorded(out_dir, content, config_key)
+            if saved is not None:
+                return saved
             episodes = _Episodes()
             result = replay(
                 path,
@@ -235,7 +249,7 @@ def replay_one(
             summary = result.as_dict()
             entry = _entry(name, log, summary, episodes.done)
             record = {"content": content, "config": config_key, "entry": entry}
-            recorded.write_text(json.dumps(record, indent=2) + "\n")
+            (out_dir / ENTRY_FILE).write_text(json.dumps(record, indent=2) + "\n")
             return entry
     except (LogError, OSError, ValueError) as exc:
         return _failed(name, log, str(exc))

@@ -224,6 +224,52 @@ def test_messages_left_to_the_per_frame_path_give_the_same_files(car, tmp_path) 
         assert run.fallback, "some message of this car stays on the per-frame path"
 
 
+def features_drive(config) -> list[can.Message]:
+    """Five seconds of the features car at 100 Hz (a weave at a steady speed), with the
+    multiplexer page no input reads between the pages one does (one counter for both)."""
+    import math
+
+    from rollcan.estimation.signals import Input, Inputs
+    from rollcan.gateway.input_frame_encoder import InputFrameEncoder
+
+    encoder = InputFrameEncoder(load_database(config.dbc), config.inputs)
+    frames = []
+    for k in range(500):
+        t = 1.0 + 0.01 * k
+        wave = math.sin(2 * math.pi * 0.5 * (t - 1.0))
+        inputs = Inputs(
+            roll_rate=0.05 * wave, yaw_rate=0.2 * wave, ay_m=3.0 * wave, wheel_fl=15.0,
+            wheel_fr=15.0 + 0.3 * wave,
+        )  # fmt: skip
+        inputs.valid = Input(0x1FF)
+        frames += encoder.encode_all(inputs, t)
+        if k % 3 == 0:
+            frames.append(encoder.encode_signals("IMU_MUX", {"PitchRate": 2.0}, t + 0.005, 1))
+    return frames
+
+
+def test_multiplexed_j1939_and_fd_messages_stay_per_frame_and_give_the_same_files(
+    tmp_path,
+) -> None:
+    from rollcan.gateway.config import config_from_dict
+    from tests.gateway.features_car import DBC, MAPPING
+
+    (tmp_path / "car.dbc").write_text(DBC)
+    config = config_from_dict({"dbc": "car.dbc", **MAPPING}, "test", base_dir=tmp_path)
+    frames = features_drive(config)
+    frames[len(frames) // 2].data[7] ^= 1  # a CRC fault on some message
+    log = write(frames, tmp_path / "car.log")
+    summary = assert_same_outputs(*replay_both(log, tmp_path, config))
+    decoded = summary["decoded_by_message"]
+    assert decoded["IMU_MUX"] > 400 and decoded["VDC2"] > 400 and decoded["WHEELS_FD"] > 400
+    run = ColumnarRun(Gateway(config), None)  # type: ignore[arg-type]
+    assert run.fallback == {
+        "IMU_MUX": "multiplexed",
+        "VDC2": "J1939 (matched by PGN)",
+        "WHEELS_FD": "CAN FD",
+    }
+
+
 def test_estimates_parquet_holds_the_csv_values_to_the_last_bit(faulty, tmp_path) -> None:
     import csv
     import math

@@ -77,12 +77,32 @@ def test_a_second_run_skips_what_is_done_and_a_new_config_replays_again(logs, tm
     assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
     assert (out / "fleet.json").read_bytes() == first
     assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp  # skipped
+    (out / "straight" / "estimates.csv").unlink()  # an output gone: that log replays again
+    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    assert (out / "straight" / "estimates.csv").is_file()
+    assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp
+    assert (out / "fleet.json").read_bytes() == first
     config = tmp_path / "rollcan.toml"
     config.write_text("rate_hz = 50.0\n")
     assert fleet([f"@{listing}", "-o", str(out), "--config", str(config)], capsys)[0] == 0
     assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns != stamp
     record = json.loads((out / "rollover" / ENTRY_FILE).read_text())
     assert record["config"] == json.loads((out / "fleet.json").read_text())["config"]
+
+
+def test_an_fsspec_url_is_copied_by_its_worker_and_replays_as_its_file(logs, tmp_path, capsys):
+    rollover = logs[-1]
+    out = tmp_path / "out"
+    code, _ = fleet([rollover.as_uri(), str(rollover), "-o", str(out), "--workers", "1"], capsys)
+    assert code == 0
+    url, path = json.loads((out / "fleet.json").read_text())["logs"]
+    assert (url["name"], url["log"], path["name"]) == ("rollover", rollover.as_uri(), "rollover-2")
+    assert url["episodes"] and url["frames_decoded"] > 0
+    assert {k: v for k, v in url.items() if k not in ("name", "log")} == {
+        k: v for k, v in path.items() if k not in ("name", "log")
+    }
+    estimates = (out / "rollover" / "estimates.csv").read_bytes()
+    assert estimates == (out / "rollover-2" / "estimates.csv").read_bytes()
 
 
 def test_names_are_unique_and_lists_and_directories_expand(tmp_path) -> None:
@@ -102,10 +122,19 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _local_summary(logs, tmp_path, capsys) -> dict:
+def _local_summary(logs, tmp_path, capsys) -> bytes:
+    """fleet.json of the local workers' run, as written."""
     out = tmp_path / "local"
     fleet([*map(str, logs), "-o", str(out), "--workers", "2"], capsys)
-    return json.loads((out / "fleet.json").read_text())
+    return (out / "fleet.json").read_bytes()
+
+
+def _same_fleet(out: Path, local: bytes) -> None:
+    """fleet.json byte for byte (every float to the last bit), and its tables."""
+    assert (out / "fleet.json").read_bytes() == local
+    local_dir = out.parent / "local"
+    for table in ("fleet.parquet", "episodes.parquet"):
+        assert pq.read_table(out / table).equals(pq.read_table(local_dir / table))
 
 
 def test_a_dask_local_cluster_gives_the_same_summary_bit_for_bit(logs, tmp_path, capsys):
@@ -120,7 +149,7 @@ def test_a_dask_local_cluster_gives_the_same_summary_bit_for_bit(logs, tmp_path,
             [*map(str, logs), "-o", str(out), "--scheduler", cluster.scheduler_address], capsys
         )
     assert code == 1
-    assert json.loads((out / "fleet.json").read_text()) == local
+    _same_fleet(out, local)
 
 
 @pytest.mark.slow  # a scheduler and two worker processes
@@ -177,7 +206,7 @@ def test_a_dask_scheduler_and_two_workers_give_the_same_summary(logs, tmp_path, 
         out = tmp_path / "cluster"
         code, _ = fleet([*map(str, logs), "-o", str(out), "--scheduler", address], capsys)
         assert code == 1
-        assert json.loads((out / "fleet.json").read_text()) == local
+        _same_fleet(out, local)
     finally:
         for proc in reversed(procs):
             proc.terminate()
