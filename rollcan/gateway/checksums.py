@@ -15,8 +15,9 @@ length). Sums run over the payload with the checksum field zeroed: Toyota, Subar
 Honda (4-bit nibble sum) and VW PQ (XOR).
 
 The CRCs use 256-entry tables (`e2e.TableCrc8`, `TableCrc16`): one lookup per byte on the
-hot path. tests/gateway/test_checksums.py checks every algorithm against known answers
-(autosar-e2e's, opendbc's) and against cantools, autosar-e2e or opendbc on random payloads.
+hot path. tests/gateway/test_checksums.py checks every algorithm against cantools,
+autosar-e2e or opendbc on random payloads, and against known answers where published ones
+exist (autosar-e2e's for the profiles, opendbc's for VW MQB and Honda).
 """
 
 from __future__ import annotations

@@ -1,13 +1,14 @@
-"""The table-driven CRC-8s give crccheck's values (functional, not timed)."""
+"""The table-driven CRCs give crccheck's values (functional, not timed): e2e's CRC-8s,
+checksums' CRC-16s and the CRC-8 algorithms bound to a message with each kind of data ID."""
 
 from __future__ import annotations
 
 import random
 
 import pytest
-from crccheck.crc import Crc8Autosar, Crc8SaeJ1850
+from crccheck.crc import Crc8Autosar, Crc8SaeJ1850, Crc16CcittFalse, Crc16Xmodem
 
-from rollcan.gateway import e2e
+from rollcan.gateway import checksums, e2e
 
 LIBRARY = {"crc8_sae_j1850": Crc8SaeJ1850.calc, "crc8_autosar": Crc8Autosar.calc}
 
@@ -48,3 +49,53 @@ def test_a_plain_callable_still_works():
     assert e2e.compute_crc(data, 0, Crc8SaeJ1850.calc, 0xC2) == e2e.compute_crc(
         data, 0, e2e.crc_function("crc8_sae_j1850"), 0xC2
     )
+
+
+CATALOGUE_CHECK = {  # the CRC catalogue's check value: the CRC of b"123456789"
+    "crc8_sae_j1850": 0x4B,
+    "crc8_autosar": 0xDF,
+}
+
+
+@pytest.mark.parametrize("name", sorted(CATALOGUE_CHECK))
+def test_table_crc8_gives_the_catalogue_check_value(name):
+    assert e2e.crc_function(name)(b"123456789") == CATALOGUE_CHECK[name]
+
+
+@pytest.mark.parametrize(
+    ("table", "library", "check"),
+    [(checksums.CCITT_FALSE, Crc16CcittFalse, 0x29B1), (checksums.XMODEM, Crc16Xmodem, 0x31C3)],
+    ids=["ccitt_false", "xmodem"],
+)
+def test_table_crc16_matches_crccheck(table, library, check):
+    """The CRC-16s of profile 5 and of Hyundai's CAN FD checksum, one table lookup a byte."""
+    assert table.run(table.init, b"123456789") ^ table.xorout == check
+    rng = random.Random(16)
+    for _ in range(2000):
+        data = bytes(rng.randrange(256) for _ in range(rng.randrange(65)))
+        assert table.run(table.init, data) ^ table.xorout == library.calc(data), data.hex()
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+@pytest.mark.parametrize("kind", ["none", "byte", "list"])
+def test_bound_crc8_with_each_data_id_kind_matches_crccheck(name, kind):
+    """checksums.bind's CRC-8s on random payloads, CRC byte positions and data IDs: crccheck
+    over the payload without the CRC byte, then the data-ID byte (none, fixed, or the one of
+    16 the counter picks)."""
+    rng = random.Random(f"{name}-{kind}")
+    for _ in range(500):
+        length = rng.choice([8, 12, 16, 32, 64])
+        data = bytearray(rng.randrange(256) for _ in range(length))
+        byte = rng.randrange(length)
+        field = checksums.Field(shift=8 * byte, bits=8, big_endian=False, length=length)
+        ids = tuple(rng.randrange(256) for _ in range(16))
+        data_id = {"none": None, "byte": ids[0], "list": ids}[kind]
+        counter = rng.randrange(16)
+        p = checksums.bind(name, rng.randrange(0x800), field, data_id)
+        expected = bytearray(data)
+        del expected[byte]
+        if kind != "none":
+            expected.append(ids[counter] if kind == "list" else ids[0])
+        assert p.compute(data, counter) == LIBRARY[name](bytes(expected))
+        framed = p.apply(data, counter)
+        assert framed[byte] == LIBRARY[name](bytes(expected)) and p.ok(framed, counter)

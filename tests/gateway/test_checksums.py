@@ -1,9 +1,11 @@
 """Every named checksum against known answers and against a peer on random payloads.
 
-Known answers: autosar-e2e's test vectors for AUTOSAR E2E profiles 1, 2, 5 and 11, and
-frames recorded on real cars that opendbc's tests keep (VW MQB LWI_01, ESP_02). Peers:
-cantools' autosar.end_to_end (profiles 2, 5), autosar-e2e (1, 2, 5, 11) and opendbc's
-checksum functions (the makers' algorithms).
+Known answers: autosar-e2e's test vectors for AUTOSAR E2E profiles 1, 2, 5 and 11, frames
+recorded on real cars that opendbc's tests keep (VW MQB LWI_01, ESP_02, ESP_21: every
+counter value) and opendbc's Honda checksums of an 11- and a 29-bit ID. opendbc's tests
+hold none for Toyota, Subaru, Chrysler, VW PQ or Hyundai CAN FD: those, like the rest, are
+checked against a peer on random payloads: cantools' autosar.end_to_end (profiles 2, 5),
+autosar-e2e (1, 2, 5, 11) and opendbc's checksum functions (the makers' algorithms).
 """
 
 from __future__ import annotations
@@ -79,26 +81,63 @@ def test_profile_5_known_answers() -> None:
     assert p.apply(bytes.fromhex("0000010000000000"), 1) == bytes.fromhex("cf8d010000000000")
 
 
-@pytest.mark.parametrize(
-    ("dbc_name", "frame_id", "frames"),
-    [
-        (
-            "LWI_01",
-            0x86,
-            ["6b00bd0000000000", "ee010a0000000000", "d802a90000000000", "0303bea212000000"],
-        ),
-        (
-            "ESP_02",
-            0x101,
-            ["f2007effa12a4000", "d3017d00a20c0200", "03027a06a2494200", "fd0370fba1de0000"],
-        ),
-    ],
-)
-def test_vw_mqb_on_frames_recorded_on_a_car(dbc_name: str, frame_id: int, frames: list) -> None:
+VW_MQB_RECORDED = {  # opendbc's tests: frames recorded on a car, one for each counter value
+    "LWI_01": (
+        0x86,
+        [
+            "6b00bd0000000000", "ee010a0000000000", "d802a90000000000", "0303bea212000000",
+            "7b04312003000000", "8b05e28509000000", "6306132100000000", "6607050000000000",
+            "49080d0000000000", "5f097e6001000000", "af0a722000000000", "590b1b0000000000",
+            "a80c060000000000", "bc0d722000000000", "f90e0f0000000000", "600f62c000000000",
+        ],
+    ),
+    "ESP_02": (
+        0x101,
+        [
+            "f2007effa12a4000", "d3017d00a20c0200", "03027a06a2494200", "fd0370fba1de0000",
+            "8e047bf7a1d20100", "0f057dfda1314000", "b6067d01a20a4000", "e8077efda1124000",
+            "74087a01a2400100", "e3098100a2b50100", "ab0a7409a29f4200", "f30b8012a2940000",
+            "880c7f07a2460000", "6f0d7fffa1534000", "380e73d6a16a4000", "490f8512a2f60100",
+        ],
+    ),
+    "ESP_21": (  # one data ID per counter value
+        0xFD,
+        [
+            "66d01f8045050000", "87d11f8052050000", "cdd21f8050060000", "fdd31f8035020000",
+            "fad41f8022050000", "fdd51f8084040000", "2ed61f80f0030000", "9fd71f8000000000",
+            "1ed81f80b3030000", "61d91f806d050000", "44da1f8047020000", "86db1f803a020000",
+            "39dc1f80cb010000", "19dd1f8000000000", "8cde1f80ba040000", "fbdf1f8046000000",
+        ],
+    ),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("dbc_name", sorted(VW_MQB_RECORDED))
+def test_vw_mqb_on_frames_recorded_on_a_car(dbc_name: str) -> None:
+    frame_id, frames = VW_MQB_RECORDED[dbc_name]
     p = bind("vw_mqb", frame_id, BYTE0, tuple(VOLKSWAGEN_MQB_MEB_CONSTANTS[frame_id]))
+    assert sorted(bytes.fromhex(f)[1] & 0xF for f in frames) == list(range(16))
     for hexed in frames:
         frame = bytes.fromhex(hexed)
         assert p.ok(frame, frame[1] & 0xF), (dbc_name, hexed)
+        if len(set(VOLKSWAGEN_MQB_MEB_CONSTANTS[frame_id])) > 1:  # the data ID is the counter's
+            assert not p.ok(frame, (frame[1] + 1) & 0xF)
+
+
+@pytest.mark.parametrize(
+    ("frame_id", "answers"),
+    [(0x33D, [11, 10, 9, 8]), (0x33DA, [4, 3, 2, 1])],
+    ids=["LKAS_HUD", "LKAS_HUD_A"],
+)
+def test_honda_known_answers_of_an_11_and_a_29_bit_id(frame_id: int, answers: list) -> None:
+    """opendbc's Honda test: LKAS_HUD (0x33D) and LKAS_HUD_A (0x33DA) with LKAS_READY,
+    LKAS_STATE_CHANGE, STEERING_REQUIRED and SOLID_LANES set (payload 41 05 00 00, then the
+    2-bit counter and the 4-bit checksum in the last byte), counters 0 to 3."""
+    honda = bind("honda", frame_id, Field(shift=0, bits=4, big_endian=True, length=5), None)
+    for counter, answer in enumerate(answers):
+        frame = bytes.fromhex("41050000") + bytes([counter << 4 | answer])
+        assert honda.compute(frame, counter) == answer
+        assert honda.ok(frame, counter)
 
 
 def test_crc8_data_id_none_byte_and_list() -> None:
