@@ -251,7 +251,10 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
     elif dbc.resolve() == project_dbc_path().resolve():
         mapping = project_mapping()
         tables = mapping["inputs"]
-        shared = {**mapping.get("messages", {}), **shared}
+        # A [messages.NAME] table of the file changes the built-in one key by key (a file
+        # that sets only max_delta_counter keeps the built-in counter and checksum).
+        builtin = mapping.get("messages", {})
+        shared = {n: {**builtin.get(n, {}), **shared.get(n, {})} for n in {*builtin, *shared}}
     else:
         raise ConfigError(f"{source}: inputs: required when dbc is not the project DBC")
     for name, table in shared.items():

@@ -148,6 +148,8 @@ _LABELS = {
     "rejected": ("reason",),
     "signal_rejected": ("input", "reason"),
     "decoded_by_message": ("message",),
+    "ignored_mux": ("message",),
+    "counter_jumps": ("message",),
     "went_stale": ("input",),
     "clipped": ("signal",),
     "not_finite_out": ("signal",),

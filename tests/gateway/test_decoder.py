@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import can
+import numpy as np
 import pytest
 
 from rollcan.estimation.signals import Input
-from rollcan.gateway.config import load_database
-from rollcan.gateway.counts import Reject
+from rollcan.gateway.config import config_from_dict, load_database
+from rollcan.gateway.counts import Counts, Reject
 from rollcan.gateway.input_frame_encoder import InputFrameEncoder
+from rollcan.gateway.message_columns import FRAME_REASONS, MessageColumns
 from rollcan.gateway.step import Gateway
+from rollcan.vehicle import ConfigError
 from tests.gateway.scenario import left_turn
 
 
@@ -123,3 +126,68 @@ def test_counts_add_up(gw, encoder) -> None:
     assert c.received == len(frames)
     assert c.received == c.decoded + c.ignored + c.error_frames + c.total_rejected()
     assert c.rejected[Reject.DLC] > 0 and c.rejected[Reject.CRC] > 0
+
+
+MAX_DELTA_COUNTERS = [0, 1, 1, 3, 6, 10, 11, 14, 1]
+"""STEERING's alive counter (4 bits), frame by frame, with max_delta_counter = 3."""
+MAX_DELTA_VERDICTS = [None, None, Reject.COUNTER_REPEATED, None, None, Reject.COUNTER, None,
+                      None, None]  # fmt: skip
+"""AUTOSAR's outcomes: OK, OK, REPEATED, OKSOMELOST (+2), OKSOMELOST (+3), WRONGSEQUENCE
+(+4), OK (+1 from the frame seen last), OKSOMELOST (+3), OKSOMELOST (+3 across the wrap)."""
+
+
+def _steering_frames(config, counters: list[int]) -> list[can.Message]:
+    """STEERING frames of a left turn with the given alive counters, each CRC right."""
+    encoder = InputFrameEncoder(load_database(config.dbc), config.inputs)
+    db = load_database(config.dbc)
+    message = db.get_message_by_name("STEERING")
+    protection = encoder.protection("STEERING")
+    assert protection is not None
+    frames = []
+    for k, counter in enumerate(counters):
+        frame = encoder.encode(left_turn(2.0), k * 0.01, "STEERING")
+        values = message.decode(frame.data, decode_choices=False)
+        data = message.encode({**values, "STEERING_COUNTER": counter}, strict=False)
+        frame.data = protection.apply(data, counter)
+        frames.append(frame)
+    return frames
+
+
+def test_max_delta_counter_repeated_within_and_beyond_each_counted_by_reason(tmp_path) -> None:
+    config = config_from_dict(
+        {"messages": {"STEERING": {"max_delta_counter": 3}}}, "test", base_dir=tmp_path
+    )
+    gw = Gateway(config)
+    frames = _steering_frames(config, MAX_DELTA_COUNTERS)
+    verdicts = []
+    for k, frame in enumerate(frames):
+        before = dict(gw.counts.rejected)
+        gw.on_frame(frame, k * 0.01)
+        new = {r for r, n in gw.counts.rejected.items() if n != before.get(r, 0)}
+        verdicts.append(new.pop() if new else None)
+    assert verdicts == MAX_DELTA_VERDICTS
+    assert gw.counts.rejected == {Reject.COUNTER_REPEATED: 1, Reject.COUNTER: 1}
+    assert gw.counts.counter_jumps == {"STEERING": 4}
+    assert gw.counts.decoded == len(frames) - 2
+
+    # The columnar decoder (replay over arrays) gives the same verdicts and counts.
+    columnar = Gateway(config)
+    (state,) = [s for s in columnar.decoder.states if s.name == "STEERING"]
+    counts = Counts()
+    data = np.array([list(f.data) + [0] * (8 - len(f.data)) for f in frames], dtype=np.uint8)
+    got = MessageColumns(state, counts).receive(
+        np.arange(len(frames)) * 0.01, np.array([len(f.data) for f in frames]), data
+    )
+    assert [FRAME_REASONS.get(int(r)) for r in got.reason] == MAX_DELTA_VERDICTS
+    assert counts.rejected == gw.counts.rejected
+    assert counts.counter_jumps == gw.counts.counter_jumps
+
+
+@pytest.mark.parametrize("value", [0, 16, -1])
+def test_max_delta_counter_outside_1_to_modulo_minus_1_is_refused(tmp_path, value) -> None:
+    with pytest.raises(
+        ConfigError, match=r"max_delta_counter = -?\d+: must be an integer in \[1, 15\]"
+    ):
+        config_from_dict(
+            {"messages": {"STEERING": {"max_delta_counter": value}}}, "test", base_dir=tmp_path
+        )

@@ -106,6 +106,8 @@ def test_counters_with_labels_in_prometheus_text(tmp_path: Path) -> None:
     counts = Counts(received=7, decoded=5)
     counts.rejected[Reject.CRC] = 2
     counts.signal_rejected[("ay_m", Reject.RANGE)] = 3
+    counts.counter_jumps["STEERING"] = 4
+    counts.ignored_mux["IMU_MUX"] = 6
     stats = DaemonStats(tmp_path / "s.json", tmp_path / "p.prom", inputs=["ay_m"])
     data = stats.build("running", counts, Counts(), 1.0, 5.0, stale=["ay_m"], bus_up=True)
     stats.write(data)
@@ -114,6 +116,8 @@ def test_counters_with_labels_in_prometheus_text(tmp_path: Path) -> None:
     assert samples[("rollcan_rejected_total", (("reason", "dlc"),))] == 0
     key = ("rollcan_signal_rejected_total", (("input", "ay_m"), ("reason", "range")))
     assert samples[key] == 3
+    assert samples[("rollcan_counter_jumps_total", (("message", "STEERING"),))] == 4
+    assert samples[("rollcan_ignored_mux_total", (("message", "IMU_MUX"),))] == 6
     assert read_stats(tmp_path / "s.json")["counts"]["signal_rejected"] == {"ay_m": {"range": 3}}
     assert (tmp_path / "s.json").stat().st_mode & 0o777 == 0o644
 
