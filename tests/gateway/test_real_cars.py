@@ -27,7 +27,9 @@ from rollcan.gateway.step import Gateway, run_frames
 from rollcan.resources import checkout_root
 
 CARS = checkout_root() / "examples" / "cars"
-EXAMPLES = ["vw_mqb", "toyota_tss2", "hyundai_canfd"]
+EXAMPLES = ["vw_mqb", "toyota_tss2", "hyundai_canfd", "honda_civic"]
+UNMAPPED = {"honda_civic": {"yaw_rate", "roll_rate"}}
+"""What a car's DBC has no signal for (the rest: the roll rate only)."""
 DURATION = 6.0  # s
 
 
@@ -105,7 +107,8 @@ def test_a_drive_packed_by_opendbc_decodes_to_the_truth_with_no_rejection(car) -
     counts = gw.counts
     assert counts.decoded == counts.received == len(frames)
     assert not counts.rejected and not counts.signal_rejected and counts.ignored == 0
-    assert len({m.name for m in config.inputs}) >= 8  # all but the roll rate
+    unmapped = UNMAPPED.get(config.source.split("/")[-2], {"roll_rate"})
+    assert len({m.name for m in config.inputs}) == 9 - len(unmapped)
 
     replay = Gateway(config)
     results = list(run_frames(replay, frames))
@@ -133,14 +136,16 @@ def test_one_checksum_one_counter_one_length_corrupted_are_exactly_those_rejecti
     corrupted[i] = _with_data(corrupted[i], field.write(data, field.read(data) ^ 1))
     expected = {Reject.CRC: 1, Reject.DLC: 1}
     if counted is not None:
-        # The message's last frame, its counter moved by 5 and its checksum made right
-        # by opendbc (a later frame would be one more jump back).
+        # The message's last frame, its counter moved on to jump by max_delta_counter + 1
+        # from the frame before, its checksum made right by opendbc (a later frame would
+        # jump back).
         j = index_of(counted.message, last=True)
         message = db.get_message_by_name(counted.message)
         counter = message.decode(bytes(frames[j].data))[counted.counter_signal]
         values = physical(config, frames[j].timestamp)[counted.message]
         modulo = 1 << message.get_signal_by_name(counted.counter_signal).length
-        values[counted.counter_signal] = (counter + 5) % modulo
+        assert counted.max_delta_counter + 1 < modulo
+        values[counted.counter_signal] = (counter + counted.max_delta_counter) % modulo
         _, data, _ = CANPacker(str(config.dbc)).make_can_msg(counted.message, 0, values)
         corrupted[j] = _with_data(frames[j], data)
         expected[Reject.COUNTER] = 1
