@@ -1,12 +1,13 @@
 """`rollcan monitor`: a live view of rollcan's output frames on any bus, for benches.
 
-It receives only ROLLCAN_STATE and ROLLCAN_WARNING (python-can filters; the names and DBC
-are the config's [output]), decodes them with cantools, checks their CRC and alive
-counter as a receiving ECU would, and shows roll, roll rate, v_y, v_x, the rollover
-index, time to rollover, warning level, sources, fault bits, each message's frame rate
-and the age of its last frame. On a terminal the view is redrawn in place with plain
-ANSI escapes (cursor up, clear line); otherwise one line per refresh, for logs and
-scripts. `once` prints one view as soon as both messages have been seen.
+It receives only ROLLCAN_STATE and ROLLCAN_WARNING (python-can filters; the names, DBC,
+J1939 IDs, checksum and counter signals are the config's [output], taken from the output
+encoder so that they are the ones rollcan sends with), decodes them with cantools, checks
+their checksum and alive counter as a receiving ECU would, and shows roll, roll rate, v_y,
+v_x, the rollover index, time to rollover, warning level, sources, fault bits, each
+message's frame rate and the age of its last frame. On a terminal the view is redrawn in
+place with plain ANSI escapes (cursor up, clear line); otherwise one line per refresh, for
+logs and scripts. `once` prints one view as soon as both messages have been seen.
 """
 
 from __future__ import annotations
@@ -21,15 +22,15 @@ from typing import Any, TextIO
 import can
 from cantools.database.can import Message
 
-from rollcan.gateway import e2e
 from rollcan.gateway.buslink import open_can_bus
+from rollcan.gateway.checksums import Protection
 from rollcan.gateway.config import GatewayConfig, decode_numbers, load_database
-from rollcan.gateway.output_encoder import FAULT_SIGNALS
+from rollcan.gateway.counts import Counts
+from rollcan.gateway.output_encoder import FAULT_SIGNALS, OutputEncoder
 
 RATE_WINDOW = 1.0
 """s of frames the shown frame rate is averaged over."""
 
-_CRC = e2e.crc_function("crc8_sae_j1850")  # the encoder's (docs/gateway.md, "Outputs")
 _FAULT_NAMES = {name: name.removeprefix("Fault") for name in FAULT_SIGNALS.values()}
 
 
@@ -38,6 +39,9 @@ class MessageView:
     """What was received of one output message; times in s of the monitor's clock."""
 
     message: Message
+    protection: Protection
+    """The checksum the output encoder sets (algorithm, field, data ID, frame ID)."""
+    counter_signal: str
     frames: int = 0
     crc_errors: int = 0
     counter_errors: int = 0
@@ -48,21 +52,19 @@ class MessageView:
 
     def receive(self, data: bytes, now: float) -> None:
         """Decode and check one frame received at `now`."""
-        name = self.message.name
         self.frames += 1
         self.last = now
         self._arrivals.append(now)
-        crc_byte = self.message.get_signal_by_name(f"{name}_CRC").start // 8
         if len(data) != self.message.length:
             self.crc_errors += 1
             return
-        if data[crc_byte] != e2e.compute_crc(data, crc_byte, _CRC, self.message.frame_id & 0xFF):
-            self.crc_errors += 1
         self.values = decode_numbers(self.message, data)
-        counter = int(self.values[f"{name}_COUNTER"])
-        modulo = 1 << self.message.get_signal_by_name(f"{name}_COUNTER").length
-        if not e2e.counter_ok(self._counter, counter, modulo):
-            self.counter_errors += 1
+        counter = int(self.values[self.counter_signal])
+        if not self.protection.ok(data, counter):
+            self.crc_errors += 1
+        modulo = 1 << self.message.get_signal_by_name(self.counter_signal).length
+        if self._counter is not None and counter != (self._counter + 1) % modulo:
+            self.counter_errors += 1  # rollcan's encoder steps its counters by exactly 1
         self._counter = counter
 
     def rate(self, now: float) -> float:
@@ -83,12 +85,14 @@ class OutputMonitor:
     """Decodes rollcan's two output messages; `lines(now)` is the current view."""
 
     def __init__(self, config: GatewayConfig) -> None:
-        db = load_database(config.output.dbc)
-        self.state = MessageView(db.get_message_by_name(config.output.state_message))
-        self.warning = MessageView(db.get_message_by_name(config.output.warning_message))
+        encoder = OutputEncoder(load_database(config.output.dbc), config.output, Counts())
+        views = []
+        for out in (encoder.state, encoder.warning):
+            views.append(MessageView(out.message, out.protection, out.counter_signal))
+        self.state, self.warning = views
         self._by_id = {
-            (v.message.frame_id, bool(v.message.is_extended_frame)): v
-            for v in (self.state, self.warning)
+            (out.frame_id, out.is_extended_id): view
+            for out, view in zip((encoder.state, encoder.warning), views, strict=True)
         }
 
     def can_filters(self) -> list[dict[str, Any]]:

@@ -12,11 +12,12 @@ import can
 import pytest
 
 from rollcan.cli import main
-from rollcan.gateway.config import GatewayConfig, with_bus
+from rollcan.gateway.config import GatewayConfig, config_from_dict, with_bus
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.monitor import OutputMonitor, run_monitor
 from rollcan.gateway.notify import SystemdNotifier
 from rollcan.gateway.step import Gateway
+from tests.gateway.maker_layouts import LAYOUTS, maker_dbc, output_keys
 from tests.gateway.scenario import left_turn, synthesise
 
 
@@ -133,3 +134,32 @@ def test_cli_monitor_once(config: GatewayConfig, capsys) -> None:
         )
     assert status == 0
     assert "ROLLCAN_WARNING" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("maker", sorted(LAYOUTS))
+def test_outputs_with_a_makers_checksum_and_j1939_ids_are_checked_as_sent(
+    tmp_path, maker: str
+) -> None:
+    """The monitor takes the [output]'s IDs, checksum and counter signals, not the project
+    DBC's: frames with a car maker's checksum on J1939 IDs pass, a flipped bit does not."""
+    layout = LAYOUTS[maker]
+    output = {**output_keys(layout, maker_dbc(layout, tmp_path)), "source_address": 0x80,
+              "priority": 6, "state_pgn": 0xFF10, "warning_pgn": 0xFF11}  # fmt: skip
+    config = config_from_dict({"output": output}, "test", base_dir=tmp_path)
+    gateway = Gateway(config)
+    frames = [f for k in range(20) for f in gateway.step(0.01 * k, 0.01).frames]
+    assert all(f.is_extended_id and f.arbitration_id & 0xFF == 0x80 for f in frames)
+    monitor = OutputMonitor(config)
+    assert {f["can_id"] for f in monitor.can_filters()} == {f.arbitration_id for f in frames}
+    for k, f in enumerate(frames):
+        assert monitor.on_frame(f, 0.01 * k)
+    assert monitor.complete and monitor.fields()["level"]
+    for view in (monitor.state, monitor.warning):
+        assert (view.frames, view.crc_errors, view.counter_errors) == (20, 0, 0)
+    last = frames[-2]
+    data = bytearray(last.data)
+    data[layout.first_data_bit // 8 + 1] ^= 0x01  # a data bit, not the checksum
+    bad = can.Message(arbitration_id=last.arbitration_id, data=data, is_extended_id=True,
+                      is_fd=last.is_fd)  # fmt: skip
+    monitor.on_frame(bad, 1.0)
+    assert monitor.state.crc_errors == 1
