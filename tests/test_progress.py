@@ -109,10 +109,26 @@ def test_replay_reports_its_progress_on_a_terminal(tmp_path, long_log) -> None:
 
 
 def test_simulate_reports_the_simulated_time_on_a_terminal() -> None:
+    """Each report of the simulator says how much of the manoeuvre is done and what is
+    left; a clock that ticks 0.1 s a call keeps the reports independent of the machine."""
     scenarios = pytest.importorskip("rollcan.sim.scenarios", reason="needs rollcan[sim]")
+
+    clock = Clock()
+
+    def ticking() -> float:
+        clock.now += 0.1
+        return clock.now
+
+    man = scenarios.manoeuvre_for("straight")
     with terminal() as (tty, screen):
-        scenarios.run_scenario("straight", progress=tty)
+        # a report every 1,000 calls of the clock: a dozen lines, well within the pty's buffer
+        bar = Progress("simulate straight", tty, interval=100.0, clock=ticking)
+        scenarios.simulate(scenarios.Plant(scenarios.PlantConfig(vehicle=3)), man, progress=bar)
+        bar.done()
         text = _screen(screen)
     reports = re.findall(r"simulate straight: +(\d+\.\d)% ([\d.]+) of 20 s", text)
-    assert reports, text
-    assert "ETA" in text
+    assert len(reports) >= 5, text
+    done = [float(p) for p, _ in reports]
+    assert min(done) < 20.0 and max(done) > 90.0
+    assert all(abs(float(p) - 100.0 * float(t) / 20.0) < 0.6 for p, t in reports)
+    assert "ETA" in text and text.endswith("\n")
