@@ -44,7 +44,7 @@ from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from rollcan.vehicle import ConfigError, DrivenAxle, G, VehicleParams, toml_value
+from rollcan.vehicle import ConfigError, DrivenAxle, G, VehicleParams, check_keys, toml_value
 
 
 @dataclass(frozen=True, slots=True)
@@ -167,10 +167,7 @@ def vehicle_from_spec(spec: SpecSheet) -> VehicleParams:
 
 def spec_from_dict(data: dict[str, Any], source: str = "spec") -> SpecSheet:
     """A SpecSheet from a TOML table; unknown or missing keys are an error."""
-    known = {f.name for f in fields(SpecSheet)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {sorted(known)}")
+    check_keys(data, SpecSheet, source)
     try:
         return SpecSheet(**data)
     except TypeError as exc:

@@ -51,6 +51,15 @@ class ConfigError(ValueError):
     """
 
 
+def check_keys(data: dict[str, Any], table: type[Any], source: str) -> None:
+    """ConfigError naming `source` and the keys of `data` that are no field of the
+    dataclass `table`, with the known ones."""
+    known = {f.name for f in fields(table)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {sorted(known)}")
+
+
 @dataclass(frozen=True, slots=True)
 class RollCoefficients:
     """Coefficients of the 1-DOF roll model, eq. (6): phi'' + c_r1 phi' + c_r2 phi = d_r1 a_y,m.
@@ -199,10 +208,7 @@ def validate(v: VehicleParams) -> None:
 
 def vehicle_from_dict(data: dict[str, Any], source: str = "vehicle") -> VehicleParams:
     """Build parameters from a TOML table; unknown keys are an error, missing keys default."""
-    known = {f.name for f in fields(VehicleParams)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {sorted(known)}")
+    check_keys(data, VehicleParams, source)
     kwargs = dict(data)
     if "driven_axle" in kwargs:
         try:

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
-from rollcan.vehicle import ConfigError
+from rollcan.vehicle import ConfigError, check_keys
 
 _DEG = math.pi / 180.0
 PRIMARY_POLICIES = ("paper", "rollcan")
@@ -155,10 +155,7 @@ class EstimatorConfig:
 
 def estimator_config_from_dict(data: dict[str, Any], source: str = "estimator") -> EstimatorConfig:
     """Build settings from a TOML table; unknown keys are an error, missing keys default."""
-    known = {f.name for f in fields(EstimatorConfig)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"{source}: unknown key(s) {', '.join(unknown)}; known: {sorted(known)}")
+    check_keys(data, EstimatorConfig, source)
     try:
         return EstimatorConfig(**data)
     except (ConfigError, TypeError) as exc:
