@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 from rollcan.offline.evaluate import read_columns
 
@@ -57,12 +58,7 @@ def plot_run(
     panel(axes[2, 1], "v_y (m/s)", "vy", 1.0, [("vy_old", "C1-"), ("vy_new", "C0--")])
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=90)
-    plt.close(fig)
-    return out_png
+    return _save(fig, out_png)
 
 
 def plot_primary(
@@ -108,6 +104,13 @@ def plot_primary(
     levels.set_yticks([0, 1, 2, 3], ["NONE", "CAUTION", "WARNING", "CRITICAL"], fontsize=8)
     levels.legend(loc="lower right", fontsize=8)
     ax.set_xlabel("t (s)")
+    return _save(fig, out_png)
+
+
+def _save(fig: Any, out_png: str | Path) -> Path:
+    """Lay out `fig`, write it to `out_png` (its folder made) and close it; the PNG path."""
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)

@@ -141,25 +141,27 @@ def test_the_adapted_model_is_used_where_it_is_known_better_or_the_file_is_refut
     assert choose(TRUE, data_sheet, None).coefficients == TRUE
 
 
+def turning(a: float, p: float) -> Inputs:
+    """The bank's inputs at 20 m/s with lateral acceleration `a` and roll rate `p`."""
+    return Inputs(
+        wheel_fl=20,
+        wheel_fr=20,
+        wheel_rl=20,
+        wheel_rr=20,
+        ay_m=float(a),
+        roll_rate=float(p),
+        yaw_rate=float(a) / 20.0,
+        valid=ALL_INPUTS,
+    )
+
+
 def test_the_bank_switches_to_the_adapted_model_and_keeps_it_across_a_restart():
     # a calibration that is 16 % off in gain: refuted by what the drive shows
     vehicle = VehicleParams(roll=RollCoefficients(d_r1=2.0, c_r1=12.0, c_r2=220.0))
     ay_m, p_m, _ = drive(120.0)
     bank = EstimatorBank(vehicle, CONFIG)
     for a, p in zip(ay_m, p_m, strict=True):
-        s = bank.step(
-            Inputs(
-                wheel_fl=20,
-                wheel_fr=20,
-                wheel_rl=20,
-                wheel_rr=20,
-                ay_m=float(a),
-                roll_rate=float(p),
-                yaw_rate=float(a) / 20.0,
-                valid=ALL_INPUTS,
-            ),
-            DT,
-        )
+        s = bank.step(turning(a, p), DT)
     assert s.roll_adapted and not s.adaptation_fault
     gain = roll_parameters(bank.e5.coefficients)[0]
     assert gain == pytest.approx(roll_parameters(TRUE)[0], rel=0.02)
@@ -179,21 +181,9 @@ def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
     vehicle = VehicleParams(roll=RollCoefficients(d_r1=2.0, c_r1=12.0, c_r2=220.0))
     ay_m, p_m, _ = drive(60.0)
 
-    def inputs(a: float, p: float) -> Inputs:
-        return Inputs(
-            wheel_fl=20,
-            wheel_fr=20,
-            wheel_rl=20,
-            wheel_rr=20,
-            ay_m=float(a),
-            roll_rate=float(p),
-            yaw_rate=float(a) / 20.0,
-            valid=ALL_INPUTS,
-        )
-
     bank = EstimatorBank(vehicle, CONFIG)
     for a, p in zip(ay_m, p_m, strict=True):
-        bank.step(inputs(a, p), DT)
+        bank.step(turning(a, p), DT)
     learnt, choice = bank.adaptation_state(), bank.roll_choice
     assert any(choice.adapted) and bank.last.e5_phi != 0.0
     bank.reset()
@@ -203,4 +193,4 @@ def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
     fresh.restore_adaptation(learnt)
     assert fresh.roll_choice == bank.roll_choice  # chosen on what was learnt up to the reset
     for a, p in zip(ay_m[:500], p_m[:500], strict=True):
-        assert bank.step(inputs(a, p), DT) == fresh.step(inputs(a, p), DT)
+        assert bank.step(turning(a, p), DT) == fresh.step(turning(a, p), DT)
