@@ -43,8 +43,8 @@ def run(cache_dir: Path, seconds: float = 60.0, repeats: int = 5) -> list[Figure
     config = load_config(None)
 
     def fresh() -> Gateway:
-        # Fresh counters each run (no counter rejects); built outside the timing: a Gateway
-        # takes about 20 ms to build (DBCs, estimator bank), 2 us a frame of 10,500.
+        # Fresh counters each run (no counter rejects); built outside the timing: building
+        # a Gateway (DBCs, estimator bank) is not decoding.
         return Gateway(config)
 
     def rollcan(batch: list, gw: Gateway) -> None:

@@ -146,26 +146,17 @@ class BusLink:
         """Hand the frames received up to `now` to on_frame (at most DRAIN_MAX); how many.
 
         Called by the loop right before each step with the step's deadline as `now`, which
-        is also the arrival time given to every frame of the drain. Step k thus sees the
-        frames received before deadline k, as run_frames feeds a replay everything
-        stamped at or before its step time. The loop wakes a little after the deadline
-        (0.1-0.3 ms, several ms on a loaded machine, and a drain can be descheduled): a
-        frame stamped after the deadline waits for the first step whose deadline is at
-        or after its stamp, and so does every frame after it (the order is kept, which
-        the alive counter checks). The virtual bus and SocketCAN stamp frames on the
-        wall clock (time.time(): the sender's send time, the kernel's receive time). A
-        frame stamped on another clock (some interfaces use the adapter's), behind the
-        wall clock or more than HOLD_MAX ahead of it, is used by the step that drains it.
-
-        Staleness is judged at step resolution: a frame that came just after a deadline
-        counts as received at the next one, up to one period late, so an input that
-        stops goes stale at most one step later than a replay of the same log shows.
-
-        Between two drains the frames wait in the interface's receive queue (on SocketCAN
-        the socket's receive buffer, holding only the mapped IDs; python-can's virtual bus
-        queues without limit). The kernel's default buffer holds a few hundred frames,
-        many periods of a busy bus's mapped traffic; what a stall can fill is worked out
-        in docs/performance.md ("Receive buffer").
+        is also the arrival time given to every frame of the drain: step k sees the frames
+        received before deadline k, as run_frames gives a replay everything stamped at or
+        before its step time. The loop wakes a little after the deadline, so a frame
+        stamped after it waits for the first step whose deadline is at or after its stamp,
+        and so does every frame behind it (the order is kept: the alive counter checks
+        it), and an input that stops goes stale at most one step later than a replay of
+        the same log shows. Stamps are on the wall clock (the virtual bus's send time, the
+        kernel's receive time); a frame stamped on another clock (behind the wall clock,
+        or more than HOLD_MAX ahead of it) is used by the step that drains it. Between
+        drains the frames wait in the interface's receive queue (docs/performance.md,
+        "Receive buffer": what a stall can fill).
 
         A receive error closes the bus, marks FaultBus and counts a bus error; the link
         thread reopens it after the back-off (or the link ends if exit_on_error).

@@ -1,11 +1,9 @@
 """Running a manoeuvre on the plant: settle, then integrate and record at 500 Hz.
 
 scipy's `solve_ivp` (RK45, rtol 1e-6, atol 1e-8, steps up to 10 ms), sampled every 2 ms
-from its dense output, with events ending a run. Measured on the fishhook (4.7 s, after the
-same settling): RK45 needs 4 250 model calls, fixed-step RK4 at 1 kHz (`rk4_step`, kept as
-the reference, tests/sim/test_integrator.py) 18 800; CPU time 0.38 s for `simulate`
-(including dx/dt at each recorded point, one more call per 2 ms) against 0.66 s for RK4;
-they differ by at most 1.5e-5 m/s in v_y, 1e-5 rad/s in yaw rate, 2e-6 rad in roll.
+from its dense output, with events ending a run: far fewer model calls than fixed-step
+RK4 at 1 kHz (`rk4_step`, kept as the reference), which it matches through the fishhook's
+steer (tests/sim/test_integrator.py).
 """
 
 from __future__ import annotations

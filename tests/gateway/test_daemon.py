@@ -162,12 +162,9 @@ def _live_equals_offline(project_config, channel, log, p90, roll_tolerance):
     #    left turn 0.01 deg). Check 2 is the exact one. `wall` maps monotonic to log time.
     #    Measured here (6 runs): median miss 0; 90th percentile up to 0.16 deg on the
     #    DLC, 0.01 on the left turn; maximum up to 0.48 deg on the DLC, 0.04 on the left
-    #    turn, and 1.6 deg on the DLC right after a 150 ms stall. Again with reception in
-    #    the loop (BusLink.drain), alternating with the receive thread on the same
-    #    machine: DLC p90 0.01-0.18 deg (receive thread 0.01-0.29), left turn p90 <= 0.03
-    #    for both. Before the drain held back frames stamped after the step's deadline,
-    #    the DLC p90 was 0.07-0.39: a late wake-up let a step use frames a replay gives
-    #    to the next step.
+    #    turn, and 1.6 deg on the DLC right after a 150 ms stall. The drain holds back
+    #    frames stamped after the step's deadline: else a late wake-up lets a step use
+    #    frames a replay gives to the next step.
     #    The recorder's frames carry their send time (the virtual bus stamps each frame
     #    with time.time() as it is sent, which in one process is its arrival time); not
     #    the daemon's on_frame times, which are the deadlines of the steps that drained

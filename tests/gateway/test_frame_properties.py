@@ -158,7 +158,7 @@ def _run(config, events) -> tuple[Gateway, list]:
     return gw, results
 
 
-@settings(max_examples=200)  # 20 ms an example, most of it building the Gateway
+@settings(max_examples=200)  # fewer: each example builds a Gateway
 @given(st.data())
 def test_any_traffic_is_counted_once_and_only_valid_values_reach_the_estimators(
     project_config, data

@@ -56,7 +56,7 @@ def test_rollcan_outputs_with_a_makers_checksum_pass_opendbcs_parser(tmp_path, m
 
 def test_the_default_output_checksum_is_unchanged(project_config) -> None:
     """No [output] checksum keys: CRC-8 SAE J1850 over bytes 1..7 then the frame ID's low
-    byte, in byte 0 (the project DBC's comment), as before the keys existed."""
+    byte, in byte 0 (the project DBC's comment)."""
     from crccheck.crc import Crc8SaeJ1850
 
     gw = Gateway(project_config)

@@ -205,7 +205,7 @@ def test_a_two_channel_log_replays_one_channel_and_writes_on_it(fishhook, tmp_pa
     both.write_text("".join(f"{line}\n{line.replace(' can0 ', ' can1 ')}\n" for line in lines))
     assert " can0 " in lines[0]
     mixed = replay(both, tmp_path / "mixed", progress=None).as_dict()
-    assert sum(mixed["frames_rejected"].values()) > 100  # the "N rejected (counter)"
+    assert sum(mixed["frames_rejected"].values()) > 100  # each repeat: a counter reject
     assert main(["replay", str(both), "--channel", "can1", "-o", str(tmp_path / "one")]) == 0
     one = json.loads((tmp_path / "one" / "summary.json").read_text())
     single = replay(fishhook.log, tmp_path / "single", progress=None).as_dict()

@@ -1,12 +1,12 @@
 """The replayed scenario, slowed down for the emulated guest, and the config to match.
 
 The simulator's fishhook sends about 350 frames/s. Python in the emulated guest runs
-about 50x slower than on the host (imports, python-can recv + decode: ~3 ms a frame),
-and at that rate canplayer, candump and the daemon saturate its one CPU: the daemon's
-socket overflows and it (rightly) rejects the gaps as counter errors. 4x slower still
-saturated it whenever the host was busy (steps fell to 3/s of 10). So the log is replayed
-SLOWDOWN times slower (every timestamp stretched: about 45 frames/s), and the daemon gets
-a mapping whose message periods (and so staleness timeouts) are stretched the same way.
+tens of times slower than on the host, and at that rate canplayer, candump and the daemon
+saturate its one CPU: the daemon's socket overflows and it (rightly) rejects the gaps as
+counter errors; a log slowed only a few times still saturates it when the host is busy.
+So the log is replayed SLOWDOWN times slower (every timestamp stretched: about 45
+frames/s), and the daemon gets a mapping whose message periods (and so staleness
+timeouts) are stretched the same way.
 The offline replay runs over the same slowed log with the same config.
 """
 

@@ -2,13 +2,13 @@
 
 One daemon serves the whole module, in file order: a scenario replayed with canplayer,
 then malformed frames, unrelated traffic, a link outage, and SIGTERM last. The VM runs
-10-30x slower than the host, so the daemon runs at 10 Hz (rate_hz in its config) rather
-than 100 Hz, and canplayer replays the simulator's fishhook 8x slower than recorded
-(tests/vm/scenario.py: about 45 instead of 350 frames/s, message periods and timeouts
-stretched to match). Comparisons are of function (values, levels, counts), never of
-host-speed timing, except that sending resumes within 1 s of the link returning, and
-SIGTERM ends the daemon within GUEST_SLOWDOWN times the host's promise of 1 s (which
-tests/gateway/test_cli_run.py holds on the host).
+an order of magnitude or more slower than the host, so the daemon runs at 10 Hz (rate_hz
+in its config) rather than 100 Hz, and canplayer replays the simulator's fishhook 8x
+slower than recorded (tests/vm/scenario.py: about 45 instead of 350 frames/s, message
+periods and timeouts stretched to match). Comparisons are of function (values, levels,
+counts), never of host-speed timing, except that sending resumes within 1 s of the link
+returning, and SIGTERM ends the daemon within GUEST_SLOWDOWN times the host's promise of
+1 s (which tests/gateway/test_cli_run.py holds on the host).
 """
 
 from __future__ import annotations
@@ -329,9 +329,8 @@ def test_sending_resumes_within_a_second_of_the_link_returning(outage: Outage) -
 
 
 GUEST_SLOWDOWN = 10.0
-"""How much longer the emulated guest may take than the host: Python there runs 10-50x
-slower than on the host. SIGTERM took 1.20 s in the guest twice, on an idle
-machine; the host's exit is the 1 s promise itself."""
+"""How much longer the emulated guest may take than the host, where Python runs an order
+of magnitude or more slower; the host's exit is the 1 s promise itself."""
 
 
 def test_sigterm_ends_the_daemon_with_status_0_in_guest_time(daemon: Daemon) -> None:
