@@ -73,9 +73,10 @@ HISTORY = (
     r"|\bformerly\b|\bany ?more\b|\bthe old (code|version|way)\b"
 )
 _UNIT = r"[\d.]+ ?(ns|us|µs|ms|s)\b"
+_SHORT = r"[\d.]+ ?(ns|us|µs|ms)\b"  # a cost per call (a fake clock's tick is seconds)
 TIMING = (
     rf"(takes|took|costs?|~) ?(about )?{_UNIT}"
-    rf"|{_UNIT} (a|an|per|each) (step|frame|call|message|iteration|example|row|wake-up)\b"
+    rf"|{_SHORT} (a|an|per|each) (step|frame|call|message|iteration|example|row|wake-up)\b"
     r"|\bCPU time [\d.]|\b[\d.]+(-[\d.]+)?x (slower|faster)\b|\bmeasured (now|today)\b"
 )
 
