@@ -4,8 +4,11 @@
   (the columnar path, the default), and with --per-frame; wall and CPU time of the child
   (getrusage), frames/s and times real time, against the baseline (python-can LogReader +
   cantools decode of every frame, in this process, right after);
-- fleet: 16 copies of the ten-minute bench log, `--workers 1` against `--workers 2`
-  (wall time of the whole command);
+- fleet: 16 copies of the ten-minute bench log, `--workers 1` against `--workers 2`, then
+  `--scheduler` on a Dask LocalCluster of two one-thread worker processes and on a `dask
+  scheduler` with two `dask worker` processes on 127.0.0.1 (each cluster started before
+  the timing; wall time of the whole command), and whether each run's fleet.json is the
+  `--workers 1` run's byte for byte;
 - peak RSS of `rollcan replay` on a log of about 2 GB (the one-hour log written over and
   over, each copy's stamps moved on by its length), the child's ru_maxrss.
 
@@ -57,7 +60,8 @@ def child(args: list[str]) -> dict[str, float]:
     """
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # cwd: `python -m rollcan` imports the rollcan of this checkout.
+    proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
     peak = 0.0
     while proc.poll() is None:
         hwm = _peak_rss_mb(proc.pid)
@@ -107,15 +111,30 @@ def fleet(cache: Path, repeats: int) -> dict:
         target = logs / f"drive{k:02d}.log"
         if not target.exists():
             shutil.copy(log, target)
+    from distributed import LocalCluster
+
+    from rollcan.offline.fleet import dask_processes
+
+    def run(key: str, how: list[str]) -> dict:
+        out = cache / f"fleet-out-{key}"
+        shutil.rmtree(out, ignore_errors=True)
+        result = child([*ROLLCAN, "replay", str(logs), "-o", str(out), *how])
+        result["fleet_json"] = (out / "fleet.json").read_bytes()
+        shutil.rmtree(out, ignore_errors=True)
+        return result
+
     runs = []
     for _ in range(repeats):
-        row = {}
-        for workers in (1, 2):
-            out = cache / f"fleet-out-{workers}"
-            shutil.rmtree(out, ignore_errors=True)
-            row[workers] = child(
-                [*ROLLCAN, "replay", str(logs), "-o", str(out), "--workers", str(workers)]
-            )
+        row = {str(w): run(str(w), ["--workers", str(w)]) for w in (1, 2)}
+        with LocalCluster(
+            n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None
+        ) as cluster:
+            row["localcluster"] = run("localcluster", ["--scheduler", cluster.scheduler_address])
+        with dask_processes(2) as address:
+            row["scheduler"] = run("scheduler", ["--scheduler", address])
+        reference = row["1"].pop("fleet_json")
+        for result in row.values():
+            result["same_fleet_json"] = result.pop("fleet_json", reference) == reference
         runs.append(row)
     return {"logs": 16, "log_seconds_each": 600.0, "runs": runs}
 
@@ -212,26 +231,40 @@ def figures(result: dict) -> list[Figure]:
         ]
     if "fleet" in result:
         runs = result["fleet"]["runs"]
-        one = Figure(
-            "6 fleet",
-            "16 ten-minute logs, --workers 1, wall",
-            "s",
-            [x["1"]["wall"] if "1" in x else x[1]["wall"] for x in runs],
+        how = {
+            "1": "--workers 1",
+            "2": "--workers 2",
+            "localcluster": "Dask LocalCluster, 2 worker processes",
+            "scheduler": "dask scheduler + 2 dask worker processes",
+        }
+        walls = {
+            key: Figure(
+                "6 fleet", f"16 ten-minute logs, {name}, wall", "s", [x[key]["wall"] for x in runs]
+            )
+            for key, name in how.items()
+            if key in runs[0]
+        }
+        figs += walls.values()
+        figs.append(
+            Figure(
+                "6 fleet",
+                "speedup --workers 2 / --workers 1",
+                "x",
+                [a / b for a, b in zip(walls["1"].runs, walls["2"].runs, strict=True)],
+                note="each pair run back to back",
+            )
         )
-        two = Figure(
-            "6 fleet",
-            "16 ten-minute logs, --workers 2, wall",
-            "s",
-            [x["2"]["wall"] if "2" in x else x[2]["wall"] for x in runs],
-        )
-        speedup = Figure(
-            "6 fleet",
-            "speedup --workers 2 / --workers 1",
-            "x",
-            [a / b for a, b in zip(one.runs, two.runs, strict=True)],
-            note="each pair run back to back",
-        )
-        figs += [one, two, speedup]
+        if "scheduler" in runs[0]:
+            differ = [sum(not r["same_fleet_json"] for r in x.values()) for x in runs]
+            figs.append(
+                Figure(
+                    "6 fleet",
+                    "runs whose fleet.json differs from --workers 1's",
+                    "runs",
+                    differ,
+                    note="per repeat, of --workers 2, LocalCluster, scheduler + 2 workers",
+                )
+            )
     if "rss" in result:
         r = result["rss"]
         figs.append(

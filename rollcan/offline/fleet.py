@@ -14,18 +14,24 @@ a log whose entry matches both is not replayed again. A log that fails (unreadab
 frames, a worker lost) is an entry with its reason; the others go on.
 
 Logs are paths the workers can see, or fsspec URLs (copied to a local temporary file on
-the worker first); OUT must be a directory every worker can write.
+the worker first); OUT must be a directory every worker can write. `dask_processes`
+starts a scheduler and workers on 127.0.0.1, to try a cluster run on one machine.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
 import shutil
+import socket
+import subprocess
+import sys
 import tempfile
-from collections.abc import Callable, Iterable
+import time
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -309,6 +315,52 @@ def run_fleet(
     write_tables(pa, summary, out)
     (out / "fleet.md").write_text(report(summary))
     return summary
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def dask_processes(workers: int = 2, timeout: float = 60.0) -> Iterator[str]:
+    """A `dask scheduler` and `workers` `dask worker` processes (one thread each) on
+    127.0.0.1, as a cluster's machines would run them (the `dask` command beside this
+    interpreter); yields the scheduler's address once every worker has joined (or raises
+    after `timeout` s), and ends the processes after."""
+    distributed = needs("distributed")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = str(Path(sys.executable).parent / "dask")
+    local = ["--host", "127.0.0.1", "--no-dashboard"]
+    scheduler = [dask, "scheduler", "--port", str(port), *local]
+    procs = [subprocess.Popen(scheduler, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(workers):
+            worker = [dask, "worker", address, "--nthreads", "1", *local]
+            procs.append(
+                subprocess.Popen(worker, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            )
+        deadline = time.monotonic() + timeout
+        while True:
+            try:  # the scheduler may not listen yet: connecting fails until it does
+                with distributed.Client(address, timeout=5) as client:
+                    client.wait_for_workers(workers, timeout=max(1.0, deadline - time.monotonic()))
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.5)
+        yield address
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
 
 
 def _result(future: Any, log: str, name: str) -> dict:

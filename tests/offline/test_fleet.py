@@ -6,17 +6,13 @@ from __future__ import annotations
 import gzip
 import json
 import shutil
-import socket
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
 
 from rollcan.cli import main
-from rollcan.offline.fleet import ENTRY_FILE, expand, names
+from rollcan.offline.fleet import ENTRY_FILE, dask_processes, expand, names
 from rollcan.sim.scenarios import generate
 
 
@@ -116,12 +112,6 @@ def test_names_are_unique_and_lists_and_directories_expand(tmp_path) -> None:
     assert expand([str(tmp_path)]) == [str(tmp_path / "x.log")]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _local_summary(logs, tmp_path, capsys) -> bytes:
     """fleet.json of the local workers' run, as written."""
     out = tmp_path / "local"
@@ -155,66 +145,11 @@ def test_a_dask_local_cluster_gives_the_same_summary_bit_for_bit(logs, tmp_path,
 @pytest.mark.slow  # a scheduler and two worker processes
 def test_a_dask_scheduler_and_two_workers_give_the_same_summary(logs, tmp_path, capsys):
     local = _local_summary(logs, tmp_path, capsys)
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    bin_dir = Path(sys.executable).parent
-    procs = [
-        subprocess.Popen(
-            [
-                str(bin_dir / "dask"),
-                "scheduler",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(port),
-                "--no-dashboard",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-    ]
-    try:
-        for _ in range(2):
-            procs.append(
-                subprocess.Popen(
-                    [
-                        str(bin_dir / "dask"),
-                        "worker",
-                        address,
-                        "--nthreads",
-                        "1",
-                        "--no-dashboard",
-                        "--host",
-                        "127.0.0.1",
-                    ],
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                )
-            )
-        from distributed import Client
-
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                with Client(address, timeout=5) as client:
-                    client.wait_for_workers(2, timeout=max(1, deadline - time.monotonic()))
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.5)
+    with dask_processes(2) as address:
         out = tmp_path / "cluster"
         code, _ = fleet([*map(str, logs), "-o", str(out), "--scheduler", address], capsys)
-        assert code == 1
-        _same_fleet(out, local)
-    finally:
-        for proc in reversed(procs):
-            proc.terminate()
-        for proc in procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+    assert code == 1
+    _same_fleet(out, local)
 
 
 def test_a_missing_extra_is_one_line_naming_it() -> None:
