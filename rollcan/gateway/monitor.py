@@ -232,6 +232,7 @@ def run_monitor(
     start = clock()
     end = None if duration is None else start + duration
     next_draw = start + refresh
+    waited = duration or 0.0  # when time runs out, the message names the time asked for
     try:
         while True:
             now = clock()
@@ -249,12 +250,11 @@ def run_monitor(
                 if not once:
                     _show(monitor, screen, stream, now, source)
     except KeyboardInterrupt:
-        pass
+        waited = clock() - start
     finally:
         if own:
             bus.shutdown()
     if not (monitor.state.frames or monitor.warning.frames):
-        waited = clock() - start
         stream.write(f"no rollcan frames on {source} in {waited:.1f} s\n")
         return 1
     if once or screen is None:
