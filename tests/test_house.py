@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import ast
 import re
+import tomllib
 from collections import defaultdict
 from pathlib import Path
 
 import pytest
+
+import rollcan
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = (".ci", "docs", "rollcan", "scripts", "systemd", "tests")
@@ -112,3 +115,17 @@ def _definitions(folder: str) -> dict[str, list[str]]:
 def test_each_class_is_defined_once(folder: str) -> None:
     twice = {name: paths for name, paths in _definitions(folder).items() if len(paths) > 1}
     assert not twice
+
+
+def test_the_version_is_written_once() -> None:
+    """rollcan.__version__ is the version: pyproject reads it, and the wheel file names in
+    the docs are of that version (a release that forgets them fails here)."""
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    assert "version" not in project["project"] and project["project"]["dynamic"] == ["version"]
+    dynamic = project["tool"]["setuptools"]["dynamic"]["version"]
+    assert dynamic == {"attr": "rollcan.__version__"}
+    named = {m.group(1) for _, _, line in _lines(_files()) for m in _WHEEL.finditer(line)}
+    assert named == {rollcan.__version__}
+
+
+_WHEEL = re.compile(r"rollcan-(\d[\w.]*)-py3-none-any\.whl")
