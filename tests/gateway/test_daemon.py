@@ -7,7 +7,6 @@ the listener saw must give the same outputs within quantisation.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import itertools
 import math
@@ -279,10 +278,15 @@ def test_notify_ready_and_watchdog_on_a_real_socket(project_config, channel, tmp
     sock.settimeout(0.2)
     messages: list[str] = []
 
-    def drain() -> None:  # like systemd: read as they come
-        with contextlib.suppress(TimeoutError):
-            while True:
+    stopped = threading.Event()
+
+    def drain() -> None:  # like systemd: read as they come, until the daemon has stopped
+        while True:
+            try:
                 messages.append(sock.recv(4096).decode())
+            except TimeoutError:
+                if stopped.is_set():
+                    return
 
     reader = threading.Thread(target=drain)
     reader.start()
@@ -292,6 +296,7 @@ def test_notify_ready_and_watchdog_on_a_real_socket(project_config, channel, tmp
     daemon = Daemon(_config(project_config, channel, health_interval=0.2), notifier=notifier)
     with running(daemon):
         time.sleep(0.5)
+    stopped.set()
     reader.join(2.0)
     sock.close()
     assert messages[0].startswith("READY=1")
