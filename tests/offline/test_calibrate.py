@@ -1,7 +1,7 @@
 """rollcan calibrate on the reference simulator: real logs, truth from the plant.
 
-The linear drive is simulated once (a few minutes on this machine) and kept in pytest's
-cache, keyed by the simulator's sources, so later runs only replay and fit. The sensor
+The linear drive is simulated once and kept in pytest's cache, keyed by the simulator's
+sources, so later runs only replay and fit. The sensor
 noise seed changes only the noise, so seed 1 (calibration) and seed 2 (evaluation) are the
 same drive measured with independent noise.
 """
