@@ -8,7 +8,7 @@ import pytest
 
 from rollcan.estimation.signals import Input
 from rollcan.gateway.config import config_from_dict, load_database
-from rollcan.gateway.counts import Counts, Reject
+from rollcan.gateway.counts import Counts, Reject, summary
 from rollcan.gateway.input_frame_encoder import InputFrameEncoder
 from rollcan.gateway.message_columns import FRAME_REASONS, MessageColumns
 from rollcan.gateway.step import Gateway
@@ -169,6 +169,8 @@ def test_max_delta_counter_repeated_within_and_beyond_each_counted_by_reason(tmp
     assert gw.counts.rejected == {Reject.COUNTER_REPEATED: 1, Reject.COUNTER: 1}
     assert gw.counts.counter_jumps == {"STEERING": 4}
     assert gw.counts.decoded == len(frames) - 2
+    line = summary(gw.counts, Counts(), 1.0, [])
+    assert "rejected counter=1,counter_repeated=1 " in line and "counter_jumps STEERING=4 " in line
 
     # The columnar decoder (replay over arrays) gives the same verdicts and counts.
     columnar = Gateway(config)
