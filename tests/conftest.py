@@ -1,4 +1,5 @@
-"""Settings for every test: the hypothesis profiles of the property tests.
+"""Settings for every test: the hypothesis profiles of the property tests, and the
+simulator's scenarios run once a session.
 
 "rollcan" (the default): 300 examples a property, no deadline (a shared CI machine stalls
 threads for 100 ms and more), derandomised so that a CI run is reproducible, and no
@@ -8,7 +9,15 @@ example database in the checkout. `pytest --hypothesis-profile=explore` searches
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import pytest
 from hypothesis import HealthCheck, settings
+
+if TYPE_CHECKING:  # the `sim` extra, imported by the fixtures that use it
+    from rollcan.sim.scenarios import ScenarioFiles, ScenarioRun
 
 settings.register_profile(
     "rollcan",
@@ -22,3 +31,38 @@ settings.register_profile(
     "explore", parent=settings.get_profile("rollcan"), max_examples=5000, derandomize=False
 )
 settings.load_profile("rollcan")
+
+
+@pytest.fixture(scope="session")
+def plant_run() -> Callable[[str], ScenarioRun]:
+    """plant_run(name) -> the scenario simulated on the default vehicle, once a session:
+    tests measure one run with their own sensor models and seeds (write_scenario)."""
+    from rollcan.sim.scenarios import run_scenario
+
+    runs: dict[str, ScenarioRun] = {}
+
+    def get(name: str) -> ScenarioRun:
+        if name not in runs:
+            runs[name] = run_scenario(name)
+        return runs[name]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def scenario_files(
+    plant_run: Callable[[str], ScenarioRun], tmp_path_factory: pytest.TempPathFactory
+) -> Callable[..., ScenarioFiles]:
+    """scenario_files(name, fmt="log", seed=0) -> ScenarioFiles, written once a session."""
+    from rollcan.sim.scenarios import write_scenario
+
+    files: dict[tuple[str, str, int], ScenarioFiles] = {}
+
+    def get(name: str, fmt: str = "log", seed: int = 0) -> ScenarioFiles:
+        key = (name, fmt, seed)
+        if key not in files:
+            out: Path = tmp_path_factory.mktemp(f"{name}-{fmt}-{seed}")
+            files[key] = write_scenario(plant_run(name), out, seed, fmt)
+        return files[key]
+
+    return get

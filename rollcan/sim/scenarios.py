@@ -2,7 +2,8 @@
 
     generate("fishhook", out_dir, seed=0, fmt="log") -> ScenarioFiles(log, truth, sidecar)
 
-Other test folders may call `generate` and cache its output (tests/sim/conftest.py does).
+`run_scenario` simulates without writing and `write_scenario` writes a run's files, so one
+plant run can be measured with several sensor models or seeds (the tests share runs so).
 """
 
 from __future__ import annotations
@@ -137,15 +138,35 @@ def generate(
     where to report the simulation's, rollcan.progress)."""
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: must be one of {FORMATS}")
-    sensors = sensors or SensorModel()
     start = time.perf_counter()
+    run = run_scenario(name, vehicle, sensors, load, progress)
+    return write_scenario(run, out_dir, seed, fmt, sensors, start)
+
+
+def write_scenario(
+    run: ScenarioRun,
+    out_dir: str | Path,
+    seed: int = 0,
+    fmt: str = "log",
+    sensors: SensorModel | None = None,
+    started: float | None = None,
+) -> ScenarioFiles:
+    """Write DIR/NAME.<fmt> (`run` measured by `sensors`, of the steering ratio it was
+    simulated with, and noise seed `seed`), DIR/NAME.truth.csv and DIR/NAME.json.
+
+    `started`: the time.perf_counter() at which the run began, for the generation time the
+    sidecar records (None: 0).
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: must be one of {FORMATS}")
+    sensors = sensors or SensorModel()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    run = run_scenario(name, vehicle, sensors, load, progress)
+    name = run.name
     files = ScenarioFiles(out / f"{name}.{fmt}", out / f"{name}.truth.csv", out / f"{name}.json")
     write_log(files.log, encode_frames(sample(run.truth, sensors, seed)))
     write_truth_csv(files.truth, run.truth)
-    seconds = time.perf_counter() - start
+    seconds = 0.0 if started is None else time.perf_counter() - started
     files.sidecar.write_text(json.dumps(sidecar(run, sensors, seed, fmt, seconds), indent=2))
     return replace(files, seconds=seconds)
 

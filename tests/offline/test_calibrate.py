@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -31,10 +32,8 @@ from rollcan.offline.calibrate import (
 from rollcan.offline.calibration_data import CalibrationData
 from rollcan.offline.calibration_fits import fit_roll, roll_coefficients_of, simulate_roll_rate
 from rollcan.offline.replay import replay
-from rollcan.sim.canlog import encode_frames, write_log
-from rollcan.sim.scenarios import run_scenario
-from rollcan.sim.sensors import SensorModel, sample
-from rollcan.sim.truth import write_truth_csv
+from rollcan.sim.scenarios import ScenarioRun, write_scenario
+from rollcan.sim.sensors import SensorModel
 from rollcan.vehicle import VehicleParams, load_vehicle, vehicle_to_toml
 
 
@@ -46,16 +45,10 @@ def _sim_key() -> str:
     return digest.hexdigest()[:16]
 
 
-def _write(run, sensors: SensorModel, seed: int, out: Path) -> Path:
-    out.mkdir(parents=True, exist_ok=True)
-    log = out / f"{run.name}.log"
-    write_log(log, encode_frames(sample(run.truth, sensors, seed)))
-    write_truth_csv(out / f"{run.name}.truth.csv", run.truth)
-    return log
-
-
 @pytest.fixture(scope="session")
-def logs(request: pytest.FixtureRequest) -> dict[str, Path]:
+def logs(
+    request: pytest.FixtureRequest, plant_run: Callable[[str], ScenarioRun]
+) -> dict[str, Path]:
     """Log paths (truth CSV beside): linear seed 1 and 2, linear without roll gyro, and the
     straight, dlc and fishhook scenarios."""
     root = request.config.cache.mkdir(f"rollcan-calibrate-{_sim_key()}")
@@ -68,12 +61,14 @@ def logs(request: pytest.FixtureRequest) -> dict[str, Path]:
         "fishhook": root / "fishhook" / "fishhook.log",
     }
     if not all(p.is_file() for p in paths.values()):
-        linear = run_scenario("linear")  # one plant run; only the sensor samples differ
-        _write(linear, SensorModel(), 1, paths["linear1"].parent)
-        _write(linear, SensorModel(), 2, paths["linear2"].parent)
-        _write(linear, SensorModel(roll_rate=False), 1, paths["no_roll_rate"].parent)
+        linear = plant_run("linear")  # one plant run; only the sensor samples differ
+        write_scenario(linear, paths["linear1"].parent, 1)
+        write_scenario(linear, paths["linear2"].parent, 2)
+        write_scenario(
+            linear, paths["no_roll_rate"].parent, 1, sensors=SensorModel(roll_rate=False)
+        )
         for name in ("straight", "dlc", "fishhook"):
-            _write(run_scenario(name), SensorModel(), 1, paths[name].parent)
+            write_scenario(plant_run(name), paths[name].parent, 1)
     return paths
 
 

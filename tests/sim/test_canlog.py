@@ -69,8 +69,8 @@ def test_formats_hold_the_same_frames(scenario_files) -> None:
         assert np.max(np.abs(dt)) < 2e-6
 
 
-def test_periods_and_jitter(scenario_files) -> None:
-    dec = _decoded(_read(scenario_files("linear").log))
+def test_periods_and_jitter(linear_decoded) -> None:
+    dec, _truth = linear_decoded
     model = SensorModel()
     for name, period, phase in (
         ("STEERING", model.steer_period, model.steer_phase),
