@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import os
 import re
+import select
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -28,12 +29,13 @@ def terminal() -> Iterator[tuple[TextIO, TextIO]]:
         reader.close()
 
 
-def _screen(reader: TextIO) -> str:
-    os.set_blocking(reader.fileno(), False)
-    try:
-        return os.read(reader.fileno(), 1 << 20).decode()
-    except BlockingIOError:
-        return ""
+def _screen(reader: TextIO, quiet: float = 0.3) -> str:
+    """What the terminal shows: read until nothing more comes for `quiet` s (the kernel
+    hands a pty's output to the reading side a moment after it is written)."""
+    chunks = []
+    while select.select([reader.fileno()], [], [], quiet)[0]:
+        chunks.append(os.read(reader.fileno(), 1 << 20))
+    return b"".join(chunks).decode()
 
 
 class Clock:
@@ -105,6 +107,22 @@ def test_replay_reports_its_progress_on_a_terminal(tmp_path, long_log) -> None:
     reports = re.findall(r"replay: +(\d+\.\d)% [\d.,]+ s of log, [\d,]+ frames", text)
     assert reports, text
     assert all(0.0 < float(p) <= 100.0 for p in reports)
+    assert "ETA" in text and text.endswith("\n")
+
+
+def test_calibrate_reports_its_reading_on_a_terminal(long_log) -> None:
+    """calibrate reads the whole log before it fits (or, on a steady turn, refuses)."""
+    from rollcan.gateway.config import default_config
+    from rollcan.offline.calibrate import CalibrationRefused, calibrate
+
+    with terminal() as (tty, screen):
+        with pytest.raises(CalibrationRefused):
+            calibrate(long_log, default_config(), progress=tty)
+        text = _screen(screen)
+    reports = re.findall(r"calibrate: reading: +(\d+\.\d)% [\d.,]+ s of log", text)
+    assert reports, text
+    shares = [float(r) for r in reports]
+    assert shares == sorted(shares) and shares[0] < 50.0 < shares[-1] <= 100.0, shares
     assert "ETA" in text and text.endswith("\n")
 
 

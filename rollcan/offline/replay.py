@@ -216,11 +216,18 @@ def _report_progress(
     log_s = now - first
     wall = max(time.monotonic() - bar.start, 1e-9)
     frames = summary.frames_read + reader.skipped
-    fraction = log_s / (end - first) if end is not None and end > first else None
     bar.update(
-        fraction if fraction is not None else reader.fraction_read(),
+        _fraction(first, now, end, reader),
         f"{log_s:,.1f} s of log, {frames:,d} frames, {log_s / wall:,.0f}x real time",
     )
+
+
+def _fraction(first: float, now: float, end: float | None, reader: LogFile) -> float | None:
+    """How far a run over a log is: by log time where the log's last stamp `end` is known,
+    else by the bytes read (which run ahead of the steps by the reader's buffer)."""
+    if end is not None and end > first:
+        return (now - first) / (end - first)
+    return reader.fraction_read()
 
 
 def log_suffix(path: Path) -> str:
@@ -272,9 +279,13 @@ def steps(
         if not bar.enabled:
             yield from results
             return
+        end = last_stamp(Path(log))
+        first: float | None = None
         for k, result in enumerate(results):
+            first = result.now if first is None else first
             if k % 100 == 0:
-                bar.update(reader.fraction_read(), f"{result.now:,.1f} s of log")
+                fraction = _fraction(first, result.now, end, reader)
+                bar.update(fraction, f"{result.now - first:,.1f} s of log")
             yield result
     bar.done()
 
