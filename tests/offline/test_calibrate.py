@@ -1,9 +1,9 @@
 """rollcan calibrate on the reference simulator: real logs, truth from the plant.
 
 The linear drive is simulated once and kept in pytest's cache, keyed by the simulator's
-sources, so later runs only replay and fit. The sensor
-noise seed changes only the noise, so seed 1 (calibration) and seed 2 (evaluation) are the
-same drive measured with independent noise.
+sources, so later runs only replay and fit. The sensor noise seed changes only the noise,
+so seed 1 (calibration) and seed 2 (evaluation) are the same drive measured with
+independent noise. The calibrations on it are `slow`; the refusals run on the straight run.
 """
 
 from __future__ import annotations
@@ -49,14 +49,12 @@ def _sim_key() -> str:
 def logs(
     request: pytest.FixtureRequest, plant_run: Callable[[str], ScenarioRun]
 ) -> dict[str, Path]:
-    """Log paths (truth CSV beside): linear seed 1 and 2, linear without roll gyro, and the
-    straight, dlc and fishhook scenarios."""
+    """Log paths (truth CSV beside): linear seed 1 and 2, and the dlc and fishhook
+    scenarios."""
     root = request.config.cache.mkdir(f"rollcan-calibrate-{_sim_key()}")
     paths = {
         "linear1": root / "linear1" / "linear.log",
         "linear2": root / "linear2" / "linear.log",
-        "no_roll_rate": root / "no_roll_rate" / "linear.log",
-        "straight": root / "straight" / "straight.log",
         "dlc": root / "dlc" / "dlc.log",
         "fishhook": root / "fishhook" / "fishhook.log",
     }
@@ -64,10 +62,7 @@ def logs(
         linear = plant_run("linear")  # one plant run; only the sensor samples differ
         write_scenario(linear, paths["linear1"].parent, 1)
         write_scenario(linear, paths["linear2"].parent, 2)
-        write_scenario(
-            linear, paths["no_roll_rate"].parent, 1, sensors=SensorModel(roll_rate=False)
-        )
-        for name in ("straight", "dlc", "fishhook"):
+        for name in ("dlc", "fishhook"):
             write_scenario(plant_run(name), paths[name].parent, 1)
     return paths
 
@@ -131,6 +126,7 @@ def errors(
     }
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 def test_roll_gain_matches_the_plants_effective_gain(
     logs: dict[str, Path], calibrated: CalibrationResult
 ) -> None:
@@ -144,6 +140,7 @@ def test_roll_gain_matches_the_plants_effective_gain(
     assert abs(nominal / gain - 1.0) > 0.15
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 def test_fit_quality_and_sensor_biases(calibrated: CalibrationResult) -> None:
     roll, corner = calibrated.roll.report, calibrated.cornering.report
     assert roll.r2["roll_rate"] > 0.99
@@ -164,6 +161,7 @@ def test_fit_quality_and_sensor_biases(calibrated: CalibrationResult) -> None:
     assert calibrated.c_phi / calibrated.I_eq == pytest.approx(c.c_r1)
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 def test_calibrated_roll_model_is_several_times_better_on_a_separate_log(
     errors: dict[str, dict[str, float]],
 ) -> None:
@@ -173,6 +171,7 @@ def test_calibrated_roll_model_is_several_times_better_on_a_separate_log(
     assert cal["E2_phi"] < nominal["E2_phi"] * 0.9
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 @pytest.mark.parametrize("scenario", ["dlc", "fishhook"])
 def test_calibrated_roll_model_is_better_on_other_manoeuvres(
     scenario: str,
@@ -190,21 +189,39 @@ def test_calibrated_roll_model_is_better_on_other_manoeuvres(
     assert cal["E4_phi"] < nominal["E4_phi"] / 4.0
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 def test_calibrated_cornering_stiffness_does_not_worsen_e1_yaw_rate(
     errors: dict[str, dict[str, float]],
 ) -> None:
     assert errors["calibrated"]["E1_r"] <= errors["nominal"]["E1_r"]
 
 
-def test_straight_driving_is_refused(logs: dict[str, Path]) -> None:
+@pytest.fixture(scope="session")
+def straight(
+    plant_run: Callable[[str], ScenarioRun], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, Path]:
+    """The straight run's log, with and without the roll-rate gyro: what is refused."""
+    out = tmp_path_factory.mktemp("straight")
+    run = plant_run("straight")
+    return {
+        "gyro": write_scenario(run, out / "gyro", 1).log,
+        "no_roll_rate": write_scenario(run, out / "no-gyro", 1, sensors=NO_GYRO).log,
+    }
+
+
+NO_GYRO = SensorModel(roll_rate=False)
+
+
+def test_straight_driving_is_refused(straight: dict[str, Path]) -> None:
     with pytest.raises(CalibrationRefused, match="too little lateral excitation") as info:
-        calibrate(logs["straight"])
+        calibrate(straight["gyro"])
     assert info.value.reason == "low-excitation"
 
 
-def test_a_log_without_roll_rate_is_refused(logs: dict[str, Path]) -> None:
+def test_a_log_without_roll_rate_is_refused(straight: dict[str, Path]) -> None:
+    """Refused for the missing roll rate before anything else is judged."""
     with pytest.raises(CalibrationRefused, match="roll rate") as info:
-        calibrate(logs["no_roll_rate"])
+        calibrate(straight["no_roll_rate"])
     assert info.value.reason == "no-roll-rate"
 
 
@@ -257,6 +274,7 @@ def springs_only_config(tmp_path: Path) -> Path:
     return config
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 def test_cli_writes_a_vehicle_that_loads_back(
     logs: dict[str, Path],
     calibrated: CalibrationResult,
@@ -276,10 +294,10 @@ def test_cli_writes_a_vehicle_that_loads_back(
 
 
 def test_cli_refusal_exits_2_with_the_reason_on_stderr(
-    logs: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    straight: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "vehicle.toml"
-    assert main(["calibrate", str(logs["straight"]), "-o", str(out)]) == 2
+    assert main(["calibrate", str(straight["gyro"]), "-o", str(out)]) == 2
     err = capsys.readouterr().err
     assert "calibration refused" in err and "excitation" in err
     assert not out.exists()
@@ -304,6 +322,7 @@ def test_a_single_frequency_drive_sets_the_gain_and_leaves_the_resonance_to_the_
         assert coefficients[name].rel_std_err <= coefficients[name].prior_rel_std + 1e-9
 
 
+@pytest.mark.slow  # a calibration on the 100 s linear drive
 def test_cli_json_is_the_fit(
     logs: dict[str, Path],
     calibrated: CalibrationResult,

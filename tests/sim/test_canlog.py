@@ -69,8 +69,8 @@ def test_formats_hold_the_same_frames(scenario_files) -> None:
         assert np.max(np.abs(dt)) < 2e-6
 
 
-def test_periods_and_jitter(linear_decoded) -> None:
-    dec, _truth = linear_decoded
+def test_periods_and_jitter(dlc_decoded) -> None:
+    dec, _truth = dlc_decoded
     model = SensorModel()
     for name, period, phase in (
         ("STEERING", model.steer_period, model.steer_phase),
@@ -90,8 +90,9 @@ def _at(truth: dict[str, np.ndarray], key: str, t: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def linear_decoded(scenario_files):
-    files = scenario_files("linear")
+def dlc_decoded(scenario_files):
+    """The double lane change (both ways, 80 deg at the handwheel), decoded, and its truth."""
+    files = scenario_files("dlc")
     return _decoded(_read(files.log)), read_truth_csv(files.truth)
 
 
@@ -99,8 +100,8 @@ def _stats(err: np.ndarray) -> tuple[float, float]:
     return float(np.mean(err)), float(np.std(err))
 
 
-def test_imu_signals_match_truth_through_the_sensor_model(linear_decoded) -> None:
-    dec, truth = linear_decoded
+def test_imu_signals_match_truth_through_the_sensor_model(dlc_decoded) -> None:
+    dec, truth = dlc_decoded
     model = SensorModel()
     ts, sig = dec["IMU_YAW_ACCEL"]
     t = np.round(ts, 3)  # nominal sample time (jitter < 0.5 ms)
@@ -120,8 +121,8 @@ def test_imu_signals_match_truth_through_the_sensor_model(linear_decoded) -> Non
     assert noise == pytest.approx(model.roll_noise, rel=0.1)
 
 
-def test_steering_and_wheel_speeds_match_truth(linear_decoded) -> None:
-    dec, truth = linear_decoded
+def test_steering_and_wheel_speeds_match_truth(dlc_decoded) -> None:
+    dec, truth = dlc_decoded
     model = SensorModel()
     ts, sig = dec["STEERING"]
     t = np.round(ts, 3)
