@@ -158,7 +158,8 @@ def _run(config, events) -> tuple[Gateway, list]:
     return gw, results
 
 
-@settings(max_examples=200)  # fewer: each example builds a Gateway
+@pytest.mark.slow  # 200 examples, each building a Gateway
+@settings(max_examples=200)
 @given(st.data())
 def test_any_traffic_is_counted_once_and_only_valid_values_reach_the_estimators(
     project_config, data
@@ -256,6 +257,7 @@ def float_config(tmp_path_factory):
 _any_float = st.floats(width=32, allow_nan=True, allow_infinity=True)
 
 
+@pytest.mark.slow  # 300 examples of up to 40 frames through a Gateway
 @given(st.lists(st.tuples(_any_float, _any_float), min_size=1, max_size=40))
 def test_non_finite_and_huge_float_signals_never_reach_the_estimators(float_config, values):
     db = cantools.database.load_file(str(float_config.dbc))

@@ -13,8 +13,8 @@ from rollcan.sim.scenarios import SCENARIOS
 from rollcan.sim.truth import read_truth_csv
 
 G = 9.81
-SLOW_SCENARIOS = {"linear-multisine", "gentle-linear", "gentle-multisine"}
-"""Two minutes of driving each: a dozen seconds or more of simulation."""
+SLOW_SCENARIOS = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine"}
+"""The calibration drives: 100 s of driving and more each."""
 
 
 def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
