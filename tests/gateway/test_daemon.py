@@ -26,6 +26,7 @@ from rollcan.gateway.daemon import Daemon, open_python_can_bus
 from rollcan.gateway.notify import SystemdNotifier
 from rollcan.gateway.step import Gateway, run_frames
 from tests.gateway.flaky_bus import FlakyBus
+from tests.gateway.notify_socket import notify_socket
 from tests.gateway.scenario import decode_outputs, left_turn, synthesise
 
 OUTPUT_IDS = {928, 929}
@@ -272,33 +273,12 @@ def test_bus_errors_do_not_end_the_daemon(project_config, channel) -> None:
 
 
 def test_notify_ready_and_watchdog_on_a_real_socket(project_config, channel, tmp_path) -> None:
-    path = str(tmp_path / "notify")
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(path)
-    sock.settimeout(0.2)
-    messages: list[str] = []
-
-    stopped = threading.Event()
-
-    def drain() -> None:  # like systemd: read as they come, until the daemon has stopped
-        while True:
-            try:
-                messages.append(sock.recv(4096).decode())
-            except TimeoutError:
-                if stopped.is_set():
-                    return
-
-    reader = threading.Thread(target=drain)
-    reader.start()
-    env = {"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"}
-    notifier = SystemdNotifier(env)
-    assert notifier.watchdog_interval == pytest.approx(0.05)
-    daemon = Daemon(_config(project_config, channel, health_interval=0.2), notifier=notifier)
-    with running(daemon):
-        time.sleep(0.5)
-    stopped.set()
-    reader.join(2.0)
-    sock.close()
+    with notify_socket(tmp_path) as (path, messages):
+        notifier = SystemdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
+        assert notifier.watchdog_interval == pytest.approx(0.05)
+        daemon = Daemon(_config(project_config, channel, health_interval=0.2), notifier=notifier)
+        with running(daemon):
+            time.sleep(0.5)
     assert messages[0].startswith("READY=1")
     assert messages[-1] == "STOPPING=1"
     assert 6 <= messages.count("WATCHDOG=1") <= 12  # every 50 ms for 0.5 s

@@ -7,7 +7,6 @@ bank that raises (a stand-in for a bug no test has found yet).
 from __future__ import annotations
 
 import logging
-import socket
 import threading
 import time
 
@@ -17,6 +16,7 @@ from rollcan.estimation import EstimatorBank
 from rollcan.gateway.config import load_config
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
+from tests.gateway.notify_socket import notify_socket
 from tests.gateway.scenario import left_turn, synthesise
 from tests.gateway.test_daemon import _config, play, running
 
@@ -131,35 +131,15 @@ def test_the_watchdog_is_fed_only_by_iterations_that_complete(
     project_config, channel, tmp_path, always
 ) -> None:
     """A loop that fails at every step starves the watchdog: systemd restarts it."""
-    path = str(tmp_path / "notify")
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    sock.bind(path)
-    sock.settimeout(0.2)
-    messages: list[str] = []
-
-    stopped = threading.Event()
-
-    def drain() -> None:  # like systemd: read as they come, until the daemon has stopped
-        while True:
-            try:
-                messages.append(sock.recv(4096).decode())
-            except TimeoutError:
-                if stopped.is_set():
-                    return
-
-    reader = threading.Thread(target=drain)
-    reader.start()
-    notifier = SystemdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
 
     def make(config):
         return FailingBank(config.vehicle, config.estimator, lambda n: always)
 
-    daemon = Daemon(_config(project_config, channel), bank_factory=make, notifier=notifier)
-    with running(daemon):
-        time.sleep(0.5)
-    stopped.set()
-    reader.join(2.0)
-    sock.close()
+    with notify_socket(tmp_path) as (path, messages):
+        notifier = SystemdNotifier({"NOTIFY_SOCKET": path, "WATCHDOG_USEC": "100000"})
+        daemon = Daemon(_config(project_config, channel), bank_factory=make, notifier=notifier)
+        with running(daemon):
+            time.sleep(0.5)
     assert messages[0].startswith("READY=1") and messages[-1] == "STOPPING=1"
     if always:
         assert "WATCHDOG=1" not in messages
