@@ -14,6 +14,7 @@ G = 9.81
 
 @pytest.fixture(scope="module")
 def linear(scenario_files) -> dict[str, np.ndarray]:
+    """The paper's 100 s linear-range drive (simulating it makes its tests `slow`)."""
     return read_truth_csv(scenario_files("linear").truth)
 
 
@@ -25,6 +26,7 @@ def test_columns_and_clock(scenario_files) -> None:
     assert np.allclose(np.diff(t), 0.01, atol=1e-9)
 
 
+@pytest.mark.slow  # the linear drive
 def test_kinematic_identity(linear) -> None:
     """dv_y/dt = a_y - r v_x on the 100 Hz truth, to 1e-2 m/s^2 rms."""
     t, vy = linear["t"], linear["vy"]
@@ -36,11 +38,13 @@ def test_kinematic_identity(linear) -> None:
     assert float(np.sqrt(np.mean(linear["ay"] ** 2))) > 100 * rms
 
 
+@pytest.mark.slow  # the linear drive
 def test_roll_rate_is_the_derivative_of_roll(linear) -> None:
     dphi = np.gradient(linear["phi"], linear["t"])
     assert np.sqrt(np.mean((dphi - linear["p"])[1:-1] ** 2)) < 0.02 * np.std(linear["p"])
 
 
+@pytest.mark.slow  # the linear drive
 def test_accelerometer_reads_ay_cos_phi_plus_g_sin_phi(linear) -> None:
     """Up to the heave acceleration term, which is small in the linear range."""
     approx = linear["ay"] * np.cos(linear["phi"]) + G * np.sin(linear["phi"])
@@ -48,6 +52,7 @@ def test_accelerometer_reads_ay_cos_phi_plus_g_sin_phi(linear) -> None:
     assert np.mean(np.abs(linear["ay_m"])) > np.mean(np.abs(linear["ay"]))
 
 
+@pytest.mark.slow  # the linear drive
 def test_linear_range_matches_the_paper_protocol(scenario_files, linear) -> None:
     assert linear["t"][-1] == pytest.approx(100.0)
     assert 4.7 < linear["vx"].min() < 5.5 and 24.5 < linear["vx"].max() < 25.3
@@ -58,6 +63,7 @@ def test_linear_range_matches_the_paper_protocol(scenario_files, linear) -> None
     assert side["ended"] == "duration" and side["ended_at_lift_off"] is False
 
 
+@pytest.mark.slow  # the linear drive
 def test_normal_forces_carry_the_weight(linear) -> None:
     """Summed tyre loads equal m g on average (the plant repeats the library's F_z lines)."""
     from rollcan.sim.plant import Plant
