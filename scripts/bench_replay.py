@@ -1,7 +1,8 @@
 """Section 3: `rollcan replay` end to end on the one-hour log vs the bare-library baseline.
 
-rollcan: rollcan.offline.replay.replay(log, out_dir, config, progress=None), which reads
-with python-can's LogReader, runs the gateway step at 100 Hz and writes estimates.csv, the
+rollcan: rollcan.offline.replay.replay(log, out_dir, config, progress=None) on its default
+path, the columnar one (the log read in numpy blocks, the mapped messages checked and
+decoded as arrays), which runs the gateway step at 100 Hz and writes estimates.csv, the
 output log and summary.json. Baseline: python-can's LogReader plus cantools'
 decode_message of every frame (the bench DBC knows every ID), nothing else.
 
@@ -23,7 +24,10 @@ from bench_common import Figure
 
 from rollcan.gateway.candump import CandumpLog, read_candump
 from rollcan.gateway.config import load_config
+from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.gateway.step import Gateway, run_frames
+from rollcan.offline.columnar import run_blocks
+from rollcan.offline.logfile import LogFile
 from rollcan.offline.replay import replay
 
 
@@ -180,9 +184,10 @@ def _head(log: Path, start: float, seconds: float) -> Path:
 def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figure]:
     """Where replay's time goes, on the log's first `seconds` (one pass each, frames/s):
     reading alone (python-can's LogReader; rollcan's reader building every frame; rollcan's
-    reader building the mapped IDs only, as replay reads), reading and decoding everything
-    (the baseline's work), and replay's reading plus the gateway's steps (run_frames, no
-    files written)."""
+    reader building the mapped IDs only, as the per-frame replay reads; the columnar
+    replay's numpy blocks), reading and decoding everything (the baseline's work), and
+    each replay path's reading plus the gateway's steps (run_frames, run_blocks; no files
+    written)."""
     head = _head(log, start, seconds)
     only = Gateway(config).mapped_ids()
 
@@ -213,12 +218,28 @@ def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figu
             pass
         return gateway.counts.received + log.skipped
 
+    def read_blocks() -> int:
+        with LogFile(head, only) as log:
+            return sum(len(block) for block in log.blocks()) + log.skipped
+
+    def columnar_steps() -> int:
+        gateway = Gateway(config)
+        with LogFile(head, only) as log:
+            clock = LogClock(
+                config.period, gap_limit(m.timeout for m in config.inputs), log.position
+            )
+            for _ in run_blocks(gateway, log.blocks(), clock):
+                pass
+            return gateway.counts.received + log.skipped
+
     cases = [
         ("python-can LogReader alone", read),
         ("rollcan.gateway.candump reader alone, every frame built", read_all),
-        ("rollcan.gateway.candump reader alone, mapped IDs built (as replay)", read_mapped),
+        ("rollcan.gateway.candump reader alone, mapped IDs built (per-frame replay)", read_mapped),
+        ("rollcan columnar reader alone, numpy blocks (replay)", read_blocks),
         ("LogReader + cantools decode all (baseline's work)", decode_all),
         ("rollcan reader (mapped IDs) + Gateway run_frames, no files", gateway_steps),
+        ("rollcan columnar reader + run_blocks, no files (replay)", columnar_steps),
     ]
     figs = []
     n_frames = None
@@ -238,7 +259,7 @@ def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figu
                 note=f"first {seconds:g} s of the log, {n_frames:,} frames",
             )
         )
-        if name.startswith("rollcan.gateway.candump"):
+        if name.startswith(("rollcan.gateway.candump", "rollcan columnar reader alone")):
             figs[-1].note += ", ratio vs python-can's LogReader"
             figs[-1].extra["peer"] = figs[0].median
     return figs
