@@ -36,8 +36,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_log
 
 from rollcan.gateway.config import load_config
-from rollcan.gateway.daemon import Daemon
+from rollcan.gateway.daemon import Daemon, open_bus_config
 from rollcan.gateway.notify import SystemdNotifier
+from rollcan.gateway.schema import BusConfig
 from rollcan.gateway.step import Gateway
 
 STATE_ID = 0x3A0
@@ -121,7 +122,9 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
     rss_before = peak_rss_mb()
 
     def open_bus(_config, filters):
-        return can.Bus(interface="virtual", channel=channel, can_filters=filters)
+        # as the daemon opens its [bus]: a virtual bus gets no software filters, which
+        # would end each drain at the first unmapped frame (open_bus_config)
+        return open_bus_config(BusConfig(interface="virtual", channel=channel), filters)
 
     gateways: list[TimedGateway] = []
 
