@@ -26,6 +26,7 @@ def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path):
     assert "| roll (deg) | E2_phi |" in text
 
 
+@pytest.mark.slow  # two fishhooks played in real time at 4x
 def test_demo_runs_on_the_calibrated_vehicle_by_default_and_says_so(tmp_path):
     out = io.StringIO()
     figures = run_demo(tmp_path / "calibrated", "fishhook", speed=4.0, stream=out)
