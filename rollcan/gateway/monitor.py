@@ -22,6 +22,7 @@ from typing import Any, TextIO
 import can
 from cantools.database.can import Message
 
+from rollcan.gateway import e2e
 from rollcan.gateway.buslink import open_can_bus
 from rollcan.gateway.checksums import Protection
 from rollcan.gateway.config import GatewayConfig, decode_numbers, load_database
@@ -63,7 +64,7 @@ class MessageView:
         if not self.protection.ok(data, counter):
             self.crc_errors += 1
         modulo = 1 << self.message.get_signal_by_name(self.counter_signal).length
-        if self._counter is not None and counter != (self._counter + 1) % modulo:
+        if not e2e.counter_ok(self._counter, counter, modulo):
             self.counter_errors += 1  # rollcan's encoder steps its counters by exactly 1
         self._counter = counter
 
