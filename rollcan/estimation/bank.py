@@ -46,7 +46,7 @@ from rollcan.estimation.lateral_velocity import (
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.rollover import RolloverMonitor, loaded_vehicle
-from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States
+from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States, input_set
 from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
 from rollcan.vehicle import G, VehicleParams
@@ -181,7 +181,7 @@ class EstimatorBank:
             states.restarted = True
             return states
         self._dt = dt
-        usable = int(inputs.usable_set()) & _USED_BY_BANK
+        usable = inputs.usable_bits() & _USED_BY_BANK
         last = self._last
         # Python floats from here on: the filters run on plain floats (numpy scalars work
         # but are slower, and the outputs are floats either way).
@@ -191,7 +191,7 @@ class EstimatorBank:
         ay = float(inputs.ay_m) if usable & _AY else None
         r_m = float(inputs.yaw_rate) if usable & _R else None
         p_m = float(inputs.roll_rate) if usable & _P else None
-        out = States(used=Input(usable), frozen=Input(frozen))
+        out = States(used=input_set(usable), frozen=input_set(frozen))
 
         # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
         vx_m, vx_wheels = wheel_speed_vx(inputs, usable, self.vehicle.driven_axle)

@@ -6,6 +6,7 @@ A left turn has delta_f > 0, r > 0, a_y > 0 and phi > 0 (right side down).
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
@@ -29,6 +30,18 @@ class Input(IntFlag):
 
 ALL_INPUTS = Input(sum(int(flag) for flag in Input))
 NO_INPUTS = Input(0)
+
+_INPUT_SETS: dict[int, Input] = {}
+
+
+def input_set(bits: int) -> Input:
+    """Input(bits), looked up: IntFlag's constructor costs more than a step's bit logic."""
+    flags = _INPUT_SETS.get(bits)
+    if flags is None:
+        if len(_INPUT_SETS) >= 1 << len(Input):  # bits beyond Input's: keep it bounded
+            _INPUT_SETS.clear()
+        flags = _INPUT_SETS[bits] = Input(bits)
+    return flags
 
 
 @dataclass(slots=True)
@@ -55,13 +68,17 @@ class Inputs:
 
     def usable_set(self) -> Input:
         """The inputs marked valid whose values are finite and physically plausible."""
-        valid = int(self.valid)  # plain ints: IntFlag operators are slow
+        return Input(self.usable_bits())
+
+    def usable_bits(self) -> int:
+        """`usable_set` as a plain int (IntFlag's operators are slow on the per-step path)."""
+        valid = int(self.valid)
         usable = 0
-        for bit, name, limit in _CHECKS:
+        for bit, value, limit in zip(_CHECK_BITS, _check_values(self), _CHECK_LIMITS, strict=True):
             # abs() <= limit is False for NaN and for +-inf.
-            if valid & bit and abs(getattr(self, name)) <= limit:
+            if valid & bit and abs(value) <= limit:
                 usable |= bit
-        return Input(usable)
+        return usable
 
 
 _FIELDS: dict[Input, tuple[str, float]] = {
@@ -76,7 +93,9 @@ _FIELDS: dict[Input, tuple[str, float]] = {
     Input.LONG_ACCEL: ("ax_m", 50.0),  # m/s^2
     Input.ROLL_RATE: ("roll_rate", 5.0),  # rad/s
 }
-_CHECKS = tuple((int(flag), name, limit) for flag, (name, limit) in _FIELDS.items())
+_CHECK_BITS = tuple(int(flag) for flag in _FIELDS)
+_CHECK_LIMITS = tuple(limit for _name, limit in _FIELDS.values())
+_check_values = operator.attrgetter(*(name for name, _limit in _FIELDS.values()))
 INPUT_OF_FIELD: dict[str, Input] = {name: flag for flag, (name, _limit) in _FIELDS.items()}
 """Inputs field name -> its validity bit."""
 PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}

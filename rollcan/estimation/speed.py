@@ -19,16 +19,17 @@ from rollcan.estimation.kalman import StepSizeCache, flat
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.vehicle import DrivenAxle
 
-_FRONT = ((int(Input.WHEEL_FL), "wheel_fl"), (int(Input.WHEEL_FR), "wheel_fr"))
-_REAR = ((int(Input.WHEEL_RL), "wheel_rl"), (int(Input.WHEEL_RR), "wheel_rr"))
+_FL, _FR = int(Input.WHEEL_FL), int(Input.WHEEL_FR)
+_RL, _RR = int(Input.WHEEL_RL), int(Input.WHEEL_RR)
 _STEER = int(Input.STEER)
 
 
-def _mean_of_usable(
-    inputs: Inputs, wheels: tuple[tuple[int, str], ...], usable: int
-) -> float | None:
-    values = [getattr(inputs, name) for flag, name in wheels if usable & flag]
-    return sum(values) / len(values) if values else None
+def _mean(a_usable: int, a: float, b_usable: int, b: float) -> float | None:
+    """The mean of the usable ones of two wheel speeds (None if neither), computed as
+    sum([...]) / len([...]) computes it, to the last bit."""
+    if a_usable:
+        return (0.0 + a + b) / 2 if b_usable else (0.0 + a) / 1
+    return (0.0 + b) / 1 if b_usable else None
 
 
 def wheel_speed_vx(
@@ -41,8 +42,8 @@ def wheel_speed_vx(
     all-wheel drive, every usable wheel. The second value is the old method's v_x (7).
     """
     usable = int(usable)
-    front = _mean_of_usable(inputs, _FRONT, usable)
-    rear = _mean_of_usable(inputs, _REAR, usable)
+    front = _mean(usable & _FL, inputs.wheel_fl, usable & _FR, inputs.wheel_fr)
+    rear = _mean(usable & _RL, inputs.wheel_rl, usable & _RR, inputs.wheel_rr)
     steer = math.cos(inputs.delta_f) if usable & _STEER else 1.0
     if driven is DrivenAxle.REAR:
         order = ((front, steer), (rear, 1.0))

@@ -20,7 +20,7 @@ from typing import Protocol
 import can
 
 from rollcan.estimation import EstimatorBank, EstimatorConfig
-from rollcan.estimation.signals import Input, Inputs, States
+from rollcan.estimation.signals import Input, Inputs, States, input_set
 from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.input_decoder import InputDecoder
@@ -160,9 +160,9 @@ class Gateway:
             bus_fault = seq > self._bus_fault_cleared
             self.counts.steps += 1
         mapped = self._mapped_bits
-        faults = (int(stale) | rejected | (mapped & ~int(inputs.usable_set()))) & mapped
+        faults = (int(stale) | rejected | (mapped & ~inputs.usable_bits())) & mapped
         states = self.bank.step(inputs, dt)
-        faults = Input(faults | (int(states.frozen) & mapped))  # stuck sensors, as the bank saw
+        faults = input_set(faults | (int(states.frozen) & mapped))  # stuck sensors, as the bank saw
         with self._lock:
             if states.restarted:
                 self.counts.estimator_restarts += 1

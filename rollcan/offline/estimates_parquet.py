@@ -2,33 +2,54 @@
 
 The same columns as estimates.csv (rollcan.offline.replay.ESTIMATE_COLUMNS), each value
 the float64 the CSV's text stands for (float64 columns, the warning level and faults as
-int64, the estimators' names as strings), in row groups of `ROWS` steps. Writing a float
-costs no decimal text (a repr per float is a third of a one-hour replay's time outside
-the estimator bank; docs/performance.md). Needs pyarrow (the `fleet` extra).
+int64, the estimators' names as strings), in row groups of `ROWS` steps. A step's values
+go into preallocated numpy blocks (no decimal text, no Python object per value kept);
+each full block is handed to pyarrow as columns without a copy. Needs pyarrow (the
+`fleet` extra).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
+import numpy as np
+
+from rollcan.estimation.signals import Estimator, States
 from rollcan.gateway.step import StepResult
 
 ROWS = 1 << 16
 """Steps per row group (about 11 minutes of log at 100 Hz)."""
 
+_NAMES = [Estimator(k).name for k in range(max(map(int, Estimator)) + 1)]
+"""Estimator names by value (the estimators' values run 0, 1, 2, ... without a gap)."""
+
 
 class ParquetEstimates:
-    """Collects each step's estimates and writes them as row groups of `path`."""
+    """Collects each step's estimates and writes them as row groups of `path`.
 
-    def __init__(self, path: Path, columns: tuple[str, ...], values) -> None:
+    `columns`: t, the float columns, then warning_level, phi_source, vy_source, faults;
+    `values`: States -> its float fields in the columns' order; `rows`: steps per row
+    group (`ROWS` if None).
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        columns: tuple[str, ...],
+        values: Callable[[States], tuple[Any, ...]],
+        rows: int | None = None,
+    ) -> None:
         try:
             import pyarrow as pa
+            import pyarrow.compute as pc
             import pyarrow.parquet as pq
         except ImportError:
             raise ValueError(
                 "estimates.parquet needs pyarrow: pip install 'rollcan[fleet]'"
             ) from None
-        self._pa = pa
+        self._pa, self._pc = pa, pc
         floats = columns[:-4]
         fields = [(name, pa.float64()) for name in floats]
         fields += [
@@ -39,34 +60,37 @@ class ParquetEstimates:
         ]
         self.schema = pa.schema(fields)
         self._writer = pq.ParquetWriter(str(path), self.schema)
-        self._values = values  # States -> its float fields, in the columns' order
-        self._rows: list[tuple] = []
+        self._values = values
+        self._names = pa.array(_NAMES, type=pa.string())
+        rows = rows or ROWS
+        self._floats = np.empty((rows, len(floats)))
+        self._ints = np.empty((rows, 4), dtype=np.int64)  # level, phi and vy sources, faults
+        self._n = 0
 
     def write(self, result: StepResult) -> None:
         s = result.states
-        self._rows.append(
-            (
-                result.now,
-                *self._values(s),
-                int(s.warning_level),
-                s.phi_source.name,
-                s.vy_source.name,
-                int(result.faults),
-            )
-        )
-        if len(self._rows) >= ROWS:
+        n = self._n
+        self._floats[n] = (result.now, *self._values(s))
+        self._ints[n] = (s.warning_level, s.phi_source, s.vy_source, result.faults)
+        self._n = n = n + 1
+        if n == len(self._floats):
             self._flush()
 
     def _flush(self) -> None:
-        if not self._rows:
+        n = self._n
+        if not n:
             return
-        columns = list(zip(*self._rows, strict=True))
-        arrays = [
-            self._pa.array(col, type=field.type)
-            for col, field in zip(columns, self.schema, strict=True)
+        pa, take = self._pa, self._pc.take
+        floats, ints = self._floats[:n], self._ints[:n]
+        arrays = [pa.array(floats[:, j]) for j in range(floats.shape[1])]
+        arrays += [
+            pa.array(ints[:, 0]),
+            take(self._names, pa.array(ints[:, 1])),
+            take(self._names, pa.array(ints[:, 2])),
+            pa.array(ints[:, 3]),
         ]
-        self._writer.write_table(self._pa.Table.from_arrays(arrays, schema=self.schema))
-        self._rows = []
+        self._writer.write_table(pa.Table.from_arrays(arrays, schema=self.schema))
+        self._n = 0
 
     def close(self) -> None:
         self._flush()

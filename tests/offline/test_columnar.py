@@ -303,3 +303,19 @@ def test_estimates_parquet_holds_the_csv_values_to_the_last_bit(faulty, tmp_path
     assert (tmp_path / "csv" / "output.log").read_bytes() == (
         tmp_path / "pq" / "output.log"
     ).read_bytes()
+
+
+def test_estimates_parquet_row_groups_hold_the_same_table(faulty, tmp_path, monkeypatch) -> None:
+    import pyarrow.parquet as pq
+
+    from rollcan.offline import estimates_parquet
+
+    log = write(faulty, tmp_path / "faulty.log")
+    replay(log, tmp_path / "one", progress=None, estimates="parquet")
+    monkeypatch.setattr(estimates_parquet, "ROWS", 7)  # blocks filled many times over
+    replay(log, tmp_path / "many", progress=None, estimates="parquet")
+    one = pq.ParquetFile(tmp_path / "one" / "estimates.parquet")
+    many = pq.ParquetFile(tmp_path / "many" / "estimates.parquet")
+    assert one.metadata.num_row_groups == 1
+    assert many.metadata.num_row_groups == -(-one.metadata.num_rows // 7)
+    assert many.read().equals(one.read())
