@@ -50,6 +50,7 @@ class YawRollDiscretisations:
         self.config = config
         self._by_speed: dict[float, StepSizeCache[_Entry]] = {}
         self._held = 0
+        self._last: tuple[float, float, _Entry] | None = None  # E3 asks for E1's right after
 
     def __len__(self) -> int:
         """The discretisations held (speed quanta times step-size bins)."""
@@ -94,7 +95,12 @@ class YawRollDiscretisations:
 
     def floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], Vec4, Sym4]:
         """arrays(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats."""
-        return self._entries(vx).get(dt)[3]
+        last = self._last
+        if last is not None and last[0] == vx and last[1] == dt:
+            return last[2][3]
+        entry = self._entries(vx).get(dt)
+        self._last = (vx, dt, entry)
+        return entry[3]
 
 
 class YawRollKF:
