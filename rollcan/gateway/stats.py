@@ -381,6 +381,8 @@ def format_status(stats: dict[str, Any], now: float | None = None) -> str:
         f"frames    received {c['received']}  decoded {c['decoded']}  ignored {c['ignored']}  "
         f"error frames {c['error_frames']}  rejected {_pairs(c['rejected'])}",
         f"signals   rejected {_pairs(c['signal_rejected'])}",
+        f"messages  counter jumps {_pairs(c['counter_jumps'])}  "
+        f"other mux values {_pairs(c['ignored_mux'])}",
         f"loop      steps {c['steps']}  overruns {c['overruns']}",
         f"sent      {c['sent']}  send errors {c['send_errors']}  skipped {c['send_skipped']}  "
         f"clipped {_pairs(c['clipped'])}  not finite {_pairs(c['not_finite_out'])}",

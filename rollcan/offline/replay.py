@@ -493,7 +493,10 @@ def _counts_dict(gateway: Gateway) -> dict[str, Any]:
             f"{name}:{reason}": n for (name, reason), n in sorted(c.signal_rejected.items())
         },
         "decoded_by_message": dict(sorted(c.decoded_by_message.items())),
+        "counter_jumps": dict(sorted(c.counter_jumps.items())),
+        "ignored_mux": dict(sorted(c.ignored_mux.items())),
         "went_stale": dict(sorted(c.went_stale.items())),
         "estimator_restarts": c.estimator_restarts,
         "output_clipped": dict(sorted(c.clipped.items())),
+        "output_not_finite": dict(sorted(c.not_finite_out.items())),
     }

@@ -18,7 +18,7 @@ from rollcan.gateway.config import GatewayConfig, config_from_dict, with_bus
 from rollcan.gateway.counts import Counts, Reject
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
-from rollcan.gateway.stats import DaemonStats, read_stats, write_atomic
+from rollcan.gateway.stats import DaemonStats, format_status, read_stats, write_atomic
 from rollcan.vehicle import ConfigError
 from tests.gateway.scenario import left_turn, synthesise
 
@@ -120,6 +120,8 @@ def test_counters_with_labels_in_prometheus_text(tmp_path: Path) -> None:
     assert samples[("rollcan_ignored_mux_total", (("message", "IMU_MUX"),))] == 6
     assert read_stats(tmp_path / "s.json")["counts"]["signal_rejected"] == {"ay_m": {"range": 3}}
     assert (tmp_path / "s.json").stat().st_mode & 0o777 == 0o644
+    status = format_status(read_stats(tmp_path / "s.json"))
+    assert "counter jumps STEERING=4  other mux values IMU_MUX=6" in status
 
 
 def test_a_reader_never_sees_a_half_written_file(tmp_path: Path) -> None:

@@ -262,6 +262,10 @@ def test_multiplexed_j1939_and_fd_messages_stay_per_frame_and_give_the_same_file
     summary = assert_same_outputs(*replay_both(log, tmp_path, config))
     decoded = summary["decoded_by_message"]
     assert decoded["IMU_MUX"] > 400 and decoded["VDC2"] > 400 and decoded["WHEELS_FD"] > 400
+    # The other page's frames, but the one that carries the CRC fault: rejected, and the
+    # next IMU_MUX frame's counter (one for both pages) with it.
+    assert summary["frames_rejected"] == {"crc": 1, "counter": 1}
+    assert summary["ignored_mux"] == {"IMU_MUX": len(range(0, 500, 3)) - 1}
     run = ColumnarRun(Gateway(config), None)  # type: ignore[arg-type]
     assert run.fallback == {
         "IMU_MUX": "multiplexed",
@@ -319,3 +323,20 @@ def test_estimates_parquet_row_groups_hold_the_same_table(faulty, tmp_path, monk
     assert one.metadata.num_row_groups == 1
     assert many.metadata.num_row_groups == -(-one.metadata.num_rows // 7)
     assert many.read().equals(one.read())
+
+
+def test_counter_jumps_are_counted_alike_on_both_paths(faulty, tmp_path) -> None:
+    from rollcan.gateway.config import config_from_dict
+
+    names = ("STEERING", "WHEEL_SPEEDS", "IMU_YAW_ACCEL", "IMU_ROLL")
+    tolerant = config_from_dict(
+        {"messages": {name: {"max_delta_counter": 3} for name in names}}, "test", tmp_path
+    )
+    log = write(faulty, tmp_path / "faulty.log")
+    strict = assert_same_outputs(*replay_both(log, tmp_path / "strict"))
+    summary = assert_same_outputs(*replay_both(log, tmp_path / "tolerant", tolerant))
+    jumps = sum(summary["counter_jumps"].values())
+    assert not strict["counter_jumps"] and jumps > 0
+    # Each frame lost before a good one: rejected with max_delta_counter 1, a jump with 3.
+    rejected = strict["frames_rejected"]["counter"] - summary["frames_rejected"].get("counter", 0)
+    assert rejected == jumps
