@@ -18,23 +18,24 @@ class TableCrc8:
 
     crccheck's calc shifts bit by bit in Python (docs/performance.md, "Notes"), paid for
     every mapped frame received and every frame sent. The table is built from the class's
-    own polynomial, initial value and output XOR, so the values are crccheck's
-    (tests/equivalence/test_e2e_crc.py checks every algorithm against crccheck).
+    own polynomial, initial value and output XOR (its public getters), so the values are
+    crccheck's (tests/equivalence/test_e2e_crc.py checks every algorithm against crccheck).
     """
 
     __slots__ = ("init", "library", "table", "xorout")
 
     def __init__(self, crc: type[Crc8Base]) -> None:
-        if crc._reflect_input or crc._reflect_output:
+        if crc.reflect_input() or crc.reflect_output():
             raise ValueError(f"{crc.__name__}: reflected CRCs are not tabulated")
         self.library = crc.calc
-        self.init: int = crc._initvalue
-        self.xorout: int = crc._xor_output
+        self.init: int = crc.initvalue()
+        self.xorout: int = crc.xor_output()
+        poly = crc.poly()
         table = []
         for byte in range(256):
             reg = byte
             for _ in range(8):
-                reg = ((reg << 1) ^ crc._poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
+                reg = ((reg << 1) ^ poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
             table.append(reg)
         self.table = tuple(table)
 
