@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import errno
 import select
+import socket
 import struct
 import time
 from pathlib import Path
@@ -81,8 +82,11 @@ def test_kernel_filters_pass_only_the_mapped_ids() -> None:
     filters = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in mapped]
     unrelated = ["100#00", "3A0#00", "0C3#00", "7FE#00", "1A1#00", "000000C2#00", "1FFFFFFF#00"]
     with open_bus(can_filters=filters) as bus:
-        # python-can leaves the filtering to the kernel when it can (no software filter).
-        assert bus._is_filtered  # python-can sets it when the kernel filters
+        # python-can leaves the filtering to the kernel: the socket holds the filters
+        # (struct can_filter: can_id and can_mask, 4 bytes each).
+        raw = bus.socket
+        installed = raw.getsockopt(socket.SOL_CAN_RAW, socket.CAN_RAW_FILTER, 8 * 64)
+        assert len(installed) == 8 * len(filters)
         for frame in unrelated:
             cansend(frame)
         for can_id in mapped:
@@ -90,7 +94,6 @@ def test_kernel_filters_pass_only_the_mapped_ids() -> None:
         for frame in unrelated:
             cansend(frame)
         # Read the raw socket: anything python-can filtered itself would show up here.
-        raw = bus.socket
         got = []
         while select.select([raw], [], [], 1.0)[0]:
             can_id, _dlc = struct.unpack("=IB", raw.recv(16)[:5])
