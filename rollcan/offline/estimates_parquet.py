@@ -4,8 +4,8 @@ The same columns as estimates.csv (rollcan.offline.replay.ESTIMATE_COLUMNS), eac
 the float64 the CSV's text stands for (float64 columns, the warning level and faults as
 int64, the estimators' names as strings), in row groups of `ROWS` steps. A step's values
 go into preallocated numpy blocks (no decimal text, no Python object per value kept);
-each full block is handed to pyarrow as columns without a copy. Needs pyarrow (the
-`fleet` extra).
+each full block becomes one row group, column by column. Needs pyarrow (the `fleet`
+extra).
 """
 
 from __future__ import annotations
