@@ -43,6 +43,7 @@ from rollcan.estimation.lateral_velocity import (
     vy_rate_new,
     vy_rate_old,
 )
+from rollcan.estimation.road_tilt import RoadBank, RoadGrade, YawGyroBias
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.rollover import RolloverMonitor, loaded_vehicle
@@ -51,11 +52,13 @@ from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
 from rollcan.vehicle import G, VehicleParams
 
-_USED_BY_BANK = int(ALL_INPUTS & ~Input.LONG_ACCEL)  # a_x,m is decoded, no estimator uses it
+_USED_BY_BANK = int(ALL_INPUTS)
 # Plain-int bits for the hot path: IntFlag operators are slow.
-_AY, _R, _P, _STEER = (
-    int(f) for f in (Input.LAT_ACCEL, Input.YAW_RATE, Input.ROLL_RATE, Input.STEER)
+_AY, _R, _P, _STEER, _AX = (
+    int(f)
+    for f in (Input.LAT_ACCEL, Input.YAW_RATE, Input.ROLL_RATE, Input.STEER, Input.LONG_ACCEL)
 )
+_WHEELS = int(Input.WHEEL_FL | Input.WHEEL_FR | Input.WHEEL_RL | Input.WHEEL_RR)
 
 
 class EstimatorBank:
@@ -93,6 +96,9 @@ class EstimatorBank:
         self.straight_bias = StraightBias()
         self.kinematics = KinematicCheck(c.e6_linear_limit)
         self.frozen_inputs = FrozenInputs()
+        self.yaw_bias = YawGyroBias(vehicle.track)
+        self.road_bank = RoadBank(linear_limit=c.e6_linear_limit)
+        self.road_grade = RoadGrade()
         self.roll_choice = RollChoice(roll, (False, False, False))
         self._since_choice = 0.0
         self._last = States()
@@ -189,8 +195,18 @@ class EstimatorBank:
         frozen = self.frozen_inputs.step(inputs, usable, delta, last.vx, dt)
         usable &= ~frozen
         ay = float(inputs.ay_m) if usable & _AY else None
-        r_m = float(inputs.yaw_rate) if usable & _R else None
-        p_m = float(inputs.roll_rate) if usable & _P else None
+        r_raw = float(inputs.yaw_rate) if usable & _R else None
+        wheels = (
+            (inputs.wheel_fl, inputs.wheel_fr, inputs.wheel_rl, inputs.wheel_rr)
+            if usable & _WHEELS == _WHEELS
+            else None
+        )
+        # the road: a roll gyro reads the road's roll rate too, the yaw gyro its bias
+        bank = self.road_bank.bank
+        r_bias = self.yaw_bias.step(r_raw, wheels, last.vx, ay, dt)
+        r_m = r_raw - r_bias if r_raw is not None else None
+        p_gyro = float(inputs.roll_rate) if usable & _P else None
+        p_m = p_gyro - self.road_bank.rate if p_gyro is not None else None
         out = States(used=input_set(usable), frozen=input_set(frozen))
 
         # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
@@ -213,7 +229,9 @@ class EstimatorBank:
         if self.adaptation is not None:
             # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics
             consistent = self.kinematics.step(ay, r_m, last.vx, last.phi, dt)
-            self.adaptation.step(ay, p_m, dt, kinematics_ok=consistent)
+            # the gyro as it reads: the road's rate comes from the residual after the
+            # roll model, and would carry the model's own error into what it learns
+            self.adaptation.step(ay, p_gyro, dt, kinematics_ok=consistent)
             self._since_choice += dt
             if self._since_choice >= self.config.adapt_apply_interval:
                 self._since_choice = 0.0
@@ -230,10 +248,14 @@ class EstimatorBank:
         out.low_speed = not (out.vx_valid and out.vx >= self.config.min_speed)
         three_dof = not out.low_speed and delta is not None
         if three_dof and delta is not None:  # (three_dof says so: again for the type checker)
-            self.e1.step(out.vx, delta, dt, r_m, p_m)
-            self.e3.step(out.vx, delta, dt, r_m, None)
+            sin_bank = math.sin(bank)
+            self.e1.step(out.vx, delta, dt, r_m, p_m, sin_bank)
+            vy_before = self.e3.kf.x[0]
+            self.e3.step(out.vx, delta, dt, r_m, None, sin_bank)
+            vy_rate = (self.e3.kf.x[0] - vy_before) / dt
             self._guard_3dof(r_m, out)
         else:
+            vy_rate = 0.0
             held_r = r_m if r_m is not None else 0.0
             held_phi, held_p = (out.e2_phi, out.e2_p) if p_m is not None else (out.e4_phi, 0.0)
             self.e1.hold(held_r, held_phi, held_p)
@@ -242,6 +264,22 @@ class EstimatorBank:
         out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = self.e3.kf.x
 
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
+        ay_unbiased = ay - out.e5_accel_bias if ay is not None else None
+        out.bank = self.road_bank.step(
+            ay_unbiased,
+            r_m,
+            out.vx,
+            vy_rate,
+            out.phi if out.phi_valid else 0.0,
+            delta,
+            dt,
+        )
+        out.bank_valid = self.road_bank.valid
+        out.bank_confounded = self.road_bank.confounded
+        out.phi_abs = out.phi + out.bank
+        ax = float(inputs.ax_m) if usable & _AX else None
+        out.grade = self.road_grade.step(ax, vx_m, dt)
+        out.grade_valid = self.road_grade.valid
         self._lateral_velocity(out, ay, r_m, delta, self._vx_wheels, dt, three_dof)
         self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
 
@@ -305,7 +343,7 @@ class EstimatorBank:
     ) -> None:
         if ay is not None and r_m is not None:
             rate_old = vy_rate_old(ay, r_m, vx_wheels)
-            rate_new = vy_rate_new(ay, r_m, out.vx, out.phi if out.phi_valid else 0.0)
+            rate_new = vy_rate_new(ay, r_m, out.vx, out.phi_abs if out.phi_valid else out.bank)
         else:
             rate_old = rate_new = 0.0  # no kinematics: let the leak pull towards zero
         bound = self.sideslip.step(ay, out.vx, dt)
@@ -320,15 +358,22 @@ class EstimatorBank:
         out.vy_old, out.vy_new = self.vy_old.y, self.vy_new.y
         # E3, not E1: E1 takes the roll gyro's bias into its states, and v_y with them.
         anchor = out.e3_vy if three_dof and r_m is not None else None
+        sin_bank = math.sin(out.bank)
+        # straight: no side force but what holds the car on the cross slope
         straight = (
             delta is not None
             and ay is not None
             and out.vx_valid
             and abs(delta) < self.config.straight_max_steer
-            and abs(ay) < self.config.straight_max_ay
+            and abs(ay - G * sin_bank) < self.config.straight_max_ay
             and out.vx > self.config.straight_min_speed
         )
-        out.e6_vy = self.e6.step(rate_new, ay, anchor, dt, straight, bound)
+        vy_straight = (
+            self.e3.model.steady_vy(out.vx, delta, sin_bank)
+            if straight and delta is not None and out.vx >= self.config.min_speed
+            else 0.0
+        )
+        out.e6_vy = self.e6.step(rate_new, ay, anchor, dt, straight, bound, vy_straight)
 
     def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:
         if has_kinematics and out.vx_valid and self._rollcan_primary:

@@ -110,7 +110,9 @@ def vy_rate_old(ay_m: float, yaw_rate: float, vx_wheels: float) -> float:
 
 
 def vy_rate_new(ay_m: float, yaw_rate: float, vx_filtered: float, phi: float) -> float:
-    """dv_y/dt by eq. (10), m/s^2 (phi in rad, the 1-DOF roll estimate)."""
+    """dv_y/dt by eq. (10), m/s^2; phi in rad is the roll relative to gravity (the 1-DOF
+    roll estimate plus the road's bank: the accelerometer reads gravity along the body's
+    y axis, however the road tilts it)."""
     return ay_m - yaw_rate * vx_filtered - G * math.sin(phi)
 
 
@@ -122,7 +124,8 @@ class AnchoredIntegrator:
 
         dv_y/dt = rate_new - b,   db/dt = w_b
         z = v_y,E3 + v       in the linear range (|a_y,m| below `e6_linear_limit`)
-        z = 0 + v'           driving straight (steering and a_y,m near zero for a while)
+        z = v_y,s + v'       driving straight (steering and a_y,m near zero for a while;
+                             v_y,s the crab the road's cross slope asks, from the model)
         dv_y/dt = rate_new - b - v_y / tau_free       with neither (free integration)
 
     In the linear range the 3-DOF model's v_y is accurate and drift-free, so it measures
@@ -178,11 +181,13 @@ class AnchoredIntegrator:
         dt: float,
         straight: bool = False,
         bound: float = math.inf,
+        vy_straight: float = 0.0,
     ) -> float:
         """Advance by `dt` s with the kinematic rate (m/s^2) and return v_y, m/s.
 
         `vy_linear` is E3's v_y or None; `straight` says the car drives straight by its
-        steering and a_y,m (not its yaw gyro); `bound` is the largest plausible |v_y|.
+        steering and a_y,m (not its yaw gyro); `bound` is the largest plausible |v_y|;
+        `vy_straight` the v_y of driving straight there (m/s: the crab of a cross slope).
         """
         self.flag.step(dt)
         if ay_m is None or abs(ay_m) > self.linear_limit:
@@ -193,7 +198,7 @@ class AnchoredIntegrator:
         self.straight = self._straight_for >= self.straight_hold
         anchor: tuple[float, float] | None = None  # (z, its variance)
         if self.straight:
-            anchor = (0.0, self._r_straight)
+            anchor = (vy_straight, self._r_straight)
         elif vy_linear is not None and self._since_nonlinear >= self.release_hold:
             anchor = (vy_linear, self._r)
 

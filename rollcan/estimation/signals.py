@@ -178,3 +178,16 @@ class States:
     """A sensor fault (stuck, noisy, inconsistent) keeps the adaptation from learning."""
     restarted: bool = False
     """True on a step that restarted every estimator (its dt was longer than max_dt)."""
+    bank: float = 0.0
+    """rad, the road's bank (+ right side down, the sign of roll; road_tilt.RoadBank)."""
+    grade: float = 0.0
+    """rad, the road's grade (+ uphill)."""
+    phi_abs: float = 0.0
+    """rad, the body's roll relative to gravity: phi (relative to the road) + bank."""
+    bank_valid: bool = False
+    """The bank estimate is current (moving, in the linear range, steering steady); held
+    otherwise."""
+    bank_confounded: bool = False
+    """The bank cannot be told apart from the body's roll now (a curve near the end of the
+    linear range: a roll-gain error would read as bank)."""
+    grade_valid: bool = False

@@ -22,15 +22,17 @@ from rollcan.estimation.kalman import (
     flat,
     packed4,
 )
-from rollcan.estimation.yaw_roll_model import yaw_roll_matrices
+from rollcan.estimation.yaw_roll_model import bank_input, yaw_roll_matrices
 from rollcan.vehicle import VehicleParams
 
 _H_R = (0.0, 1.0, 0.0, 0.0)
 _H_P = (0.0, 0.0, 0.0, 1.0)
 
 
-_Entry = tuple[np.ndarray, np.ndarray, np.ndarray, tuple[tuple[float, ...], Vec4, Sym4]]
-"""(Ad, Bd, Qd) and the same as Python floats (Ad row-major, Bd, Qd packed)."""
+_Floats = tuple[tuple[float, ...], Vec4, Sym4, Vec4]
+_Entry = tuple[np.ndarray, np.ndarray, np.ndarray, _Floats]
+"""(Ad, Bd, Qd) and the same as Python floats (Ad row-major, Bd, Qd packed, and Bd's
+column for sin(bank))."""
 
 
 class YawRollDiscretisations:
@@ -51,6 +53,7 @@ class YawRollDiscretisations:
         self._by_speed: dict[float, StepSizeCache[_Entry]] = {}
         self._held = 0
         self._last: tuple[float, float, _Entry] | None = None  # E3 asks for E1's right after
+        self._steady: dict[float, tuple[float, float]] = {}
 
     def __len__(self) -> int:
         """The discretisations held (speed quanta times step-size bins)."""
@@ -73,7 +76,8 @@ class YawRollDiscretisations:
             self._held = 0
         self._held += 1
         A, B = yaw_roll_matrices(self.vehicle, vx)
-        Ad, Bd = zoh(A, B, dt)
+        Ad, Bd2 = zoh(A, np.column_stack((B[:, 0], bank_input(self.vehicle, vx))), dt)
+        Bd = Bd2[:, :1]
         c = self.config
         disturbance = np.diag(
             [c.sigma_lateral_accel * dt, c.sigma_yaw_accel * dt, 0.0, c.sigma_roll_accel * dt]
@@ -81,7 +85,8 @@ class YawRollDiscretisations:
         Qd = Bd @ Bd.T * c.sigma_delta**2 + disturbance @ disturbance
         bd = Bd[:, 0].copy()
         b0, b1, b2, b3 = flat(bd)
-        return Ad, bd, Qd, (flat(Ad), (b0, b1, b2, b3), packed4(Qd))
+        g0, g1, g2, g3 = flat(Bd2[:, 1].copy())
+        return Ad, bd, Qd, (flat(Ad), (b0, b1, b2, b3), packed4(Qd), (g0, g1, g2, g3))
 
     def arrays(self, vx: float, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(Ad, Bd, Qd) for forward speed `vx` m/s and step `dt` s, cached per v_x quantum
@@ -93,8 +98,25 @@ class YawRollDiscretisations:
         Ad, Bd, Qd, _ = self._entries(vx).get(dt)
         return Ad, Bd, Qd
 
-    def floats(self, vx: float, dt: float) -> tuple[tuple[float, ...], Vec4, Sym4]:
-        """arrays(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats."""
+    def steady_vy(self, vx: float, delta_f: float, sin_bank: float) -> float:
+        """The model's steady v_y, m/s, for a held road-wheel angle (rad) and bank at
+        `vx` m/s: the crab a cross slope needs (the tyres' slip carries gravity's pull)."""
+        q = self.config.vx_quantum
+        key = round(vx / q) if q > 0 else vx
+        gains = self._steady.get(key)
+        if gains is None:
+            vx_model = key * q if q > 0 else vx
+            A, B = yaw_roll_matrices(self.vehicle, vx_model)
+            inputs = np.column_stack((B[:, 0], bank_input(self.vehicle, vx_model)))
+            k = -np.linalg.solve(A, inputs)[0]
+            if len(self._steady) >= self.LIMIT:
+                self._steady.clear()
+            gains = self._steady[key] = (float(k[0]), float(k[1]))
+        return gains[0] * delta_f + gains[1] * sin_bank
+
+    def floats(self, vx: float, dt: float) -> _Floats:
+        """arrays(vx, dt) as (Ad row-major, Bd, Qd packed) Python floats, and the bank's
+        input column."""
         last = self._last
         if last is not None and last[0] == vx and last[1] == dt:
             return last[2][3]
@@ -136,16 +158,32 @@ class YawRollKF:
         return self.model.arrays(vx, dt)
 
     def step(
-        self, vx: float, delta_f: float, dt: float, yaw_rate: float | None, roll_rate: float | None
+        self,
+        vx: float,
+        delta_f: float,
+        dt: float,
+        yaw_rate: float | None,
+        roll_rate: float | None,
+        sin_bank: float = 0.0,
     ) -> None:
-        """One predict/update. Measurements that are None are not used this step.
+        """One predict/update with the road's sin(bank) as a known input. Measurements
+        that are None are not used this step; `roll_rate` is the body's, relative to the
+        road (the gyro's reading less the road's roll rate).
 
         The two measurements' noises are independent, so r_m then p_m as scalar updates
         is the joint update.
         """
-        Ad, Bd, Qd = self.model.floats(vx, dt)
+        Ad, Bd, Qd, Gd = self.model.floats(vx, dt)
+        d, b = delta_f, sin_bank
         self.kf.predict(
-            Ad, Qd, (Bd[0] * delta_f, Bd[1] * delta_f, Bd[2] * delta_f, Bd[3] * delta_f)
+            Ad,
+            Qd,
+            (
+                Bd[0] * d + Gd[0] * b,
+                Bd[1] * d + Gd[1] * b,
+                Bd[2] * d + Gd[2] * b,
+                Bd[3] * d + Gd[3] * b,
+            ),
         )
         if yaw_rate is not None:
             self.kf.update(_H_R, yaw_rate, self._r_r)

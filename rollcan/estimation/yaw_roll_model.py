@@ -17,20 +17,26 @@ import numpy as np
 from rollcan.vehicle import G, VehicleParams
 
 
+def _mass_matrix(v: VehicleParams) -> np.ndarray:
+    """E of E dx/dt = F x + G u (module docs)."""
+    msh = v.M_s * v.h_s
+    return np.array(
+        [
+            [v.mass, 0.0, 0.0, -msh],
+            [0.0, v.I_z, 0.0, -v.I_xz],
+            [0.0, 0.0, 1.0, 0.0],
+            [-msh, -v.I_xz, 0.0, v.I_eq],
+        ]
+    )
+
+
 def yaw_roll_matrices(v: VehicleParams, vx: float) -> tuple[np.ndarray, np.ndarray]:
     """Continuous-time (A (4, 4), B (4, 1)) at forward speed `vx` m/s (vx must be > 0)."""
     if not vx > 0:
         raise ValueError(f"the 3-DOF model needs v_x > 0, got {vx}")
     M = v.mass
     msh = v.M_s * v.h_s
-    E = np.array(
-        [
-            [M, 0.0, 0.0, -msh],
-            [0.0, v.I_z, 0.0, -v.I_xz],
-            [0.0, 0.0, 1.0, 0.0],
-            [-msh, -v.I_xz, 0.0, v.I_eq],
-        ]
-    )
+    E = _mass_matrix(v)
     cf, cr, a, b = v.C_f, v.C_r, v.a, v.b
     F = np.array(
         [
@@ -53,6 +59,16 @@ def yaw_roll_matrices(v: VehicleParams, vx: float) -> tuple[np.ndarray, np.ndarr
     Gin = np.array([[cf], [a * cf], [0.0], [0.0]])
     Einv = np.linalg.inv(E)
     return Einv @ F, Einv @ Gin
+
+
+def bank_input(v: VehicleParams, vx: float) -> np.ndarray:
+    """dx/dt per unit sin(bank) (4,): gravity across a road banked by `bank` (+ right side
+    down) pulls every mass to the right, M g sin(bank), and acts on the sprung mass at its
+    CG, h_s above the roll axis, as a lateral acceleration would (M_s h_s g sin(bank))."""
+    if not vx > 0:
+        raise ValueError(f"the 3-DOF model needs v_x > 0, got {vx}")
+    msh = v.M_s * v.h_s
+    return np.linalg.solve(_mass_matrix(v), np.array([-v.mass * G, 0.0, 0.0, msh * G]))
 
 
 def steady_state(v: VehicleParams, vx: float, delta_f: float) -> np.ndarray:

@@ -32,6 +32,10 @@ STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
     "roll rate": ("p", _DEG, "deg/s", ("E1_p", "E2_p", "E3_p", "E4_p", "E5_p", "p")),
     "v_y": ("vy", 1.0, "m/s", ("E1_vy", "E3_vy", "vy_old", "vy_new", "E6_vy", "vy")),
     "yaw rate": ("r", _DEG, "deg/s", ("E1_r", "E3_r")),
+    "v_x": ("vx", 1.0, "m/s", ("vx",)),
+    "bank": ("bank", _DEG, "deg", ("bank",)),
+    "grade": ("grade", _DEG, "deg", ("grade",)),
+    "roll to gravity": ("phi_abs", _DEG, "deg", ("phi_abs",)),
 }
 """What is compared. The column `phi` (`p`, `vy`) is the primary estimate."""
 
@@ -218,6 +222,8 @@ def evaluate(
         )
     errors = []
     for state, (truth_col, scale, unit, columns) in STATE_COLUMNS.items():
+        if truth_col not in truth:
+            continue  # a truth CSV of a level road written before roads tilted
         reference = np.interp(t[keep], truth["t"], truth[truth_col]) * scale
         for column in columns:
             if column not in est:

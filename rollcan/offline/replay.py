@@ -73,6 +73,9 @@ _FLOAT_COLUMNS = (
     "vy",
     "rollover_index",
     "ltr",
+    "bank",
+    "grade",
+    "phi_abs",
 )
 """The States floats estimates.csv holds, in its order: each is the States attribute of
 the lower-cased name (E1_vy is States.e1_vy)."""

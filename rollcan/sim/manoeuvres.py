@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from rollcan.sim.road import Road, smooth_steps
+
 G = 9.81
 MPH = 0.44704  # m/s per mph
 KMH = 1 / 3.6  # m/s per km/h
@@ -34,6 +36,9 @@ class Manoeuvre:
     (see `rollcan.sim.traps`). friction_scale: tyre friction this manoeuvre is driven on.
     steer_fn, speed_fn: smooth (value, rate) functions of t that replace the breakpoints
     (breakpoints every few ms would make the adaptive solver reject a step at every kink).
+    road: the lane a driver holds (closed loop, `rollcan.sim.road.LaneKeeper`) on its
+    bank and grade; the steering breakpoints then only describe it (None: a level plane,
+    steered open loop).
     """
 
     name: str
@@ -49,6 +54,7 @@ class Manoeuvre:
     friction_scale: float = 1.0
     end_at_lift_off: bool = False
     lift_off_margin: float = 0.1
+    road: Road | None = None
 
     @property
     def v0(self) -> float:
@@ -79,7 +85,10 @@ class Manoeuvre:
             "coast_from_s": None if math.isinf(self.coast_from) else self.coast_from,
             "friction_scale": self.friction_scale,
             "end_at_lift_off": self.end_at_lift_off,
-            "max_road_wheel_angle_deg": math.degrees(max(abs(s) for s in self.steer)),
+            "max_road_wheel_angle_deg": (
+                math.degrees(max(abs(s) for s in self.steer)) if self.road is None else None
+            ),
+            "road": None if self.road is None else self.road.summary(),
         }
 
 
@@ -368,4 +377,154 @@ def steady_turn(v: float, steer: float, ramp: float = 1.0, hold: float = 5.0) ->
         (0.0, 0.5, 0.5 + ramp),
         (0.0, 0.0, steer),
         v,
+    )
+
+
+# --- roads that tilt: driven closed loop along a lane (rollcan.sim.road) ------------------
+
+LANE = 3.5
+"""m, a lane's width: the offset of a lane change."""
+
+
+def _on_road(
+    name: str,
+    description: str,
+    road: Road,
+    speed_t: tuple[float, ...],
+    speed: tuple[float, ...],
+) -> Manoeuvre:
+    """A manoeuvre that drives `road` with the speed demand (speed_t s, speed m/s), until
+    the road ends."""
+    length, v_mean = road.length, float(np.mean(speed))
+    duration = float(speed_t[-1]) if len(speed_t) > 1 else length / v_mean
+    return Manoeuvre(
+        name,
+        description,
+        duration,
+        (0.0,),
+        (0.0,),
+        tuple(float(x) for x in speed_t),
+        tuple(float(x) for x in speed),
+        road=road,
+    )
+
+
+def cross_slope(v: float = 22.0) -> Manoeuvre:
+    """Straight at `v` m/s on a level road, then a 2 deg cross slope (right side down, a
+    crown's side), then 3 deg the other way, with a lane change and back on each, and level
+    again: 70 s."""
+
+    d2, d3 = math.radians(2.0), math.radians(3.0)
+    x = v  # metres per second of the programme
+    bank = smooth_steps([(8 * x, 3 * x, d2), (34 * x, 4 * x, -d2 - d3), (60 * x, 3 * x, d3)])
+    lanes = smooth_steps(
+        [(16 * x, 60.0, LANE), (24 * x, 60.0, -LANE), (44 * x, 60.0, LANE), (52 * x, 60.0, -LANE)]
+    )
+    road = Road(70 * x + 50.0, lane_offset=lanes, bank=bank, description="cross slope 0/+2/-3 deg")
+    return _on_road(
+        "cross-slope",
+        f"straight at {v:g} m/s on 0, +2 and -3 deg cross slopes, a lane change and back on each",
+        road,
+        (0.0, 70.0),
+        (v, v),
+    )
+
+
+def banked_curve(v: float = 22.0, ay: float = 3.5, bank_deg: float = 7.0) -> Manoeuvre:
+    """Level, a 2.5 deg cross slope, then a left curve at `ay` m/s^2 banked `bank_deg` deg
+    to its inside (left side down), out of it and level again: 75 s at `v` m/s."""
+
+    x = v
+    kappa = ay / v**2
+    curve = smooth_steps([(30 * x, 3 * x, kappa), (50 * x, 3 * x, -kappa)])
+    b = math.radians(bank_deg)
+    slope = math.radians(2.5)
+    bank = smooth_steps(
+        [(8 * x, 3 * x, slope), (20 * x, 3 * x, -slope), (29 * x, 5 * x, -b), (49 * x, 5 * x, b)]
+    )
+    road = Road(
+        75 * x + 50.0, curvature=lambda s: curve(s), bank=bank,
+        description=f"2.5 deg cross slope, {bank_deg:g} deg banked left curve at {ay:g} m/s^2",
+    )  # fmt: skip
+    return _on_road(
+        "banked-curve",
+        f"at {v:g} m/s: level, 2.5 deg cross slope, a left curve at {ay:g} m/s^2 banked "
+        f"{bank_deg:g} deg to its inside, level again",
+        road,
+        (0.0, 75.0),
+        (v, v),
+    )
+
+
+def grade_drive() -> Manoeuvre:
+    """A 10 % grade up and down on a straight road, with acceleration on the climb and
+    braking on the descent: 80 s."""
+
+    g10 = math.atan(0.10)
+    # stations in m: level 150, up 10 % from 150 to 750, level, down from 950 to 1500
+    grade = smooth_steps([(150.0, 60.0, g10), (690.0, 60.0, -g10), (950.0, 60.0, -g10),
+                          (1490.0, 60.0, g10)])  # fmt: skip
+    road = Road(1900.0, grade=grade, description="10 % up, level, 10 % down, level")
+    # accelerate on the climb, brake hard and gently on the descent
+    speed_t = (0.0, 8.0, 14.0, 30.0, 40.0, 46.0, 52.0, 62.0, 68.0, 80.0)
+    speed = (18.0, 18.0, 26.0, 26.0, 22.0, 22.0, 12.0, 12.0, 22.0, 22.0)
+    return _on_road(
+        "grade",
+        "10 % up and down, accelerating on the climb and braking on the descent",
+        road,
+        speed_t,
+        speed,
+    )
+
+
+def mountain_road(seed: int = 3) -> Manoeuvre:
+    """Four minutes of a mountain road: curves both ways (0.5-3 m/s^2 at 16 m/s), each
+    banked to its inside (2-6 deg) or against it, cross slopes between, grades of up to
+    8 %, 13-19 m/s; the layout drawn once with numpy Generator `seed`."""
+
+    rng = np.random.default_rng(seed)
+    v = 16.0
+    curves, banks, grades = [], [], []
+    s, bank_now, kappa_now, grade_now = 100.0, 0.0, 0.0, 0.0
+    while s < 240 * v - 300.0:
+        straight = rng.uniform(60.0, 200.0)
+        arc = rng.uniform(80.0, 250.0)
+        ay = rng.uniform(0.5, 3.0) * rng.choice((-1.0, 1.0))
+        kappa = ay / v**2
+        # banked to the inside (bank of the sign of -ay) mostly, against it sometimes
+        bank = -math.copysign(math.radians(rng.uniform(2.0, 6.0)), ay)
+        if rng.uniform() < 0.2:
+            bank = -bank * 0.5
+        ramp = rng.uniform(40.0, 80.0)
+        s += straight
+        curves += [(s, ramp, kappa - kappa_now)]
+        banks += [(s - 0.3 * ramp, ramp, bank - bank_now)]
+        kappa_now, bank_now = kappa, bank
+        grade = math.atan(rng.uniform(-0.08, 0.08))
+        grades += [(s, 100.0, grade - grade_now)]
+        grade_now = grade
+        s += arc
+        cross = math.radians(rng.uniform(-2.5, 2.5))
+        curves += [(s, ramp, -kappa_now)]
+        banks += [(s, ramp, cross - bank_now)]
+        kappa_now, bank_now = 0.0, cross
+    banks += [(s + 20.0, 60.0, -bank_now)]
+    grades += [(s + 20.0, 100.0, -grade_now)]
+    length = s + 300.0
+    road = Road(
+        length,
+        curvature=smooth_steps(curves),
+        bank=smooth_steps(banks),
+        grade=smooth_steps(grades),
+        description=f"mountain road (layout seed {seed})",
+    )
+    speed_t = tuple(float(t) for t in np.arange(0.0, 241.0, 20.0))
+    speed = tuple(float(x) for x in v + 3.0 * np.sin(np.arange(len(speed_t)) * 1.7))
+    return _on_road(
+        "mountain-road",
+        "4 minutes of curves (0.5-3 m/s^2 at 16 m/s), banks of 2-6 deg, cross slopes and "
+        "grades of up to 8 %, 13-19 m/s",
+        road,
+        speed_t,
+        speed,
     )

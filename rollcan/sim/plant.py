@@ -7,6 +7,19 @@ right, z down**; a positive steering angle turns right, the left wheels are then
 positive right side down in SAE and in ISO 8855 alike, so only the lateral quantities
 (steer, lateral velocity, yaw rate, lateral acceleration) change sign; the ISO mapping
 lives in `rollcan.sim.truth`. Inputs to this module are in the model's axes.
+
+Tilted roads (`Tilt`): the library's ground is a level plane, its gravity g along its z.
+On a road with bank and grade the model's frame is the road's: the plane under the car,
+z its normal. Gravity then has components in that plane, and `Plant.derivatives` adds them
+where the library has g: the in-plane components to every body's translational equation
+(the whole car's dv_x/dt, the sprung and both unsprung masses' dv_y/dt), the normal
+component in place of g in their vertical equations (the suspension's preloads stay those
+of the level car: the springs do not change with the road). Gravity acts at each body's
+CG, and the library writes the roll and pitch equations about the CGs, so it adds no
+moment there. The road frame turns with the bank's and the grade's change along the path:
+each body's roll (and the body's pitch) is relative to the road, so the frame's angular
+acceleration is subtracted from their angular accelerations (the translational terms of
+that rotation, below 0.05 m/s^2 on these roads, are left out).
 """
 
 from __future__ import annotations
@@ -78,6 +91,46 @@ def add_load(p: Any, load: Load) -> Any:
 
 
 @dataclass(frozen=True, slots=True)
+class Tilt:
+    """Gravity in the plant's road frame at the car, model (SAE) axes of the yaw frame:
+    gx forward, gy right, gz down (m/s^2), and the road frame's roll and pitch
+    accelerations (rad/s^2, + right side down, + nose up)."""
+
+    gx: float
+    gy: float
+    gz: float
+    roll_accel: float = 0.0
+    pitch_accel: float = 0.0
+
+
+LEVEL = Tilt(0.0, 0.0, G)
+"""A level road."""
+
+
+def road_gravity(
+    bank: float, grade: float, heading: float, roll_accel: float = 0.0, pitch_accel: float = 0.0
+) -> Tilt:
+    """Gravity on a road of `bank` (rad, + right side down) and `grade` (rad, + uphill) for
+    a car whose yaw is `heading` rad (ISO, + left) from the road's direction.
+
+    In the road's frame (along, across to the left, normal up) gravity is
+    g (-sin grade, -cos grade sin bank, -cos grade cos bank); turned into the car's yaw
+    frame and into the model's SAE axes (y right, z down)."""
+    along = -G * math.sin(grade)
+    left = -G * math.cos(grade) * math.sin(bank)
+    c, s = math.cos(heading), math.sin(heading)
+    gx = c * along + s * left
+    gy_left = -s * along + c * left
+    return Tilt(
+        gx=gx,
+        gy=-gy_left,
+        gz=G * math.cos(grade) * math.cos(bank),
+        roll_accel=roll_accel * c,
+        pitch_accel=pitch_accel * c,
+    )
+
+
+@dataclass(frozen=True, slots=True)
 class PlantConfig:
     """Which vehicle and which trap fixes (see `rollcan.sim.traps`).
 
@@ -120,10 +173,16 @@ class Plant:
         return np.array(init_mb([0.0, 0.0, 0.0, vx, 0.0, 0.0, 0.0], self.p), dtype=float)
 
     def derivatives(
-        self, x: np.ndarray, steer: float, steer_rate: float, accel: float
+        self,
+        x: np.ndarray,
+        steer: float,
+        steer_rate: float,
+        accel: float,
+        tilt: Tilt | None = None,
     ) -> np.ndarray:
         """dx/dt at state `x` with the road-wheel angle prescribed to `steer` rad (rate
-        `steer_rate` rad/s) and the acceleration input `accel` m/s^2 (model axes).
+        `steer_rate` rad/s) and the acceleration input `accel` m/s^2 (model axes), on a
+        road whose gravity is `tilt` (None: level; module docs).
 
         The library is given a copy (it writes into its state argument, trap 5), and drag and
         rolling resistance are subtracted from dv_x/dt (trap 7).
@@ -132,6 +191,12 @@ class Plant:
         xs[STEER] = steer
         f = np.array(self._dynamics(xs, [steer_rate, accel], self.p))
         f[VX] -= self.config.resistance.deceleration(x[VX], self.p.m)
+        if tilt is not None:
+            f[VX] += tilt.gx
+            f[[VY, VY_F, VY_R]] += tilt.gy
+            f[[VZ, VZ_F, VZ_R]] += tilt.gz - G
+            f[[ROLL_RATE, ROLL_RATE_F, ROLL_RATE_R]] -= tilt.roll_accel
+            f[PITCH_RATE] -= tilt.pitch_accel
         return f
 
     def normal_forces(self, x: np.ndarray) -> np.ndarray:

@@ -18,7 +18,8 @@ from scipy.integrate import solve_ivp
 from rollcan.progress import Progress
 from rollcan.sim import traps
 from rollcan.sim.manoeuvres import Manoeuvre
-from rollcan.sim.plant import ROLL, VX, Plant
+from rollcan.sim.plant import ROLL, VX, VY, YAW, G, Plant, Tilt, road_gravity
+from rollcan.sim.road import LaneKeeper, RoadPoint
 
 DT = 2e-3
 """Recording step, s (500 Hz: sensor phases fall on even milliseconds)."""
@@ -50,6 +51,9 @@ class Trajectory:
     steer: (n,) road-wheel angle, rad (model axes); fz: (n, 4) normal forces LF, RF, LR, RR,
     N; ended: why the run stopped ("duration", "lift-off", "standstill", "roll limit",
     "non-finite"); lift_off_t: first time a tyre was under LIFT_OFF_FORCE, or None.
+    gravity: (n, 3) gravity in the road's yaw frame, model axes (gx, gy, gz), m/s^2;
+    road: (n, 5) station s m, bank rad, bank rate rad/s, grade rad, grade rate rad/s
+    (zero on a level road).
     """
 
     t: np.ndarray
@@ -59,15 +63,68 @@ class Trajectory:
     fz: np.ndarray
     ended: str
     lift_off_t: float | None
+    gravity: np.ndarray | None = None
+    road: np.ndarray | None = None
 
 
-def accel_demand(plant: Plant, man: Manoeuvre, t: float, vx: float) -> float:
-    """The driver: hold the speed demand (feed-forward of its rate and of the resistance)."""
+class Drive:
+    """What the manoeuvre asks of the plant at (t, x): the road-wheel angle and its rate
+    (model axes) and the road's gravity (None on a level road without a `Road`).
+
+    A manoeuvre with a road is driven by `LaneKeeper` along its lane; one without follows
+    its steering programme open loop.
+    """
+
+    def __init__(self, plant: Plant, man: Manoeuvre) -> None:
+        self.man = man
+        self.road = man.road
+        self.driver = LaneKeeper(plant.p.a + plant.p.b)
+        # where the speed programme puts the car: the road is searched near there
+        self._t = np.arange(0.0, man.duration + 1.0, 0.01)
+        v = np.array([(man.speed_at(t) or (man.v0, 0.0))[0] for t in self._t])
+        self._s = np.concatenate(([0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * 0.01)))
+
+    def _point(self, t: float, x: np.ndarray) -> RoadPoint:
+        assert self.road is not None
+        vx, vy = float(x[VX]), -float(x[VY])
+        near = float(np.interp(t, self._t, self._s))
+        return self.road.at(float(x[0]), -float(x[1]), math.hypot(vx, vy), near)
+
+    def controls(self, t: float, x: np.ndarray) -> tuple[float, float, Tilt | None]:
+        if self.road is None:
+            s, sr = self.man.steer_at(t)
+            return -s, -sr, None  # ISO (+ left) to the model's SAE axes (+ right)
+        vx, vy = float(x[VX]), -float(x[VY])
+        heading = -float(x[YAW])
+        px, py = float(x[0]), -float(x[1])
+        point = self._point(t, x)
+        course = heading + math.atan2(vy, max(vx, 0.1))
+        steer = self.driver.steer(self.road, point, px, py, course, vx)
+        tilt = road_gravity(
+            point.bank, point.grade, heading - point.heading, point.bank_accel, point.grade_accel
+        )
+        # the steering rate only feeds the library's steering state, which is prescribed
+        return -steer, 0.0, tilt
+
+    def road_row(self, t: float, x: np.ndarray) -> tuple[float, float, float, float, float]:
+        """(s, bank, bank rate, grade, grade rate) at (t, x) (zeros without a road)."""
+        if self.road is None:
+            return 0.0, 0.0, 0.0, 0.0, 0.0
+        p = self._point(t, x)
+        return p.s, p.bank, p.bank_rate, p.grade, p.grade_rate
+
+
+def accel_demand(
+    plant: Plant, man: Manoeuvre, t: float, vx: float, tilt: Tilt | None = None
+) -> float:
+    """The driver: hold the speed demand (feed-forward of its rate, of the resistance and
+    of the grade)."""
     demand = man.speed_at(t)
     if demand is None:
         return 0.0
     v, dv = demand
-    return dv + SPEED_GAIN * (v - vx) + plant.config.resistance.deceleration(vx, plant.p.m)
+    grade = -tilt.gx if tilt is not None else 0.0
+    return dv + SPEED_GAIN * (v - vx) + plant.config.resistance.deceleration(vx, plant.p.m) + grade
 
 
 def settle(plant: Plant, v: float, duration: float = SETTLE_TIME) -> np.ndarray:
@@ -133,18 +190,17 @@ def simulate(
     v_x < V_MIN (trap 5), |roll| > MAX_ROLL, or the solver fails.
     """
     x0 = settle(plant, man.v0, settle_time)
-
-    def steer_fn(t: float) -> tuple[float, float]:
-        s, sr = man.steer_at(t)
-        return -s, -sr  # ISO (+ left) to the model's SAE axes (+ right)
+    drive = Drive(plant, man)
+    if drive.road is not None:
+        x0[[0, 1, YAW]] = 0.0  # the recorded part starts at the road's start, along it
 
     bar = progress if progress is not None and progress.enabled else None
 
     def f(t: float, x: np.ndarray) -> np.ndarray:
         if bar is not None:
             bar.update(t / man.duration, f"{t:.1f} of {man.duration:g} s")
-        s, sr = steer_fn(t)
-        return plant.derivatives(x, s, sr, accel_demand(plant, man, t, x[VX]))
+        s, sr, tilt = drive.controls(t, x)
+        return plant.derivatives(x, s, sr, accel_demand(plant, man, t, x[VX], tilt), tilt)
 
     stops = {
         "standstill": _event(lambda _t, x: x[VX] - traps.V_MIN),
@@ -181,10 +237,15 @@ def simulate(
     for sol in pieces:
         sel = (ts >= sol.t[0] - 1e-9) & (ts <= sol.t[-1] + 1e-9)  # float grid vs ends
         xs[sel] = sol.sol(ts[sel]).T
-    steer = np.array([steer_fn(t)[0] for t in ts])
+    controls = [drive.controls(t, xx) for t, xx in zip(ts, xs, strict=True)]
+    steer = np.array([c[0] for c in controls])
     xs[:, 2] = steer
     dxs = np.array([f(t, xx) for t, xx in zip(ts, xs, strict=True)])
     fz = np.array([plant.normal_forces(xx) for xx in xs])
+    gravity = np.array(
+        [(0.0, 0.0, G) if c[2] is None else (c[2].gx, c[2].gy, c[2].gz) for c in controls]
+    )
+    road = np.array([drive.road_row(t, xx) for t, xx in zip(ts, xs, strict=True)])
     lifted = np.flatnonzero(fz.min(axis=1) < LIFT_OFF_FORCE)
     return Trajectory(
         t=ts,
@@ -194,4 +255,6 @@ def simulate(
         fz=fz,
         ended=ended,
         lift_off_t=float(ts[lifted[0]]) if len(lifted) else None,
+        gravity=gravity,
+        road=road,
     )

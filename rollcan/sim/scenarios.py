@@ -70,6 +70,22 @@ SCENARIOS: dict[str, tuple[str, ManoeuvreFactory]] = {
         "straight ahead at 25 m/s for 20 s (no-warning case)",
         lambda _wb, _sr: m.straight(),
     ),
+    "cross-slope": (
+        "tilted road: straight at 22 m/s on 0, +2 and -3 deg cross slopes with lane changes",
+        lambda _wb, _sr: m.cross_slope(),
+    ),
+    "banked-curve": (
+        "tilted road: level, 2.5 deg cross slope, a 7 deg banked left curve at 3.5 m/s^2",
+        lambda _wb, _sr: m.banked_curve(),
+    ),
+    "grade": (
+        "tilted road: 10 % up and down with acceleration and braking",
+        lambda _wb, _sr: m.grade_drive(),
+    ),
+    "mountain-road": (
+        "tilted road: 4 minutes of banked curves, cross slopes and grades up to 8 %",
+        lambda _wb, _sr: m.mountain_road(),
+    ),
 }
 """Scenario name -> (one-line description, manoeuvre factory)."""
 

@@ -10,7 +10,8 @@ the same frames.
   wheels     = R_w omega per wheel, km/h, noise wheel_noise each
   yaw rate   = body z rate, r cos(phi) (pitch neglected), + bias + noise
   lat accel  = ay_m (truth) + bias + noise;  long accel = ax_m + bias + noise
-  roll rate  = p + bias + noise (+ right side down); optional
+  roll rate  = p + bank rate + bias + noise (+ right side down; a gyro reads the absolute
+               roll rate, the road's too); optional
 Each value is then quantised to its step, if the model has one (a production ECU sends
 coarse steps: `PRODUCTION`).
 """
@@ -145,7 +146,11 @@ def sample(truth: Truth, model: SensorModel, seed: int) -> dict[str, Samples]:
     if model.roll_rate:
         idx = _grid(truth, model.imu_period, model.roll_phase)
         t, ts = stamps(idx)
-        roll = np.degrees(truth.p[idx]) + model.roll_bias + noise(len(idx), model.roll_noise)
+        roll = (
+            np.degrees(truth.p[idx] + truth.bank_rate[idx])
+            + model.roll_bias
+            + noise(len(idx), model.roll_noise)
+        )
         out["IMU_ROLL"] = Samples(t, ts, {"RollRate": roll})
 
     idx = _grid(truth, model.wheel_period, model.wheel_phase)

@@ -21,6 +21,14 @@ Definitions (columns of SCENARIO.truth.csv, one row per 10 ms, t on the CAN log'
            pitch is neglected (it changes body y only to second order).
   fz_fl, fz_fr, fz_rl, fz_rr  N, tyre normal forces (unclamped model values; < 0 = lifted)
   wheel_lift 1 if any tyre is under 50 N, else 0
+  bank     rad, the road's cross slope at the car (+ right side down, the sign of roll)
+  grade    rad, the road's grade (+ uphill)
+  phi_abs  rad, the body's roll relative to gravity, phi + bank (phi, the roll the
+           suspension and the tyre loads follow, is relative to the road)
+On a tilted road (rollcan.sim.road) every velocity and acceleration is in the road's
+plane, and the accelerometers measure specific force, gravity included: the lateral one
+(a_y + g_y) cos(phi) + (g_n + az) sin(phi), with g_y the in-plane gravity across the car
+(g sin(bank) to the right on a bank) and g_n its component along the road's normal.
 The extra columns ax, ax_m, theta, omega_* are in `Truth` (500 Hz) for the sensor model.
 """
 
@@ -39,7 +47,7 @@ G = P.G
 
 TRUTH_COLUMNS = (
     "t", "delta_f", "vx", "vy", "r", "ay", "phi", "p", "ay_m",
-    "fz_fl", "fz_fr", "fz_rl", "fz_rr", "wheel_lift",
+    "fz_fl", "fz_fr", "fz_rl", "fz_rr", "wheel_lift", "bank", "grade", "phi_abs",
 )  # fmt: skip
 """Columns of the truth CSV, in order."""
 
@@ -54,6 +62,8 @@ class Truth:
     ax: m/s^2, dvx/dt - r vy. ax_m: body-fixed longitudinal specific force,
     ax cos(theta) - (g + az) sin(theta). theta: rad, pitch, + nose down (ISO).
     omega: (n, 4) wheel circumferential speeds R_w omega, m/s, FL FR RL RR.
+    bank, grade: rad (module docs); bank_rate: rad/s, the road frame's roll rate at the car
+    (the roll gyro reads p + bank_rate); phi_abs: rad, phi + bank.
     """
 
     t: np.ndarray
@@ -71,6 +81,10 @@ class Truth:
     ax_m: np.ndarray
     theta: np.ndarray
     wheel_speed: np.ndarray
+    bank: np.ndarray
+    bank_rate: np.ndarray
+    grade: np.ndarray
+    phi_abs: np.ndarray
 
     def column(self, name: str) -> np.ndarray:
         """A truth CSV column by name (fz_* and wheel_lift included)."""
@@ -93,9 +107,15 @@ def truth_from_trajectory(traj: Trajectory, wheel_radius: float) -> Truth:
     theta_sae = x[:, P.PITCH]  # + nose up
     az_up = -dx[:, P.VZ]  # CommonRoad z is down
     ay = -ay_sae
-    ay_m = ay * np.cos(phi) + (G + az_up) * np.sin(phi)
+    n = len(traj.t)
+    gravity = traj.gravity if traj.gravity is not None else np.tile((0.0, 0.0, G), (n, 1))
+    road = traj.road if traj.road is not None else np.zeros((n, 5))
+    gx, gy_right, gn = gravity[:, 0], gravity[:, 1], gravity[:, 2]
+    # specific force = acceleration - gravity; ISO y is left, the model's gy is to the right
+    ay_m = (ay + gy_right) * np.cos(phi) + (gn + az_up) * np.sin(phi)
     # body x (nose up theta) has a +sin(theta) component along "up": reads +(g+az) sin(theta)
-    ax_m = ax * np.cos(theta_sae) + (G + az_up) * np.sin(theta_sae)
+    ax_m = (ax - gx) * np.cos(theta_sae) + (gn + az_up) * np.sin(theta_sae)
+    bank = road[:, 1]
     return Truth(
         t=traj.t,
         delta_f=-traj.steer,
@@ -113,6 +133,10 @@ def truth_from_trajectory(traj: Trajectory, wheel_radius: float) -> Truth:
         theta=-theta_sae,
         # SAE wheel order LF RF LR RR is also FL FR RL RR: the labels name physical sides
         wheel_speed=wheel_radius * x[:, P.OMEGA],
+        bank=bank,
+        bank_rate=road[:, 2],
+        grade=road[:, 3],
+        phi_abs=phi + bank,
     )
 
 
@@ -123,11 +147,29 @@ def write_truth_csv(path: Path, truth: Truth) -> None:
     with path.open("w", newline="") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(TRUTH_COLUMNS)
+        lift = TRUTH_COLUMNS.index("wheel_lift")
         for row in zip(*cols, strict=True):
-            writer.writerow([f"{row[0]:.3f}", *(f"{v:.6g}" for v in row[1:-1]), str(int(row[-1]))])
+            writer.writerow(
+                [
+                    f"{row[0]:.3f}",
+                    *(f"{v:.6g}" for v in row[1:lift]),
+                    str(int(row[lift])),
+                    *(f"{v:.6g}" for v in row[lift + 1 :]),
+                ]
+            )
+
+
+LEVEL_ROAD_COLUMNS = ("bank", "grade")
+"""Columns a truth CSV written before roads tilted lacks: zero there (phi_abs is phi)."""
 
 
 def read_truth_csv(path: Path) -> dict[str, np.ndarray]:
-    """The truth CSV as arrays by column name."""
+    """The truth CSV as arrays by column name (a level road's bank, grade and phi_abs
+    filled in for a CSV of a version without them)."""
     data = np.genfromtxt(path, delimiter=",", names=True)
-    return {name: np.asarray(data[name], dtype=float) for name in TRUTH_COLUMNS}
+    names = data.dtype.names or ()
+    out = {name: np.asarray(data[name], dtype=float) for name in TRUTH_COLUMNS if name in names}
+    for name in LEVEL_ROAD_COLUMNS:
+        out.setdefault(name, np.zeros_like(out["t"]))
+    out.setdefault("phi_abs", out["phi"] + out["bank"])
+    return out

@@ -19,7 +19,7 @@ from rollcan.estimation.adaptation import (
     roll_parameters,
 )
 from rollcan.estimation.roll_1dof import OpenLoopRoll
-from rollcan.vehicle import RollCoefficients, VehicleParams
+from rollcan.vehicle import G, RollCoefficients, VehicleParams
 
 DT = 0.01
 TRUE = RollCoefficients(d_r1=2.8, c_r1=9.0, c_r2=260.0)
@@ -33,21 +33,29 @@ SUB = 10
 def drive(seconds: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """a_y,m (m/s^2) of a sum of sines and the roll rate the `TRUE` model gives, with the
     configured sensor noise and biases added: (a_y,m, p_m, p)."""
+    ay_m, p_m, p, _ = drive_with_roll(seconds, seed)
+    return ay_m, p_m, p
+
+
+def drive_with_roll(
+    seconds: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """`drive`, and the roll angle (rad) of the `TRUE` model: (a_y,m, p_m, p, phi)."""
     n = round(seconds / DT)
     t = np.arange(n * SUB) * DT / SUB
     waves = ((1.5, 0.2, 0), (1.0, 0.55, 1), (0.6, 1.1, 2))
     fine = sum(a * np.sin(2 * np.pi * f * t + ph) for a, f, ph in waves)
     model = OpenLoopRoll(TRUE)
-    p = np.empty(n)
+    p, phi = np.empty(n), np.empty(n)
     for k in range(n * SUB):
         if k % SUB == 0:
-            p[k // SUB] = model.x[1]
+            phi[k // SUB], p[k // SUB] = model.x
         model.step(float(fine[k]), DT / SUB)
     ay = fine[::SUB]
     rng = np.random.default_rng(seed)
     ay_m = ay + 0.05 + rng.normal(0.0, CONFIG.sigma_ay, n)
     p_m = p + math.radians(0.2) + rng.normal(0.0, CONFIG.sigma_roll_rate, n)
-    return ay_m, p_m, p
+    return ay_m, p_m, p, phi
 
 
 def test_it_finds_the_roll_model_through_noise_and_biases():
@@ -141,16 +149,21 @@ def test_the_adapted_model_is_used_where_it_is_known_better_or_the_file_is_refut
     assert choose(TRUE, data_sheet, None).coefficients == TRUE
 
 
-def turning(a: float, p: float) -> Inputs:
-    """The bank's inputs at 20 m/s with lateral acceleration `a` and roll rate `p`."""
+def turning(a: float, p: float, phi: float) -> Inputs:
+    """The bank's inputs at 20 m/s with lateral specific force `a`, roll rate `p` and roll
+    `phi` on a level road: yaw rate and wheels agree with the kinematics,
+    r v_x = a - g sin(phi) (rollcan checks the yaw gyro against the wheels, and takes a
+    disagreement of a_y,m with r v_x for the road's bank)."""
+    r = (float(a) - G * math.sin(phi)) / 20.0
+    half = r * VehicleParams().track / 2.0
     return Inputs(
-        wheel_fl=20,
-        wheel_fr=20,
-        wheel_rl=20,
-        wheel_rr=20,
+        wheel_fl=20 - half,
+        wheel_fr=20 + half,
+        wheel_rl=20 - half,
+        wheel_rr=20 + half,
         ay_m=float(a),
         roll_rate=float(p),
-        yaw_rate=float(a) / 20.0,
+        yaw_rate=r,
         valid=ALL_INPUTS,
     )
 
@@ -158,10 +171,10 @@ def turning(a: float, p: float) -> Inputs:
 def test_the_bank_switches_to_the_adapted_model_and_keeps_it_across_a_restart():
     # a calibration that is 16 % off in gain: refuted by what the drive shows
     vehicle = VehicleParams(roll=RollCoefficients(d_r1=2.0, c_r1=12.0, c_r2=220.0))
-    ay_m, p_m, _ = drive(120.0)
+    ay_m, p_m, _, phi = drive_with_roll(120.0)
     bank = EstimatorBank(vehicle, CONFIG)
-    for a, p in zip(ay_m, p_m, strict=True):
-        s = bank.step(turning(a, p), DT)
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        s = bank.step(turning(a, p, f), DT)
     assert s.roll_adapted and not s.adaptation_fault
     gain = roll_parameters(bank.e5.coefficients)[0]
     assert gain == pytest.approx(roll_parameters(TRUE)[0], rel=0.02)
@@ -179,11 +192,11 @@ def test_the_bank_switches_to_the_adapted_model_and_keeps_it_across_a_restart():
 def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
     """bank.reset() (a stall longer than max_dt) is a fresh bank given what was learnt."""
     vehicle = VehicleParams(roll=RollCoefficients(d_r1=2.0, c_r1=12.0, c_r2=220.0))
-    ay_m, p_m, _ = drive(60.0)
+    ay_m, p_m, _, phi = drive_with_roll(60.0)
 
     bank = EstimatorBank(vehicle, CONFIG)
-    for a, p in zip(ay_m, p_m, strict=True):
-        bank.step(turning(a, p), DT)
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        bank.step(turning(a, p, f), DT)
     learnt, choice = bank.adaptation_state(), bank.roll_choice
     assert any(choice.adapted) and bank.last.e5_phi != 0.0
     bank.reset()
@@ -192,5 +205,5 @@ def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
     fresh = EstimatorBank(vehicle, CONFIG)
     fresh.restore_adaptation(learnt)
     assert fresh.roll_choice == bank.roll_choice  # chosen on what was learnt up to the reset
-    for a, p in zip(ay_m[:500], p_m[:500], strict=True):
-        assert bank.step(turning(a, p), DT) == fresh.step(turning(a, p), DT)
+    for a, p, f in zip(ay_m[:500], p_m[:500], phi[:500], strict=True):
+        assert bank.step(turning(a, p, f), DT) == fresh.step(turning(a, p, f), DT)

@@ -1,0 +1,216 @@
+"""The road's bank and grade, from the sensors every car has.
+
+On a road banked by beta (+ right side down, the sign of roll) the lateral accelerometer
+reads gravity as if it were lateral acceleration,
+
+    a_y,m = dv_y/dt + r v_x + g sin(phi + beta) + b_a,
+
+with phi the body's roll relative to the road. `RoadBank` takes the bank from that
+kinematic residual, as Tseng ("Dynamic estimation of road bank angle", Vehicle System
+Dynamics, 2001) does, with the two corrections that make it usable in a turn: dv_y/dt from
+the 3-DOF model (E3, which is given the bank itself), and the roll from the 1-DOF model
+driven by a_y,m (it follows the tyre forces, which the bank does not change). The yaw gyro's
+bias, times v_x, would read as bank (0.3 deg/s at 22 m/s is 0.7 deg), so `YawGyroBias`
+learns it against the yaw rate of the wheel speeds. The residual is low-passed and is
+believed only where the models hold: above a speed, inside the linear range, with the
+steering steady; elsewhere the bank is held and flagged.
+
+What the accelerometer alone cannot tell apart: a constant bank from a constant sensor
+bias (both offset a_y,m by a constant), and, in a turn, a bank from an error of the roll
+model's gain (both change the residual with a_y,m). rollcan takes the accelerometer's bias
+as the slow, straight-driving one (E5) and flags the bank `confounded` where the roll the
+1-DOF model gives is a large part of the residual (a curve at the end of the linear range).
+Hahn, Rajamani, You and Lee (2004) and Ryu and Gerdes (2004) use GPS for the absolute
+attitude; Kim, Lee and Choi (2012) use the same bicycle model as here in a PI H-infinity
+observer: a disturbance observer of the same structure (docs/roads.md says why this one).
+
+The grade follows from the longitudinal accelerometer the same way:
+a_x,m = dv_x/dt + g sin(grade) (pitch relative to the road neglected).
+"""
+
+from __future__ import annotations
+
+import math
+
+from rollcan.vehicle import G
+
+
+class LowPass:
+    """A first-order low-pass filter of time constant `tau` s, exact for a held input."""
+
+    def __init__(self, tau: float, y: float = 0.0) -> None:
+        if not tau > 0:
+            raise ValueError(f"tau must be > 0, got {tau}")
+        self.tau = tau
+        self.y = y
+        self._dt = -1.0
+        self._a = 0.0
+
+    def step(self, u: float, dt: float) -> float:
+        if dt != self._dt:
+            self._a = math.exp(-dt / self.tau)
+            self._dt = dt
+        self.y = self._a * self.y + (1.0 - self._a) * u
+        return self.y
+
+
+class YawGyroBias:
+    """The yaw gyro's bias, rad/s, against the wheel speeds' yaw rate.
+
+    r_wheels = ((v_FR - v_FL) + (v_RR - v_RL)) / (2 track): unbiased (a tyre radius error
+    scales it, a yaw-gyro bias offsets the gyro), but noisy; the difference is averaged
+    over `tau` s while both are trustworthy (moving, no hard braking or cornering).
+    """
+
+    def __init__(self, track: float, tau: float = 20.0, min_speed: float = 5.0) -> None:
+        self.track = track
+        self.filter = LowPass(tau)
+        self.min_speed = min_speed
+        self.seconds = 0.0
+        """s of evidence so far."""
+
+    def step(
+        self,
+        yaw_rate: float | None,
+        wheels: tuple[float, float, float, float] | None,
+        vx: float,
+        ay_m: float | None,
+        dt: float,
+    ) -> float:
+        """Update with r_m (rad/s), the four wheel speeds FL FR RL RR (m/s), v_x and a_y,m;
+        returns the bias, rad/s (0 until there is evidence)."""
+        if (
+            yaw_rate is not None
+            and wheels is not None
+            and vx > self.min_speed
+            and ay_m is not None
+            and abs(ay_m) < 4.0
+        ):
+            fl, fr, rl, rr = wheels
+            r_wheels = ((fr - fl) + (rr - rl)) / (2.0 * self.track)
+            self.seconds += dt
+            # a running mean until tau has passed, then exponential forgetting
+            share = max(dt / self.seconds, 1.0 - math.exp(-dt / self.filter.tau))
+            self.filter.y += share * (yaw_rate - r_wheels - self.filter.y)
+        return self.bias
+
+    @property
+    def bias(self) -> float:
+        return self.filter.y
+
+
+class RoadBank:
+    """The road's bank angle, rad (+ right side down), from the kinematic residual.
+
+    beta = LP(asin((a_y,m - b_a - (r_m - b_r) v_x - dv_y/dt) / g) - phi), LP a first-order
+    low-pass of `tau` s. Believed (`valid`) while v_x >= `min_speed`, |a_y,m| <=
+    `linear_limit` and the steering rate is below `max_steer_rate` (a quick steer makes
+    dv_y/dt large and the model less sure); held, and not valid, otherwise.
+
+    `rate` is the road's roll rate, rad/s: the estimate's change, low-passed over
+    `rate_tau` s; the roll gyro reads it on top of the body's. It is taken from the
+    accelerometer's side alone: a road rate found as the gyro's disagreement with the roll
+    model would hide the model's own errors (and feed them back into the gyro's bias).
+    `confounded`: the roll model's share of the residual is large, so a roll-gain error
+    would read as bank.
+    """
+
+    def __init__(
+        self,
+        tau: float = 0.7,
+        min_speed: float = 5.0,
+        linear_limit: float = 4.0,
+        max_steer_rate: float = 0.05,
+        hold_valid: float = 2.0,
+        rate_tau: float = 0.3,
+    ) -> None:
+        self.filter = LowPass(tau)
+        self._rate = LowPass(rate_tau)
+        self.min_speed = min_speed
+        self.linear_limit = linear_limit
+        self.max_steer_rate = max_steer_rate
+        self.hold_valid = hold_valid
+        self.valid = False
+        self.confounded = False
+        self._believed_for = 0.0
+        self._last_delta: float | None = None
+
+    @property
+    def bank(self) -> float:
+        return self.filter.y
+
+    @property
+    def rate(self) -> float:
+        return self._rate.y
+
+    def step(
+        self,
+        ay_m: float | None,
+        yaw_rate: float | None,
+        vx: float,
+        vy_rate: float,
+        phi: float,
+        delta: float | None,
+        dt: float,
+    ) -> float:
+        """Update with a_y,m less its bias (m/s^2), r_m less its bias (rad/s), v_x (m/s),
+        the model's dv_y/dt (m/s^2), the roll relative to the road (rad) and the road-wheel
+        angle (rad); returns the bank, rad."""
+        steer_rate = 0.0
+        if delta is not None and self._last_delta is not None:
+            steer_rate = abs(delta - self._last_delta) / dt
+        self._last_delta = delta
+        believe = (
+            ay_m is not None
+            and yaw_rate is not None
+            and vx >= self.min_speed
+            and abs(ay_m) <= self.linear_limit
+            and steer_rate <= self.max_steer_rate
+        )
+        before = self.filter.y
+        if believe:
+            residual = (ay_m - yaw_rate * vx - vy_rate) / G  # type: ignore[operator]
+            absolute = math.asin(min(1.0, max(-1.0, residual)))
+            self.filter.step(absolute - phi, dt)
+            self._believed_for += dt
+            self.confounded = abs(phi) > 0.5 * max(abs(absolute), math.radians(0.5)) and (
+                abs(ay_m) > 0.5 * self.linear_limit  # type: ignore[arg-type]
+            )
+        else:
+            self._believed_for = 0.0
+        self._rate.step((self.filter.y - before) / dt, dt)
+        self.valid = believe and self._believed_for >= self.hold_valid
+        return self.filter.y
+
+    def reset(self) -> None:
+        self.filter.y = 0.0
+        self._rate.y = 0.0
+        self.valid = False
+        self.confounded = False
+        self._believed_for = 0.0
+        self._last_delta = None
+
+
+class RoadGrade:
+    """The road's grade, rad (+ uphill): asin(LP(a_x,m - dv_x/dt) / g), dv_x/dt from the
+    un-driven wheels' speed (unfiltered: the low-pass `tau` s acts on both terms alike, so
+    neither lags the other); held and not valid below `min_speed` or without a_x,m."""
+
+    def __init__(self, tau: float = 0.5, min_speed: float = 3.0) -> None:
+        self.filter = LowPass(tau)
+        self.min_speed = min_speed
+        self.valid = False
+        self._last_vx: float | None = None
+
+    @property
+    def grade(self) -> float:
+        return math.asin(min(1.0, max(-1.0, self.filter.y / G)))
+
+    def step(self, ax_m: float | None, vx: float | None, dt: float) -> float:
+        """Update with a_x,m (m/s^2) and the wheel speeds' v_x (m/s, None: none)."""
+        last, self._last_vx = self._last_vx, vx
+        self.valid = ax_m is not None and vx is not None and last is not None
+        self.valid = self.valid and vx >= self.min_speed  # type: ignore[operator]
+        if self.valid:
+            self.filter.step(ax_m - (vx - last) / dt, dt)  # type: ignore[operator]
+        return self.grade
