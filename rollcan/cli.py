@@ -531,7 +531,9 @@ def _cmd_vehicle_from_spec(args: argparse.Namespace) -> int:
         return 2
     text = f"# derived from {args.spec} by rollcan vehicle-from-spec\n{vehicle_to_toml(vehicle)}"
     if args.output:
-        output_file(args.output).write_text(text)
+        from rollcan.files import write_atomic
+
+        write_atomic(output_file(args.output), text)
         print(f"wrote {args.output}")
     else:
         print(text, end="")
@@ -622,9 +624,11 @@ def _add_status(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_status(args: argparse.Namespace) -> int:
-    """0: running and current; 3: stopped or not written lately; 1: no readable file."""
+    """0: running and current; 3: stopped, not written lately, written in the future, or
+    its pid gone; 1: no readable stats file (missing, not a regular file, malformed)."""
     import json
 
+    from rollcan.files import UnsafeFile
     from rollcan.gateway.stats import format_status, is_current, read_stats, status_path
 
     path = Path(args.file) if args.file else status_path()
@@ -637,8 +641,11 @@ def _cmd_status(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
-    except (OSError, ValueError) as exc:
-        print(f"error: {path}: {exc}", file=sys.stderr)
+    except (UnsafeFile, ValueError) as exc:  # the message names the file and what is wrong
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"error: {path}: cannot read it: {exc.strerror or exc}", file=sys.stderr)
         return 1
     print(json.dumps(stats, indent=1) if args.json else format_status(stats))
     return 0 if is_current(stats) else 3

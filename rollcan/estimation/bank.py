@@ -57,6 +57,27 @@ _AY, _R, _P, _STEER = (
     int(f) for f in (Input.LAT_ACCEL, Input.YAW_RATE, Input.ROLL_RATE, Input.STEER)
 )
 
+GYRO_BIAS_LIMIT = math.radians(3.0)
+"""rad/s: the largest roll-gyro bias a restored state may hold. MEMS gyros' zero-rate
+offsets are within +-1 to 3 deg/s over temperature (the reference car's is 0.2 deg/s,
+E5's prior sigma 0.5 deg/s); far below the 5 rad/s an input may read (PLAUSIBLE_LIMIT),
+which would pass a bias that turns a 5 deg roll into a warning."""
+ACCEL_BIAS_LIMIT = 1.0
+"""m/s^2: the largest lateral-accelerometer bias a restored state may hold: offsets are
+tenths of a m/s^2 (the reference car's 0.05, E5's prior sigma 0.2); 1 m/s^2 is the
+sensor mounted 6 deg askew. A state beyond either is a damaged or foreign file."""
+_PRIOR_SIGMAS = 5.0
+"""A configured prior wider than the defaults widens the limits: never below this many
+of its sigmas."""
+
+
+def bias_limits(config: EstimatorConfig) -> tuple[float, float]:
+    """(gyro rad/s, accelerometer m/s^2): the largest biases `restore_adaptation` takes."""
+    return (
+        max(GYRO_BIAS_LIMIT, _PRIOR_SIGMAS * config.initial_sigma_gyro_bias),
+        max(ACCEL_BIAS_LIMIT, _PRIOR_SIGMAS * config.initial_sigma_accel_bias),
+    )
+
 
 class EstimatorBank:
     """Runs E1, E2, E3, E4 and both v_y methods; `step` returns all of them as States."""
@@ -103,7 +124,7 @@ class EstimatorBank:
         """Forget all state, as at start-up, but what the adaptation has learnt."""
         learnt = self.adaptation_state()
         self._start()
-        self.restore_adaptation(learnt)
+        self._restore(learnt)  # its own state: not checked (and never refused mid-drive)
 
     @property
     def last(self) -> States:
@@ -133,7 +154,8 @@ class EstimatorBank:
         return state
 
     def restore_adaptation(self, state: dict[str, object]) -> None:
-        """Start from what an earlier run learnt (ValueError if `state` is not that)."""
+        """Start from what an earlier run learnt: ValueError, in one line, if `state` is not
+        that or its biases are beyond `bias_limits` (nothing of it is taken then)."""
         numbers = ("gyro_bias", "gyro_bias_var", "accel_bias", "accel_bias_var")
         values = [state.get(k) for k in numbers]
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
@@ -141,6 +163,23 @@ class EstimatorBank:
         gyro, gyro_var, accel, accel_var = (float(v) for v in values)  # type: ignore[arg-type]
         if not (math.isfinite(gyro) and math.isfinite(accel) and gyro_var >= 0 and accel_var > 0):
             raise ValueError("adaptation state: finite biases, variances >= 0 (inf: unknown)")
+        gyro_limit, accel_limit = bias_limits(self.config)
+        for name, value, limit, unit, scale in (
+            ("gyro_bias", gyro, gyro_limit, "deg/s", math.degrees(1.0)),
+            ("accel_bias", accel, accel_limit, "m/s^2", 1.0),
+        ):
+            if abs(value) > limit:
+                raise ValueError(
+                    f"adaptation state: {name} = {value:g} ({value * scale:.3g} {unit}) is not "
+                    f"a sensor's bias: more than {limit * scale:.3g} {unit}"
+                )
+        self._restore(state)
+
+    def _restore(self, state: dict[str, object]) -> None:
+        gyro, gyro_var, accel, accel_var = (
+            float(state[k])  # type: ignore[arg-type]
+            for k in ("gyro_bias", "gyro_bias_var", "accel_bias", "accel_bias_var")
+        )
         if self.adaptation is not None and isinstance(state.get("roll"), dict):
             self.adaptation.restore(state["roll"])  # type: ignore[arg-type]
         if math.isfinite(accel_var):

@@ -6,10 +6,13 @@ up. By default it is `$STATE_DIRECTORY/adapted.toml` (systemd sets STATE_DIRECTO
 unit with `StateDirectory=rollcan`); the config's `state_file` key names another path, or
 `false` for none.
 
-The file is TOML, written atomically (a temporary file in the same folder, then rename).
-It names the vehicle file it was learnt on by a hash of its parameters: a state learnt
-on another vehicle, or a file that cannot be read, is ignored with a warning and the
-estimators start from the vehicle file.
+The file is TOML, written by `rollcan.files.write_atomic` (a new temporary file in the
+same folder, then rename; never through a symlink) and read back only if it is a regular
+file under `STATE_MAX_BYTES`. It names the vehicle file it was learnt on by a hash of its
+parameters: a state learnt on another vehicle file, a file that cannot be read, or one
+the estimators refuse (`EstimatorBank.restore_adaptation`: implausible biases) is ignored
+with a warning, the estimators start from the vehicle file, and the file is renamed aside
+rather than overwritten (`StateFile`).
 """
 
 from __future__ import annotations
@@ -18,12 +21,13 @@ import hashlib
 import logging
 import math
 import os
-import tempfile
 import time
 import tomllib
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from rollcan.files import UnsafeFile, read_regular, write_atomic
 from rollcan.vehicle import ConfigError, VehicleParams, toml_value, vehicle_to_toml
 
 log = logging.getLogger(__name__)
@@ -85,40 +89,60 @@ def _float(x: float) -> str:
     return repr(float(x))
 
 
-def load_state(path: Path, vehicle: VehicleParams) -> dict[str, Any] | None:
-    """The state learnt on `vehicle` from `path`, or None (logged) when there is none,
-    it belongs to another vehicle file, or it cannot be read."""
+STATE_MAX_BYTES = 1 << 20
+"""The largest state file read: rollcan's are under 1 kB."""
+
+
+class StateRefused(ValueError):
+    """A state file that is there but cannot be used; the message says why."""
+
+
+def read_state(path: Path, vehicle: VehicleParams) -> dict[str, Any] | None:
+    """The state learnt on `vehicle` from `path`: None if there is no file; StateRefused
+    if it is not a regular file under `STATE_MAX_BYTES`, cannot be read, or is not a
+    state file of this vehicle file."""
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_regular(path, STATE_MAX_BYTES).decode("utf-8")
     except FileNotFoundError:
-        log.info("no adapted state in %s yet: starting from the vehicle file", path)
         return None
+    except UnsafeFile as exc:
+        raise StateRefused(str(exc).removeprefix(f"{path}: ")) from None
     except (OSError, UnicodeDecodeError) as exc:
-        log.warning("adapted state %s ignored: cannot read it: %s", path, exc)
-        return None
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise StateRefused(f"cannot read it: {reason}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        log.warning("adapted state %s ignored: not valid TOML: %s", path, exc)
-        return None
+        raise StateRefused(f"not valid TOML: {exc}") from None
     if data.get("version") != STATE_VERSION:
-        log.warning("adapted state %s ignored: version %r", path, data.get("version"))
-        return None
-    if data.get("vehicle_key") != vehicle_key(vehicle):
-        log.warning(
-            "adapted state %s ignored: it was learnt on another vehicle file (%r), not on %r",
-            path,
-            data.get("vehicle"),
-            vehicle.name,
+        raise StateRefused(f"version {data.get('version')!r}, this rollcan reads {STATE_VERSION}")
+    key = vehicle_key(vehicle)
+    if data.get("vehicle_key") != key:
+        # The name alone does not tell two vehicle files apart (a recalibrated car keeps
+        # its name): the hash of the parameters does.
+        raise StateRefused(
+            f"it was learnt on another vehicle file ({data.get('vehicle')!r}, parameters "
+            f"hash {data.get('vehicle_key')!r}), not on this one ({vehicle.name!r}, hash "
+            f"{key!r}): its parameters differ"
         )
-        return None
     biases = data.get("biases")
     if not isinstance(biases, dict):
-        log.warning("adapted state %s ignored: no [biases] table", path)
-        return None
+        raise StateRefused("no [biases] table")
     state: dict[str, Any] = dict(biases)
     if isinstance(data.get("roll"), dict):
         state["roll"] = dict(data["roll"])
+    return state
+
+
+def load_state(path: Path, vehicle: VehicleParams) -> dict[str, Any] | None:
+    """`read_state`, or None (logged in one line) when there is none or it is refused."""
+    try:
+        state = read_state(path, vehicle)
+    except StateRefused as exc:
+        log.warning("adapted state %s ignored: %s", path, exc)
+        return None
+    if state is None:
+        log.info("no adapted state in %s yet: starting from the vehicle file", path)
     return state
 
 
@@ -126,15 +150,85 @@ def save_state(path: Path, state: dict[str, Any], vehicle: VehicleParams) -> boo
     """Write the state file atomically; False (logged) if it cannot be written."""
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                f.write(state_to_toml(state, vehicle))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        # 0600: only rollcan reads it (the unit's StateDirectory is its own anyway).
+        write_atomic(path, state_to_toml(state, vehicle), 0o600)
     except OSError as exc:
         log.warning("adapted state not saved to %s: %s", path, exc)
         return False
     return True
+
+
+class StateFile:
+    """The state file of one run: loaded at start, saved while running and at stop.
+
+    A file that is there but refused (unreadable, not a regular file, too large, another
+    vehicle file's, implausible) is not overwritten: at start it is renamed aside to
+    `<name>.refused-<time>`, kept for whoever wants it, and what this run learns is saved
+    under the usual name, so the next start finds a usable file. If it cannot be renamed,
+    this run saves nothing (said once).
+    """
+
+    def __init__(self, path: Path, vehicle: VehicleParams) -> None:
+        self.path = path
+        self.vehicle = vehicle
+        self.loaded = False
+        self.may_save = True
+        self.kept_as: Path | None = None
+        """Where the refused file went."""
+
+    def load_into(self, restore: Callable[[dict[str, Any]], None]) -> bool:
+        """Give the file's state to `restore` (which raises ValueError or TypeError to
+        refuse it); True if it was taken."""
+        try:
+            state = read_state(self.path, self.vehicle)
+            if state is None:
+                log.info("no adapted state in %s yet: starting from the vehicle file", self.path)
+                return False
+            restore(state)
+        except (ValueError, TypeError) as exc:
+            self._refuse(str(exc))
+            return False
+        self.loaded = True
+        return True
+
+    def _refuse(self, reason: str) -> None:
+        try:
+            self.kept_as = _set_aside(self.path)
+        except OSError as exc:
+            self.may_save = False
+            log.warning(
+                "adapted state %s ignored: %s; it cannot be renamed aside (%s), so this run "
+                "does not save over it: starting from the vehicle file",
+                self.path,
+                reason,
+                exc.strerror or exc,
+            )
+            return
+        log.warning(
+            "adapted state %s ignored: %s; kept as %s, what is learnt now is saved to %s: "
+            "starting from the vehicle file",
+            self.path,
+            reason,
+            self.kept_as.name,
+            self.path.name,
+        )
+
+    def save(self, state: dict[str, Any]) -> bool:
+        """`save_state` unless a refused file could not be renamed aside."""
+        if not self.may_save:
+            return False
+        return save_state(self.path, state, self.vehicle)
+
+
+def _set_aside(path: Path) -> Path:
+    """Rename `path` (a file, FIFO or symlink: the entry itself) to a free
+    `<name>.refused-<time>[-n]` in its folder."""
+    stamp = time.strftime("%Y%m%dT%H%M%S")
+    for n in range(100):
+        aside = path.with_name(f"{path.name}.refused-{stamp}{f'-{n}' if n else ''}")
+        # In rollcan's own state folder: nothing else makes these names between the check
+        # and the rename (Python has no rename that refuses to replace).
+        if not os.path.lexists(aside):
+            os.rename(path, aside)
+            return aside
+    raise FileExistsError(f"{path.name}.refused-{stamp}-*: 100 of them already")

@@ -33,7 +33,7 @@ from typing import Any
 import can
 
 from rollcan.estimation.adaptation import roll_parameters
-from rollcan.gateway.adapted_state import SAVE_INTERVAL, load_state, save_state
+from rollcan.gateway.adapted_state import SAVE_INTERVAL, StateFile
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink, open_can_bus
 from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
@@ -123,6 +123,7 @@ class Daemon:
         self.out_link: BusLink | None = None
         """The [output_bus] link, or None: outputs go to `link`."""
         self.stats: DaemonStats | None = None
+        self._state_file: StateFile | None = None  # of the running config, set by _start
         self._next: tuple[GatewayConfig, Gateway] | None = None  # accepted by a reload
         self.running = threading.Event()
         """Set once the loop is stepping (after READY=1)."""
@@ -224,6 +225,7 @@ class Daemon:
 
     def _load_adapted(self, config: GatewayConfig, gateway: Gateway) -> None:
         """Start the estimators from what an earlier run learnt (the state file)."""
+        self._state_file = None
         if not config.estimator.adapt:
             log.info("adaptation off ([estimator] adapt = false): the vehicle file's roll model")
             return
@@ -235,23 +237,18 @@ class Daemon:
         restore = getattr(gateway.bank, "restore_adaptation", None)
         if config.state_file is None or restore is None:
             return
-        state = load_state(config.state_file, config.vehicle)
-        if state is None:
-            return
-        try:
-            restore(state)
-        except (ValueError, TypeError) as exc:
-            log.warning("adapted state %s ignored: %s", config.state_file, exc)
-            return
-        log.info("adapted state loaded from %s: %s", config.state_file, self.roll_model())
+        self._state_file = StateFile(config.state_file, config.vehicle)
+        if self._state_file.load_into(restore):
+            log.info("adapted state loaded from %s: %s", config.state_file, self.roll_model())
 
     def save_adapted(self) -> bool:
-        """Write what the estimators learnt to the state file (if there is one)."""
-        config, gateway = self.config, self.gateway
+        """Write what the estimators learnt to the state file (if there is one, and it was
+        not refused at start and left in place: `StateFile`)."""
+        config, gateway, state_file = self.config, self.gateway, self._state_file
         take = getattr(gateway.bank, "adaptation_state", None) if gateway else None
-        if config.state_file is None or take is None or not config.estimator.adapt:
+        if state_file is None or take is None or not config.estimator.adapt:
             return False
-        return save_state(config.state_file, take(), config.vehicle)
+        return state_file.save(take())
 
     def roll_model(self) -> str:
         """Which roll model the estimators use, for the log: adapted or the vehicle file's."""

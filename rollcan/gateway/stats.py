@@ -6,8 +6,10 @@ when it stops (`DaemonStats`); `rollcan status` reads it back (`read_stats`,
 sets to /run/rollcan for a unit with `RuntimeDirectory=rollcan`; the config's `stats_file`
 key names another path (or `false`: none). `prometheus_file` adds the same figures in
 Prometheus' text format, for node_exporter's textfile collector. Both are replaced
-atomically (a temporary file in the same folder, then rename), so a reader never sees a
-half-written file.
+atomically by `rollcan.files.write_atomic` (a new temporary file in the same folder, then
+rename; never written through a symlink), mode 0644 whatever the umask (the unit's is
+0077): `rollcan status` run by another user and node_exporter read them; nothing in them
+is secret. `rollcan status` reads only a regular file under `STATS_MAX_BYTES`.
 
 The JSON holds every field of `Counts` under "counts", whatever fields it gains: ints as
 numbers, Counters as objects (signal rejections as {input: {reason: n}}).
@@ -28,6 +30,7 @@ from typing import Any
 
 from rollcan import __version__
 from rollcan.estimation.signals import INPUT_OF_FIELD, States, WarningLevel
+from rollcan.files import read_regular, write_atomic
 from rollcan.gateway.counts import FRAME_REASONS, Counts
 from rollcan.vehicle import ConfigError
 
@@ -122,24 +125,6 @@ def states_dict(states: States, faults: int, bus_fault: bool) -> dict[str, Any]:
         "faults": [name for name, flag in INPUT_OF_FIELD.items() if faults & int(flag)],
         "bus_fault": bus_fault,
     }
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Replace `path` with `text`: temporary file in the same folder, then rename.
-
-    Mode 0644 whatever the umask (the unit's is 0077): `rollcan status` run by another
-    user and node_exporter read it; nothing in it is secret.
-    """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
-    try:
-        os.fchmod(fd, 0o644)
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 # --- Prometheus text format -----------------------------------------------------------
@@ -323,21 +308,156 @@ def stop_summary(stats: dict[str, Any]) -> str:
 # --- `rollcan status` -----------------------------------------------------------------
 
 
+STATS_MAX_BYTES = 4 << 20
+"""The largest stats file `rollcan status` reads: a daemon's is a few kB (one count per
+message and reason), so anything near this is not one."""
+
+_NUMBER = (int, float)
+_TOP: dict[str, tuple[type, ...]] = {
+    "rollcan": (str,),
+    "pid": (int,),
+    "state": (str,),
+    "time": _NUMBER,
+    "started": _NUMBER,
+    "uptime": _NUMBER,
+    "health_interval": _NUMBER,
+    "config": (str,),
+    "rate_hz": _NUMBER,
+    "bus": (dict,),
+    "interval": _NUMBER,
+    "rates": (dict,),
+    "counts": (dict,),
+    "stale": (list,),
+}
+"""The keys `format_status` and `is_current` read, and the JSON types they must have."""
+_NESTED: dict[str, dict[str, tuple[type, ...]]] = {
+    "bus": {"interface": (str,), "channel": (str, int), "up": (bool,)},
+    "rates": {"rx": _NUMBER, "tx": _NUMBER, "steps": _NUMBER},
+    "counts": {
+        **{k: (int,) for k in ("received", "decoded", "ignored", "error_frames", "steps")},
+        **{k: (int,) for k in ("overruns", "sent", "send_errors", "send_skipped")},
+        **{k: (int,) for k in ("bus_errors", "bus_reopens")},
+        **{k: (dict,) for k in ("rejected", "signal_rejected", "counter_jumps", "ignored_mux")},
+        **{k: (dict,) for k in ("clipped", "not_finite_out", "went_stale")},
+    },
+    "last_step": {
+        **{k: (*_NUMBER, type(None)) for k in ("phi", "p", "vy", "vx", "ltr")},
+        **{k: (*_NUMBER, type(None)) for k in ("rollover_index", "time_to_rollover")},
+        **{k: (str,) for k in ("phi_source", "vy_source", "warning_level")},
+        "faults": (list,),
+        "bus_fault": (bool,),
+    },
+}
+_JSON_NAMES = {
+    str: "a string",
+    int: "a whole number",
+    float: "a number",
+    bool: "true or false",
+    dict: "an object",
+    list: "an array",
+    type(None): "null",
+}
+
+
 def read_stats(path: str | Path) -> dict[str, Any]:
-    """The stats file as written; FileNotFoundError, or ValueError if it is not one."""
-    data = json.loads(Path(path).read_text())
-    if not isinstance(data, dict) or "counts" not in data or "version" not in data:
-        raise ValueError(f"{path}: not a rollcan stats file")
+    """The stats file as written. FileNotFoundError; UnsafeFile (an OSError) if it is not
+    a regular file under `STATS_MAX_BYTES`; ValueError, saying what is wrong, if it is not
+    a rollcan stats file (a key missing, a value of another type)."""
+    raw = read_regular(path, STATS_MAX_BYTES)
+    try:
+        data = json.loads(raw)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a rollcan stats file: not JSON: {exc}") from None
+    problem = _malformed(data)
+    if problem is not None:
+        raise ValueError(f"{path}: not a rollcan stats file: {problem}")
     if data["version"] > STATS_VERSION:
         raise ValueError(f"{path}: stats version {data['version']}, this rollcan reads 1")
-    return data
+    return data  # type: ignore[no-any-return]
+
+
+def _malformed(data: Any) -> str | None:
+    """What keeps `data` from being a stats file `format_status` can show, or None."""
+    if not isinstance(data, dict):
+        return f"the JSON is {_JSON_NAMES.get(type(data), type(data).__name__)}, not an object"
+    version = data.get("version")
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        return f"version {version!r}: must be a whole number >= 1"
+    if (problem := _check(data, _TOP, "")) is not None:
+        return problem
+    for key, spec in _NESTED.items():
+        if key == "last_step" and data.get(key) is None:
+            continue  # before the first step
+        if not isinstance(data.get(key), dict):
+            return _wrong(key, data.get(key), (dict,))
+        if (problem := _check(data[key], spec, f"{key}.")) is not None:
+            return problem
+    if not all(isinstance(name, str) for name in data["stale"]):
+        return "stale: must be an array of input names"
+    if data["pid"] <= 0:
+        return f"pid {data['pid']}: must be > 0"
+    return None
+
+
+def _check(table: dict[str, Any], spec: dict[str, tuple[type, ...]], prefix: str) -> str | None:
+    for key, types in spec.items():
+        if key not in table:
+            return f"no {prefix}{key}"
+        value = table[key]
+        # bool is an int to Python, not to JSON; a NaN or infinite time is no time
+        wrong_bool = isinstance(value, bool) and bool not in types
+        if wrong_bool or not isinstance(value, types):
+            return _wrong(prefix + key, value, types)
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{prefix}{key} = {value!r}: must be finite"
+    return None
+
+
+def _wrong(key: str, value: Any, types: tuple[type, ...]) -> str:
+    want = " or ".join(_JSON_NAMES[t] for t in types if not (t is int and float in types))
+    got = _JSON_NAMES.get(type(value), type(value).__name__)
+    return f"{key} is {got} ({json.dumps(value)[:40]}), must be {want}"
+
+
+FUTURE_SLACK = 1.0
+"""s a file's time may be ahead of this clock (clock steps, rounding) before it is
+called written in the future."""
+
+
+def not_running(stats: dict[str, Any], now: float | None = None) -> str | None:
+    """Why a file that says "running" does not show a running daemon, or None if it does:
+    not written within three health intervals, written in the future (the clock was set
+    back, or the file is not this host's), or its pid gone (killed without writing
+    "stopped")."""
+    now = time.time() if now is None else now
+    age = now - stats["time"]
+    if age < -FUTURE_SLACK:
+        return (
+            f"written {_duration(-age)} in the future: the clock was set back, or the file "
+            "is not this host's daemon's"
+        )
+    if age > 3 * max(stats["health_interval"], 1.0) + 1.0:
+        return f"not written for {_duration(age)}: is it still running?"
+    if not pid_alive(stats["pid"]):
+        return f"pid {stats['pid']} is not running: it ended without writing 'stopped'"
+    return None
+
+
+def pid_alive(pid: int) -> bool:
+    """True unless no process `pid` exists (another user's process counts as alive). The
+    pid is in the daemon's pid namespace: the same as status's on one host."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # PermissionError: it exists, it is another user's
+        return True
+    return True
 
 
 def is_current(stats: dict[str, Any], now: float | None = None) -> bool:
-    """True if the daemon runs and wrote the file within three health intervals."""
-    now = time.time() if now is None else now
-    fresh = now - stats["time"] <= 3 * max(stats["health_interval"], 1.0) + 1.0
-    return bool(stats["state"] != "stopped" and fresh)
+    """True if the daemon runs: not stopped, and `not_running` finds nothing."""
+    return bool(stats["state"] != "stopped" and not_running(stats, now) is None)
 
 
 def _pairs(d: dict[str, Any]) -> str:
@@ -368,11 +488,16 @@ def format_status(stats: dict[str, Any], now: float | None = None) -> str:
     c, bus, r = stats["counts"], stats["bus"], stats["rates"]
     age = now - stats["time"]
     state = stats["state"]
-    if state != "stopped" and not is_current(stats, now):
-        state = f"{state}? (not written for {_duration(age)}: is it still running?)"
+    if state != "stopped" and (why := not_running(stats, now)) is not None:
+        state = f"{state}? ({why})"
+    written = (
+        f"written {_duration(max(age, 0.0))} ago"
+        if age >= -FUTURE_SLACK
+        else f"written {_duration(-age)} in the future"
+    )
     lines = [
         f"rollcan {stats['rollcan']}, pid {stats['pid']}: {state}, up {_duration(stats['uptime'])}"
-        f" (written {_duration(age)} ago, every {stats['health_interval']:g} s)",
+        f" ({written}, every {stats['health_interval']:g} s)",
         f"config    {stats['config']}, {stats['rate_hz']:g} Hz",
         f"bus       {bus['interface']} {bus['channel']}: {'up' if bus['up'] else 'DOWN'}, "
         f"{c['bus_errors']} errors, {c['bus_reopens']} reopens",

@@ -4,7 +4,9 @@ The files are the ones rollcan ships (`systemd/` in the repository, `rollcan/dat
 in the wheel). The unit's ExecStart is pointed at the rollcan being run, so a venv
 anywhere works; the networkd files and the config are the user's once written (bit rate,
 channel, mapping), so an existing one is kept unless `force`. Nothing here runs systemctl:
-the caller prints the commands, and a test can install into a temporary folder.
+the caller prints the commands, and a test can install into a temporary folder. Each file
+is written by `rollcan.files.write_atomic`: a new temporary file, then rename, so a symlink
+planted at the target or at a temporary name is replaced or ignored, never written through.
 """
 
 from __future__ import annotations
@@ -15,12 +17,15 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from rollcan.files import read_regular, write_atomic
 from rollcan.resources import data_path
 
 UNIT_EXEC = "/opt/rollcan/venv/bin/rollcan"
 """The rollcan path in the shipped unit's ExecStart, replaced by the installed one."""
 
 CONFIG_PATH = "etc/rollcan/rollcan.toml"
+_MAX_BYTES = 1 << 20
+"""An installed file larger than this is not one of rollcan's (they are a few kB)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,20 +85,27 @@ def install(
     done = []
     for relative, (text, replace) in planned_files(command or rollcan_command(), vcan).items():
         path = root / relative
-        if path.exists():
-            if path.read_text() == text:
+        if os.path.lexists(path):
+            if _current_text(path) == text:
                 done.append(Written(path, "same"))
                 continue
             if not (replace or force):
                 done.append(Written(path, "kept"))
                 continue
         path.parent.mkdir(parents=True, exist_ok=True, mode=0o755)
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text(text)
-        tmp.chmod(0o644)
-        tmp.replace(path)
+        # 0644: systemd and networkd read them as root, the operator as anyone.
+        write_atomic(path, text, 0o644)
         done.append(Written(path, "wrote"))
     return done
+
+
+def _current_text(path: Path) -> str | None:
+    """What an installed file holds, or None if it is not a regular file rollcan could
+    have written (a symlink to one is read: systemd follows it too)."""
+    try:
+        return read_regular(path, _MAX_BYTES).decode()
+    except (OSError, UnicodeDecodeError):
+        return None
 
 
 def report(done: list[Written], root: str | Path, command: str) -> str:

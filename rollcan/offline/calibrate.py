@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rollcan.files import write_atomic
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.offline.calibration_data import CalibrationData, collect
 from rollcan.offline.calibration_fits import (
@@ -361,5 +362,7 @@ def write_vehicle(result: CalibrationResult, path: str | Path) -> Path:
     """Write the calibrated vehicle TOML (load_vehicle reads it back), the report as comments."""
     path = Path(path)
     header = "".join(f"# {line}\n" for line in format_report(result).splitlines())
-    path.write_text(f"# written by rollcan calibrate\n{header}\n{vehicle_to_toml(result.vehicle)}")
+    write_atomic(
+        path, f"# written by rollcan calibrate\n{header}\n{vehicle_to_toml(result.vehicle)}"
+    )
     return path

@@ -22,7 +22,6 @@ import contextlib
 import csv
 import itertools
 import json
-import logging
 import operator
 import sys
 import time
@@ -36,7 +35,7 @@ from can.typechecking import Channel
 
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
-from rollcan.gateway.adapted_state import load_state, save_state
+from rollcan.gateway.adapted_state import StateFile
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.gateway.step import Gateway, StepResult, run_frames
@@ -332,15 +331,10 @@ def replay(
     config = config or load_config(None)
     gateway = Gateway(config)
     summary = ReplaySummary(log=str(log))
-    state_loaded = False
+    state = None
     if state_file is not None and config.estimator.adapt:
-        state = load_state(Path(state_file), config.vehicle)
-        if state is not None:
-            try:
-                gateway.bank.restore_adaptation(state)  # type: ignore[attr-defined]
-                state_loaded = True
-            except ValueError as exc:
-                logging.getLogger(__name__).warning("%s ignored: %s", state_file, exc)
+        state = StateFile(Path(state_file), config.vehicle)
+        state.load_into(gateway.bank.restore_adaptation)  # type: ignore[attr-defined]
     # sys.stderr as it is now, not as it was at import (a test's capture may have ended).
     bar = Progress("replay", sys.stderr if progress == "stderr" else progress)
     started = time.perf_counter()
@@ -383,10 +377,10 @@ def replay(
     summary.fault_intervals = outputs.faults.close(summary.last_t or 0.0)
     summary.counts = _counts_dict(gateway)
     summary.time = clock.report.as_dict()
-    summary.roll_model = roll_model_dict(gateway.bank, state_loaded)
-    if state_file is not None and config.estimator.adapt:
-        state = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
-        summary.roll_model["state_saved"] = save_state(Path(state_file), state, config.vehicle)
+    summary.roll_model = roll_model_dict(gateway.bank, state is not None and state.loaded)
+    if state is not None:
+        learnt = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
+        summary.roll_model["state_saved"] = state.save(learnt)
     (out_dir / "summary.json").write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
     return summary
 

@@ -14,11 +14,12 @@ import pytest
 from prometheus_client.parser import text_string_to_metric_families
 
 from rollcan.cli import main
+from rollcan.files import write_atomic
 from rollcan.gateway.config import GatewayConfig, config_from_dict, with_bus
 from rollcan.gateway.counts import Counts, Reject
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
-from rollcan.gateway.stats import DaemonStats, format_status, read_stats, write_atomic
+from rollcan.gateway.stats import DaemonStats, format_status, read_stats
 from rollcan.vehicle import ConfigError
 from tests.gateway.scenario import left_turn, synthesise
 
