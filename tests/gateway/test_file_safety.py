@@ -1,4 +1,4 @@
-"""Nothing lost, nothing overwritten: the files rollcan writes and reads back (issue 23).
+"""Nothing lost, nothing overwritten: the files rollcan writes and reads back.
 
 Real files, FIFOs and symlinks; the CLI as a process where the behaviour is the CLI's.
 """
