@@ -17,6 +17,7 @@ rather than overwritten (`StateFile`).
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import logging
 import math
@@ -223,6 +224,8 @@ class StateFile:
 def _set_aside(path: Path) -> Path:
     """Rename `path` (a file, FIFO or symlink: the entry itself) to a free
     `<name>.refused-<time>[-n]` in its folder."""
+    if path.is_dir() and not path.is_symlink():  # a config mistake: not rollcan's to move
+        raise IsADirectoryError(errno.EISDIR, "it is a directory", str(path))
     stamp = time.strftime("%Y%m%dT%H%M%S")
     for n in range(100):
         aside = path.with_name(f"{path.name}.refused-{stamp}{f'-{n}' if n else ''}")

@@ -22,7 +22,7 @@ import can
 import pytest
 
 from rollcan.estimation import EstimatorBank
-from rollcan.gateway.adapted_state import load_state, save_state, vehicle_key
+from rollcan.gateway.adapted_state import StateFile, load_state, save_state, vehicle_key
 from rollcan.gateway.config import GatewayConfig, with_bus
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.daemon import Daemon
@@ -358,3 +358,17 @@ def test_a_refused_state_file_is_kept_not_overwritten_at_stop(project_config, ch
     (aside,) = _refused(path)
     assert aside.read_text() == text
     assert load_state(path, project_config.vehicle) is not None  # this car's, saved at stop
+
+
+def test_a_directory_as_state_file_is_refused_and_left_alone(tmp_path, caplog):
+    folder = tmp_path / "adapted.toml"
+    folder.mkdir()
+    (folder / "mine").write_text("x")
+    bank = EstimatorBank(VehicleParams())
+    state = StateFile(folder, VehicleParams())
+    with caplog.at_level(logging.WARNING):
+        assert not state.load_into(bank.restore_adaptation)
+    (line,) = [r.getMessage() for r in caplog.records]
+    assert "not a regular file but a directory" in line and "does not save" in line
+    assert not state.save(bank.adaptation_state())
+    assert (folder / "mine").read_text() == "x" and not _refused(folder)
