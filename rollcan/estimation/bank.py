@@ -52,7 +52,7 @@ from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
 from rollcan.vehicle import G, VehicleParams
 
-_USED_BY_BANK = int(ALL_INPUTS)
+_USED_BY_BANK = int(ALL_INPUTS & ~Input.LONG_ACCEL)  # a_x,m: only the road's grade uses it
 # Plain-int bits for the hot path: IntFlag operators are slow.
 _AY, _R, _P, _STEER, _AX = (
     int(f)
@@ -120,6 +120,7 @@ class EstimatorBank:
         self.yaw_bias = YawGyroBias(vehicle.track)
         self.road_bank = RoadBank(linear_limit=c.e6_linear_limit)
         self.road_grade = RoadGrade()
+        self._road_tilt = c.road_tilt
         self.roll_choice = RollChoice(roll, (False, False, False))
         self._since_choice = 0.0
         self._last = States()
@@ -241,8 +242,9 @@ class EstimatorBank:
             else None
         )
         # the road: a roll gyro reads the road's roll rate too, the yaw gyro its bias
+        tilt = self._road_tilt
         bank = self.road_bank.bank
-        r_bias = self.yaw_bias.step(r_raw, wheels, last.vx, ay, dt)
+        r_bias = self.yaw_bias.step(r_raw, wheels, last.vx, ay, dt) if tilt else 0.0
         r_m = r_raw - r_bias if r_raw is not None else None
         p_gyro = float(inputs.roll_rate) if usable & _P else None
         p_m = p_gyro - self.road_bank.rate if p_gyro is not None else None
@@ -304,21 +306,10 @@ class EstimatorBank:
 
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
         ay_unbiased = ay - out.e5_accel_bias if ay is not None else None
-        out.bank = self.road_bank.step(
-            ay_unbiased,
-            r_m,
-            out.vx,
-            vy_rate,
-            out.phi if out.phi_valid else 0.0,
-            delta,
-            dt,
-        )
-        out.bank_valid = self.road_bank.valid
-        out.bank_confounded = self.road_bank.confounded
-        out.phi_abs = out.phi + out.bank
-        ax = float(inputs.ax_m) if usable & _AX else None
-        out.grade = self.road_grade.step(ax, vx_m, dt)
-        out.grade_valid = self.road_grade.valid
+        if tilt:
+            self._road(out, ay_unbiased, r_m, vy_rate, delta, vx_m, inputs, usable, dt)
+        else:
+            out.phi_abs = out.phi
         self._lateral_velocity(out, ay, r_m, delta, self._vx_wheels, dt, three_dof)
         self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
 
@@ -336,6 +327,30 @@ class EstimatorBank:
         out.rollover_index, out.warning_level = risk.index, risk.level
         self._last = out
         return out
+
+    def _road(
+        self,
+        out: States,
+        ay: float | None,
+        r_m: float | None,
+        vy_rate: float,
+        delta: float | None,
+        vx_m: float | None,
+        inputs: Inputs,
+        usable: int,
+        dt: float,
+    ) -> None:
+        """The road's bank and grade (road_tilt), from a_y,m less its bias (m/s^2), r_m
+        less its bias (rad/s), E3's dv_y/dt (m/s^2) and the wheels' v_x (m/s)."""
+        phi = out.phi if out.phi_valid else 0.0
+        out.bank = self.road_bank.step(ay, r_m, out.vx, vy_rate, phi, delta, dt)
+        out.bank_valid = self.road_bank.valid
+        out.bank_confounded = self.road_bank.confounded
+        out.phi_abs = out.phi + out.bank
+        # a_x,m is not in `usable` (only the grade uses it; the fault bits stay as they were)
+        ax = float(inputs.ax_m) if inputs.usable_bits() & _AX else None
+        out.grade = self.road_grade.step(ax, vx_m, dt)
+        out.grade_valid = self.road_grade.valid
 
     def _straight(
         self, delta: float | None, r_m: float | None, ay: float | None, out: States
@@ -409,7 +424,10 @@ class EstimatorBank:
         )
         vy_straight = (
             self.e3.model.steady_vy(out.vx, delta, sin_bank)
-            if straight and delta is not None and out.vx >= self.config.min_speed
+            if self._road_tilt
+            and straight
+            and delta is not None
+            and out.vx >= self.config.min_speed
             else 0.0
         )
         out.e6_vy = self.e6.step(rate_new, ay, anchor, dt, straight, bound, vy_straight)

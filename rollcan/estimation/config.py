@@ -83,6 +83,9 @@ class EstimatorConfig:
     vy_flag_hold: float = 1.0  # s
     # Online adaptation of the 1-DOF roll model (rollcan.estimation.adaptation).
     adapt: bool = True  # learn the roll model while driving (needs a roll-rate sensor)
+    # estimate the road's bank and grade and take them out (docs/roads.md); off until the
+    # whole suite has been judged with it on
+    road_tilt: bool = False
     adapt_bandwidth: float = 3.0  # Hz, the regression's low-pass
     adapt_memory: float = 120.0  # s of learning (excited driving) the estimate remembers
     adapt_apply_interval: float = 5.0  # s between switches of the coefficients in use
