@@ -1,6 +1,6 @@
 """The tilted-road study: three vehicles on banked, cross-sloped and graded roads.
 
-    rows = run_road_study(out_dir)      # scripts/roads-study; tests/offline/test_road_study.py
+    rows = run_road_study(out_dir)      # scripts/reproduce-roads
 
 Each road scenario (rollcan.sim.manoeuvres: cross-slope, banked-curve, grade, mountain-road)
 is simulated once per CommonRoad vehicle, measured with and without a roll-rate gyro
