@@ -133,9 +133,10 @@ class InputDecoder:
         data = bytes(msg.data)
         reason = None
         if msg.is_fd and not dec.is_fd:
-            reason = Reject.FD_NOT_MAPPED
+            reason = Reject.FD_NOT_MAPPED  # not this message's frame: the counter ignores it
         elif len(data) != dec.length:
             reason = Reject.DLC
+            dec.unjudged += 1  # received: the next counter may step over it
         elif dec.unpack is None:
             reason, decoded = dec.accepts(msg.is_fd, data, now)
         else:
@@ -147,6 +148,7 @@ class InputDecoder:
                 data[dec.crc_byte] if dec.crc_byte is not None else dec.crc_read(data)
             ) != compute(data, value):
                 reason = Reject.CRC
+                dec.unjudged += 1
             elif counter is not None:
                 reason = dec.check_counter(value, now)
         if reason is not None:

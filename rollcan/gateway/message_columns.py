@@ -139,8 +139,12 @@ class MessageColumns:
         ok: np.ndarray = data[:, skip].astype(np.int64) == (reg ^ xorout)
         return ok
 
-    def _counter(self, value: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Counter verdicts of the frames reaching the check, in order; updates the state."""
+    def _counter(self, value: np.ndarray, t: np.ndarray, skipped: np.ndarray) -> np.ndarray:
+        """Counter verdicts of the frames reaching the check, in order; updates the state.
+
+        `skipped`: per frame, the frames rejected unjudged since the previous judged one
+        (the first's counting the state's `unjudged`): MessageState.check_counter's window.
+        """
         st = self.state
         prev_value = np.empty_like(value)
         prev_t = np.empty_like(t)
@@ -153,8 +157,10 @@ class MessageColumns:
         delta = (value - prev_value) % st.counter_modulo
         reason = np.zeros(value.size, dtype=np.int8)
         reason[known & (delta == 0)] = COUNTER_REPEATED
-        reason[known & (delta > st.max_delta)] = COUNTER
-        jumps = int(np.count_nonzero(known & (delta > 1) & (delta <= st.max_delta)))
+        reason[known & (delta > st.max_delta + skipped)] = COUNTER
+        jumps = int(
+            np.count_nonzero(known & (delta > 1 + skipped) & (delta <= st.max_delta + skipped))
+        )
         if jumps:
             self.counts.counter_jumps[st.name] += jumps
         st.last_counter, st.last_stamp = int(value[-1]), float(t[-1])
@@ -179,8 +185,18 @@ class MessageColumns:
             keep = crc_ok
         else:
             keep = np.ones(good.size, dtype=bool)
-        if counter is not None and keep.any():
-            reason[good[keep]] = self._counter(counter[keep], t[good[keep]])
+        # The frames rejected so far (length, CRC) were received: each widens the next
+        # judged counter's window by one, as MessageState.unjudged does frame by frame.
+        unjudged = np.cumsum(reason != OK)
+        judged = good[keep]
+        if counter is not None and judged.size:
+            upto = unjudged[judged]  # a judged frame is not itself rejected yet
+            skipped = np.diff(upto, prepend=0)
+            skipped[0] += st.unjudged
+            st.unjudged = int(unjudged[-1] - upto[-1])
+            reason[judged] = self._counter(counter[keep], t[judged], skipped)
+        elif n:
+            st.unjudged += int(unjudged[-1])
         frame_rejected = reason != OK
         rejected = {m.name: frame_rejected.copy() for m in st.mappings}
         for code, frame_reason in FRAME_REASONS.items():

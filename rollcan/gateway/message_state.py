@@ -3,8 +3,10 @@
 A `MessageState` holds, for one message, every rule a frame of it must pass and the state
 those rules need: the payload length and CAN FD flag, the checksum (a
 rollcan.gateway.checksums.Protection), the alive counter (AUTOSAR semantics: a step of 1
-to `max_delta_counter` is accepted, a repeated value or a larger jump is not; a message
-silent for longer than its shortest input timeout may restart its counter anywhere), the
+to `max_delta_counter` is accepted, a repeated value or a larger jump is not; a frame
+rejected before its counter was read, for its length or checksum, was still received, so
+the next counter may step over it: `check_counter`; a message silent for longer than its
+shortest input timeout may restart its counter anywhere), the
 multiplexer value that selects which inputs a frame carries, the decoder of its signals,
 and the timeout: the latest good value of each of its inputs (an `InputSlot`), which is
 stale once older than that input's timeout. `accepts` applies the frame rules in order;
@@ -141,6 +143,9 @@ class MessageState:
         self.resync_after = min(slot.timeout for slot in self.slots.values())
         self.last_counter: int | None = None
         self.last_stamp = -math.inf
+        self.unjudged = 0
+        """Frames rejected for their length, decode or checksum since the last frame whose
+        counter was judged (`check_counter` widens its window by them)."""
         self.mux_signal = None
         if any(m.mux is not None for m in mappings):
             signal = message.get_signal_by_name(
@@ -175,8 +180,25 @@ class MessageState:
         return decode_numbers(self.message, data)
 
     def check_counter(self, value: int, now: float) -> Reject | None:
-        """Judge the alive counter `value` of a frame received at `now` (s)."""
+        """Judge the alive counter `value` of a frame received at `now` (s).
+
+        A step of 1 to `max_delta` is accepted, and so is one that is larger by at most
+        the `unjudged` frames rejected since the last judged frame: those were received,
+        and each may or may not have been the sender's next frame. Only a step beyond
+        what they explain counts as frames lost (`counter_jumps`).
+        """
         previous = self.last_counter if now - self.last_stamp <= self.resync_after else None
+        # The rejected frames' own counters are not used: behind a bad checksum the
+        # counter may be the corrupt bits, and a short frame may not hold one. Against the
+        # last judged counter, a window widened by one per rejected frame accepts a
+        # sequence that went on through any of them and one that did not (a corrupt
+        # copy). opendbc's CANParser instead takes the counter even of a frame whose
+        # checksum failed, and fails a message only after several misses (its
+        # MAX_BAD_COUNTER): under a strict check that would cost the next good frame
+        # whenever the corruption hit the counter bits. The window stays small: rejected
+        # frames do not move last_stamp, so a run of them longer than resync_after
+        # resynchronises the counter instead.
+        skipped, self.unjudged = self.unjudged, 0
         # Remember even a bad value: the next frame is judged against the last one seen,
         # so a glitch costs two frames (itself and the next), not every frame until the
         # counter wraps.
@@ -188,20 +210,26 @@ class MessageState:
             return None
         if delta == 0:
             return Reject.COUNTER_REPEATED
-        if delta > self.max_delta:
+        if delta > self.max_delta + skipped:
             return Reject.COUNTER
-        self.counts.counter_jumps[self.name] += 1  # accepted: frames were lost between
+        if delta > 1 + skipped:
+            self.counts.counter_jumps[self.name] += 1  # accepted: frames were lost between
         return None
 
     def accepts(self, msg_is_fd: bool, data: bytes, now: float) -> tuple[Reject | None, Decoded]:
         """(reason, decoded): the first rule `data` fails (None: it passed) and its signals."""
         if msg_is_fd and not self.is_fd:
+            # No frame of this classical message: it leaves the counter's window alone.
             return Reject.FD_NOT_MAPPED, {}
+        # A frame rejected from here on was one of the message's, received: the next
+        # counter may step over it (`unjudged`).
         if len(data) != self.length:
+            self.unjudged += 1
             return Reject.DLC, {}
         try:
             decoded = self.decode(data)
         except Exception:  # cantools raises DecodeError and struct/bitstruct errors
+            self.unjudged += 1
             return Reject.DECODE, {}
         counter = self.counter
         value = int(decoded[counter]) if counter is not None else 0
@@ -210,6 +238,7 @@ class MessageState:
             byte = prot.byte
             carried = data[byte] if byte is not None else prot.binding.field.read(data)
             if carried != prot.compute(data, value):
+                self.unjudged += 1
                 return Reject.CRC, decoded
         if counter is not None:
             reason = self.check_counter(value, now)

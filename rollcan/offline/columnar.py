@@ -11,7 +11,8 @@ outputs byte for byte). What it does differently is only how the frames get into
 - the frames of each message `message_columns.problem` accepts are checked and decoded
   as arrays (`MessageColumns`), and the store's snapshot of each step (the last good value
   of each input, its staleness, its valid bit) is found by searching the steps' indices
-  (`ColumnStore`);
+  (`ColumnStore`); a classical payload over 8 bytes on their IDs is one of them too
+  (its length rejects it, in order with the message's other frames);
 - everything else (error, remote and CAN FD frames; messages that are multiplexed, J1939,
   with another checksum; unmapped frames a reader built) goes through `Gateway.on_frame`
   right before the step it belongs to, as in run_frames; unmapped plain frames are only
@@ -356,6 +357,14 @@ class ColumnarRun:
         if frames.messages:
             odd = np.array(sorted(frames.messages), dtype=np.int64)
             special = np.isin(positions, odd)
+            for i in np.flatnonzero(special).tolist():
+                # A classical payload over 8 bytes on a columnar message's ID fails its
+                # length rule there, in order with the message's other frames: a rejected
+                # frame widens the next counter's window (MessageState.unjudged).
+                if int(key[i]) in self.columns and _long_classical(
+                    frames.messages[int(positions[i])]
+                ):
+                    special[i] = False
         per_frame = special.copy()
         unique = np.unique(key[~special])
         unmapped = np.zeros(positions.size, dtype=bool)
@@ -414,6 +423,11 @@ class ColumnarRun:
         for name, (mask, si, sensor_valid) in got.updates.items():
             if mask.any():
                 updates[name].append((step[sel][mask], si[mask], tp[sel][mask], sensor_valid[mask]))
+
+
+def _long_classical(msg: can.Message) -> bool:
+    """A classical data frame whose payload is over 8 bytes (only a damaged log has one)."""
+    return not (msg.is_error_frame or msg.is_remote_frame or msg.is_fd) and len(msg.data) > 8
 
 
 _ARRAYS = ("stamp", "arbitration_id", "extended", "length", "data", "position")

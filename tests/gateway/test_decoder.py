@@ -57,10 +57,13 @@ def test_bad_crc_is_counted_and_ignored(gw, encoder) -> None:
     # still the last good value (to the DBC's 0.01 deg/s)
     assert result.inputs.roll_rate == pytest.approx(left_turn(2.0).roll_rate, abs=2e-4)
     assert result.faults == Input.ROLL_RATE  # flagged for the step that saw the bad frame
-    # The next frame's counter skips the corrupt one's: a counter error too (strict E2E).
+    # The next frame's counter steps over the corrupt one's: that frame was received, so
+    # the step of 2 is no counter fault (nor frames lost) and the new value is used.
     gw.on_frame(encoder.encode(turn, 0.02, "IMU_ROLL"), 0.02)
-    assert gw.counts.rejected == {Reject.CRC: 1, Reject.COUNTER: 1}
-    assert gw.step(0.025).faults == Input.ROLL_RATE
+    assert gw.counts.rejected == {Reject.CRC: 1} and not gw.counts.counter_jumps
+    result = gw.step(0.025)
+    assert result.faults == 0
+    assert result.inputs.roll_rate == pytest.approx(0.5, abs=1e-3)
     for frame in encoder.encode_all(turn, 0.03):
         gw.on_frame(frame, 0.03)
     result = gw.step(0.035)
@@ -183,6 +186,78 @@ def test_max_delta_counter_repeated_within_and_beyond_each_counted_by_reason(tmp
     assert [FRAME_REASONS.get(int(r)) for r in got.reason] == MAX_DELTA_VERDICTS
     assert counts.rejected == gw.counts.rejected
     assert counts.counter_jumps == gw.counts.counter_jumps
+
+
+REJECTED_BETWEEN = [
+    (0, None, None, None),
+    (1, "crc", Reject.CRC, Reject.CRC),
+    (2, None, None, None),  # +2 over one rejected frame: it went on through it
+    (3, "dlc", Reject.DLC, Reject.DLC),
+    (3, None, None, None),  # +1: the rejected frame was not the sender's next
+    (4, "crc", Reject.CRC, Reject.CRC),
+    (5, "dlc", Reject.DLC, Reject.DLC),
+    (6, None, None, None),  # +3 over two
+    (7, "crc", Reject.CRC, Reject.CRC),
+    (10, None, Reject.COUNTER, None),  # +4 over one: beyond 1 + 1; within 3 + 1, a jump
+    (11, None, None, None),
+    (12, "crc", Reject.CRC, Reject.CRC),
+    (11, None, Reject.COUNTER_REPEATED, Reject.COUNTER_REPEATED),  # a repeat stays one
+    (12, None, None, None),
+]
+"""STEERING frames (counter, fault, verdict with max_delta_counter 1, with 3): a frame
+rejected for its CRC or length widens the next counter's window by one."""
+
+
+def _judge_in_batches(state, frames, t, split: int) -> list[Reject | None]:
+    """MessageColumns' verdicts on `frames` received at `t` (s), `split` frames a batch."""
+    columns = MessageColumns(state, state.counts)
+    verdicts: list[Reject | None] = []
+    for a in range(0, len(frames), split):
+        part = frames[a : a + split]
+        data = np.array([list(f.data) + [0] * (8 - len(f.data)) for f in part], dtype=np.uint8)
+        got = columns.receive(t[a : a + split], np.array([len(f.data) for f in part]), data)
+        verdicts += [FRAME_REASONS.get(int(r)) for r in got.reason]
+    return verdicts
+
+
+@pytest.mark.parametrize("max_delta", [1, 3])
+def test_frames_rejected_for_crc_or_length_widen_the_next_counters_window(
+    tmp_path, max_delta
+) -> None:
+    messages = {"STEERING": {"max_delta_counter": max_delta}}
+    config = config_from_dict({"messages": messages}, "test", base_dir=tmp_path)
+    frames = _steering_frames(config, [row[0] for row in REJECTED_BETWEEN])
+    for frame, (_counter, fault, _strict, _tolerant) in zip(frames, REJECTED_BETWEEN, strict=True):
+        if fault == "crc":
+            frame.data[0] ^= 0x5A
+        elif fault == "dlc":
+            frame.data, frame.dlc = frame.data[:5], 5
+    expected = [row[2] if max_delta == 1 else row[3] for row in REJECTED_BETWEEN]
+    gw = Gateway(config)
+    verdicts = []
+    for k, frame in enumerate(frames):
+        before = dict(gw.counts.rejected)
+        gw.on_frame(frame, k * 0.01)
+        new = {r for r, n in gw.counts.rejected.items() if n != before.get(r, 0)}
+        verdicts.append(new.pop() if new else None)
+    assert verdicts == expected
+    # Only the +4 over one rejected frame lost frames: a jump where it is accepted.
+    assert gw.counts.counter_jumps == ({} if max_delta == 1 else {"STEERING": 1})
+    # The columnar decoder, whatever the batches, and cantools' decode (no Unpacker).
+    t = np.arange(len(frames)) * 0.01
+    for split in (len(frames), 5, 1):
+        columnar = Gateway(config)
+        (state,) = [s for s in columnar.decoder.states if s.name == "STEERING"]
+        assert _judge_in_batches(state, frames, t, split) == expected, split
+        assert columnar.counts.rejected == gw.counts.rejected
+        assert columnar.counts.counter_jumps == gw.counts.counter_jumps
+    slow = Gateway(config)
+    (state,) = [s for s in slow.decoder.states if s.name == "STEERING"]
+    state.unpack = None
+    for k, frame in enumerate(frames):
+        slow.on_frame(frame, k * 0.01)
+    assert slow.counts.rejected == gw.counts.rejected
+    assert slow.counts.counter_jumps == gw.counts.counter_jumps
 
 
 @pytest.mark.parametrize("value", [0, 16, -1])

@@ -5,9 +5,9 @@ A slalom at 15 m/s is packed frame by frame (each message at its own period) fro
 truth through the inverse of the example's own mapping; replayed through rollcan's step it
 gives no rejection, and every decoded input equals the truth within the signal's
 resolution. The same frames with one checksum, one counter and one length corrupted give
-exactly those rejections (the Toyota maps no message with a counter: two), and a frame
-lost to them makes the next one's counter jump by two, within the examples'
-max_delta_counter: accepted and counted.
+exactly those rejections (the Toyota maps no message with a counter: two), and nothing
+else: the next frame of a message whose frame was rejected for its checksum or length
+steps its counter by two over it, which is no counter fault and no frame lost.
 """
 
 from __future__ import annotations
@@ -155,10 +155,9 @@ def test_one_checksum_one_counter_one_length_corrupted_are_exactly_those_rejecti
     gw = Gateway(config)
     list(run_frames(gw, corrupted))
     assert gw.counts.rejected == expected
-    # A frame lost to its checksum or length makes the next one's counter jump by 2:
-    # within the examples' max_delta_counter, accepted and counted.
-    lost = [m for m in (protected, other) if m.counter_signal is not None]
-    assert sum(gw.counts.counter_jumps.values()) == len(lost)
+    # A frame rejected for its checksum or length was received: the next one's counter,
+    # 2 past the last good one's, steps over it. No frame was lost: no counter jump.
+    assert not gw.counts.counter_jumps
     assert gw.counts.decoded == len(frames) - sum(expected.values())
     assert not gw.counts.signal_rejected
 

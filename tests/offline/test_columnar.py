@@ -262,9 +262,10 @@ def test_multiplexed_j1939_and_fd_messages_stay_per_frame_and_give_the_same_file
     summary = assert_same_outputs(*replay_both(log, tmp_path, config))
     decoded = summary["decoded_by_message"]
     assert decoded["IMU_MUX"] > 400 and decoded["VDC2"] > 400 and decoded["WHEELS_FD"] > 400
-    # The other page's frames, but the one that carries the CRC fault: rejected, and the
-    # next IMU_MUX frame's counter (one for both pages) with it.
-    assert summary["frames_rejected"] == {"crc": 1, "counter": 1}
+    # The other page's frames, but the one that carries the CRC fault: rejected, alone:
+    # the next IMU_MUX frame's counter (one for both pages) steps over it, which is no
+    # counter fault (that frame was received).
+    assert summary["frames_rejected"] == {"crc": 1}
     assert summary["ignored_mux"] == {"IMU_MUX": len(range(0, 500, 3)) - 1}
     run = ColumnarRun(Gateway(config), None)  # type: ignore[arg-type]
     assert run.fallback == {
@@ -340,3 +341,21 @@ def test_counter_jumps_are_counted_alike_on_both_paths(faulty, tmp_path) -> None
     # Each frame lost before a good one: rejected with max_delta_counter 1, a jump with 3.
     rejected = strict["frames_rejected"]["counter"] - summary["frames_rejected"].get("counter", 0)
     assert rejected == jumps
+    # Those are the two frames faulty_frames drops; the frames rejected for their CRC or
+    # length (two each) were received: the counter after them is neither.
+    assert jumps == 2 and strict["frames_rejected"]["crc"] == strict["frames_rejected"]["dlc"] == 2
+
+
+def test_a_classical_payload_over_8_bytes_is_a_length_fault_in_order_on_both_paths(
+    fishhook, tmp_path
+) -> None:
+    """A candump line of 10 bytes on a columnar message's ID (only damage makes one): the
+    reader keeps it as a message, yet it is judged with that message's frames, so the
+    counter after it, 2 past the last good one, is accepted on both paths alike."""
+    lines = fishhook.log.read_text().splitlines(keepends=True)
+    i = [k for k, line in enumerate(lines) if " can0 0C2#" in line][100]
+    lines[i] = lines[i].replace(" R\n", "").rstrip("\n") + "A5A5 R\n"
+    log = tmp_path / "long.log"
+    log.write_text("".join(lines))
+    summary = assert_same_outputs(*replay_both(log, tmp_path))
+    assert summary["frames_rejected"] == {"dlc": 1} and not summary["counter_jumps"]

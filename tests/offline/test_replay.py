@@ -173,6 +173,40 @@ def test_corrupted_frames_are_counted_by_reason(fishhook, tmp_path):
     assert summary["frames_ignored"] == 1
 
 
+@pytest.mark.parametrize("suffix", [".log", ".blf"])
+def test_one_bad_crc_and_one_short_frame_lose_those_two_frames_only(fishhook, tmp_path, suffix):
+    """Issue 22, item 5: a frame rejected for its CRC or its length was received, so the
+    next good frame of its message, whose counter steps over it, is no counter fault: on
+    both replay paths exactly the two bad frames are rejected, every other one decoded."""
+    db = cantools.database.load_file(project_dbc_path())
+    with can.LogReader(fishhook.log) as reader:
+        frames = list(reader)
+    ids = [m.arbitration_id for m in frames]
+    steering, imu = db.get_message_by_name("STEERING"), db.get_message_by_name("IMU_YAW_ACCEL")
+    bad_crc = ids.index(steering.frame_id, len(frames) // 3)
+    short = ids.index(imu.frame_id, 2 * len(frames) // 3)
+    frames[bad_crc].data[0] ^= 0x5A  # the CRC byte
+    frames[short].data, frames[short].dlc = frames[short].data[:5], 5
+    for i, message in ((bad_crc, steering), (short, imu)):
+        # The premise: the message's next frame's counter is 2 past the last good one's.
+        before = max(j for j in range(i) if ids[j] == message.frame_id)
+        after = ids.index(message.frame_id, i + 1)
+        counter = f"{message.name}_COUNTER"
+        values = [db.decode_message(ids[j], frames[j].data)[counter] for j in (before, after)]
+        assert (values[1] - values[0]) % 16 == 2
+    log = tmp_path / f"bad{suffix}"
+    with can.Logger(log) as writer:
+        for msg in frames:
+            writer.on_message_received(msg)
+    for path, flags in (("columns", []), ("frames", ["--per-frame"])):
+        assert main(["replay", str(log), "-o", str(tmp_path / path), *flags]) == 0
+        summary = json.loads((tmp_path / path / "summary.json").read_text())
+        assert summary["frames_rejected"] == {"crc": 1, "dlc": 1}, path
+        assert summary["signals_rejected"] == {} and summary["counter_jumps"] == {}, path
+        assert summary["frames_read"] == len(frames), path
+        assert summary["frames_decoded"] == len(frames) - 2, path
+
+
 def test_evaluate_compares_with_truth_and_cli_prints_the_table(fishhook, tmp_path, capsys):
     assert main(["replay", str(fishhook.log), "-o", str(tmp_path)]) == 0
     result = evaluate(tmp_path / "estimates.csv", fishhook.truth, skip=1.0)
