@@ -175,9 +175,9 @@ def test_corrupted_frames_are_counted_by_reason(fishhook, tmp_path):
 
 @pytest.mark.parametrize("suffix", [".log", ".blf"])
 def test_one_bad_crc_and_one_short_frame_lose_those_two_frames_only(fishhook, tmp_path, suffix):
-    """Issue 22, item 5: a frame rejected for its CRC or its length was received, so the
-    next good frame of its message, whose counter steps over it, is no counter fault: on
-    both replay paths exactly the two bad frames are rejected, every other one decoded."""
+    """Only bad frames are lost: a frame rejected for its CRC or its length was received,
+    so the next good frame of its message, whose counter steps over it, is no counter
+    fault. On both replay paths the two bad frames are rejected and every other decoded."""
     db = cantools.database.load_file(project_dbc_path())
     with can.LogReader(fishhook.log) as reader:
         frames = list(reader)
