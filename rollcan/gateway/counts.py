@@ -20,7 +20,7 @@ class Reject(StrEnum):
 
     DLC = "dlc"  # payload length differs from the DBC's
     CRC = "crc"
-    COUNTER = "counter"  # alive counter jumped by more than max_delta_counter
+    COUNTER = "counter"  # alive counter jumped beyond max_delta_counter + frames rejected between
     COUNTER_REPEATED = "counter_repeated"  # alive counter the same as the frame before
     DECODE = "decode"  # cantools could not decode the payload
     FD_NOT_MAPPED = "fd_not_mapped"  # a CAN FD frame on the ID of a classical message
@@ -61,7 +61,8 @@ class Counts:
     message (they count in `ignored` too, after passing the message's checks)."""
     counter_jumps: Counter[str] = field(default_factory=Counter)
     """Frames accepted after their alive counter jumped by 2..max_delta_counter (frames
-    lost in between), by message."""
+    lost in between), by message; a step over frames rejected for their length, decode
+    or checksum is none (those were received, and widen the window as much)."""
     went_stale: Counter[str] = field(default_factory=Counter)
     """How often each input turned stale (fresh -> stale transitions)."""
     steps: int = 0
