@@ -155,11 +155,12 @@ def test_health_line_has_rates_rejections_and_stale_inputs(project_config) -> No
     )
     bad = next(f for f in frames if f.arbitration_id == 304 and f.timestamp > 0.2)
     bad.data = bytearray(bad.data)
-    bad.data[0] ^= 0xFF  # its CRC; the next frame then skips a counter value
+    bad.data[0] ^= 0xFF  # its CRC; the next frame's counter steps over it, no fault
     gw = Gateway(project_config)
     list(run_frames(gw, frames))
     line = summary(gw.counts, Counts(), 1.0, gw.stale_inputs())
     assert "steps 100.0/s" in line
-    assert "IMU_ROLL=51/s,IMU_YAW_ACCEL=98/s,STEERING=100/s,WHEEL_SPEEDS=50/s" in line
-    assert "rejected counter=1,crc=1" in line
+    # IMU_YAW_ACCEL: 100 frames a second less the one with the bad CRC.
+    assert "IMU_ROLL=51/s,IMU_YAW_ACCEL=99/s,STEERING=100/s,WHEEL_SPEEDS=50/s" in line
+    assert "rejected crc=1 " in line and "counter_jumps 0 " in line
     assert line.endswith("stale roll_rate")
