@@ -11,6 +11,7 @@ import math
 
 import can
 import cantools
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -423,3 +424,114 @@ def test_a_nan_arrival_time_is_rejected_and_the_input_goes_stale(project_config)
     assert result.inputs.valid == 0 and result.faults == gw.mapped_inputs
     with pytest.raises(ValueError, match="finite"):
         gw.step(math.nan)
+
+
+_STEERING: dict[int, tuple] = {}
+
+
+def _steering(max_delta: int) -> tuple:
+    """(config with STEERING's max_delta_counter, STEERING, a frame's values, its CRC)."""
+    if max_delta not in _STEERING:
+        config = config_from_dict(
+            {"messages": {"STEERING": {"max_delta_counter": max_delta}}}, "test", base_dir="."
+        )
+        encoder = InputFrameEncoder(_db(config.dbc), config.inputs)
+        message = _db(config.dbc).get_message_by_name("STEERING")
+        values = message.decode(encoder.encode(left_turn(2.0), 0.0, "STEERING").data)
+        _STEERING[max_delta] = (config, message, values, encoder.protection("STEERING"))
+    return _STEERING[max_delta]
+
+
+def _steering_log(max_delta: int, events) -> list[tuple[float, can.Message]]:
+    """STEERING frames (arrival s, frame) whose counter moves by each event's step, the
+    CRC right unless the event says "crc", the payload cut to 5 bytes for "dlc"."""
+    _config, message, values, protection = _steering(max_delta)
+    frames, counter, t = [], 0, 0.0
+    for step, fault, gap in events:
+        counter, t = (counter + step) % 16, t + gap
+        payload = message.encode({**values, "STEERING_COUNTER": counter})
+        data = bytearray(protection.apply(payload, counter))
+        if fault == "crc":
+            data[0] ^= 0x5A
+        elif fault == "dlc":
+            data = data[:5]
+        msg = can.Message(arbitration_id=message.frame_id, is_extended_id=False, data=data)
+        frames.append((t, msg))
+    return frames
+
+
+_COUNTER_EVENTS = st.lists(
+    st.tuples(
+        st.sampled_from([1, 1, 1, 0, 2, 3, 4, 9]),  # the counter's step from the frame before
+        st.sampled_from([None, None, "crc", "dlc"]),
+        st.sampled_from([0.01, 0.01, 0.03, 0.2]),  # s; 0.2 is past STEERING's 50 ms timeout
+    ),
+    min_size=1,
+    max_size=40,
+)
+
+
+@settings(max_examples=100)
+@given(
+    max_delta=st.sampled_from([1, 3]),
+    events=_COUNTER_EVENTS,
+    in_sequence=st.booleans(),
+    batch=st.integers(1, 40),
+)
+def test_the_counter_rule_is_one_frame_by_frame_through_cantools_and_in_columns(
+    max_delta, events, in_sequence, batch
+) -> None:
+    """The decoder's inlined rules, MessageState.accepts (cantools' decode) and
+    MessageColumns (in batches of `batch` frames) give each frame the same verdict and
+    end in the same state; a sender stepping by 1 loses exactly its bad frames."""
+    from rollcan.gateway.counts import Counts
+    from rollcan.gateway.input_decoder import InputDecoder
+    from rollcan.gateway.message_columns import FRAME_REASONS, MessageColumns
+
+    if in_sequence:
+        events = [(1, fault, 0.01) for _step, fault, _gap in events]
+    config = _steering(max_delta)[0]
+    log = _steering_log(max_delta, events)
+    decoders = {
+        name: InputDecoder(_db(config.dbc), config.inputs, Counts())
+        for name in ("frames", "cantools", "columns")
+    }
+    states = {
+        name: next(s for s in decoder.states if s.name == "STEERING")
+        for name, decoder in decoders.items()
+    }
+    states["cantools"].unpack = None  # MessageState.accepts, not the decoder's inlined copy
+    verdicts: dict[str, list] = {name: [] for name in decoders}
+    for name in ("frames", "cantools"):
+        decoder = decoders[name]
+        for t, msg in log:
+            before = dict(decoder.counts.rejected)
+            decoder.decode(msg, t)
+            new = [r for r, n in decoder.counts.rejected.items() if n != before.get(r, 0)]
+            verdicts[name].append(new[0] if new else None)
+    columns = MessageColumns(states["columns"], decoders["columns"].counts)
+    for a in range(0, len(log), batch):
+        part = log[a : a + batch]
+        got = columns.receive(
+            np.array([t for t, _ in part]),
+            np.array([len(m.data) for _, m in part]),
+            np.array([list(m.data) + [0] * (8 - len(m.data)) for _, m in part], dtype=np.uint8),
+        )
+        verdicts["columns"] += [FRAME_REASONS.get(int(r)) for r in got.reason]
+    assert verdicts["frames"] == verdicts["cantools"] == verdicts["columns"]
+    reference = decoders["frames"].counts
+    for name in ("cantools", "columns"):
+        counts = decoders[name].counts
+        assert counts.rejected == reference.rejected
+        assert counts.counter_jumps == reference.counter_jumps
+        assert counts.decoded == reference.decoded
+        state, ref = states[name], states["frames"]
+        assert (state.last_counter, state.last_stamp, state.unjudged) == (
+            ref.last_counter,
+            ref.last_stamp,
+            ref.unjudged,
+        )
+    if in_sequence:  # only bad frames lost
+        faults = {"crc": Reject.CRC, "dlc": Reject.DLC}
+        assert verdicts["frames"] == [faults.get(fault) for _step, fault, _gap in events]
+        assert not reference.counter_jumps
