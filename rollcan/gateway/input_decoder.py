@@ -2,10 +2,11 @@
 
 Each mapped message has one `MessageState` (rollcan.gateway.message_state): its rules in
 order, first failure rejects the frame: CAN FD only on a CAN FD message, length, decode,
-checksum, alive counter. Before them the arrival time must be finite. Then per signal:
-not finite, outside the DBC [min, max], implausible (beyond the largest magnitude a
-vehicle can show, in SI units: rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's
-valid bit clear.
+checksum, alive counter (whose accepted step a frame rejected for its length, decode or
+checksum widens by one: `MessageState.check_counter`). Before them the arrival time
+must be finite. Then per signal: not finite, outside the DBC [min, max], implausible
+(beyond the largest magnitude a vehicle can show, in SI units:
+rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's valid bit clear.
 
 Frames are found by (arbitration ID, extended) for ordinary messages and by (PGN, source
 address) for J1939 ones (priority ignored; any source address unless the mapping names

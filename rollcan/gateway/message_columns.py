@@ -4,8 +4,9 @@
 `InputDecoder.decode` does frame by frame, with the same `MessageState` (so the alive
 counter's state carries between batches and the per-frame path): the payload length, the
 signals by shift and mask (`Unpacker`'s fields), the CRC by table lookup (a CRC-8
-algorithm of `checksums.ALGORITHMS` with a `table`), the alive counter by differences,
-then each input's checks in the decoder's order. It counts into the same `Counts`.
+algorithm of `checksums.ALGORITHMS` with a `table`), the alive counter by differences
+(its window widened by the frames rejected before it, by cumulative sums), then each
+input's checks in the decoder's order. It counts into the same `Counts`.
 
 `problem(state)` says why a message cannot be taken this way (multiplexed, J1939, CAN FD,
 a checksum other than a table CRC-8 in one byte, a signal whose values are not exact in
