@@ -2,10 +2,11 @@
 
 Each mapped message has one `MessageState` (rollcan.gateway.message_state): its rules in
 order, first failure rejects the frame: CAN FD only on a CAN FD message, length, decode,
-checksum, alive counter. Before them the arrival time must be finite. Then per signal:
-not finite, outside the DBC [min, max], implausible (beyond the largest magnitude a
-vehicle can show, in SI units: rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's
-valid bit clear.
+checksum, alive counter (whose accepted step a frame rejected for its length, decode or
+checksum widens by one: `MessageState.check_counter`). Before them the arrival time
+must be finite. Then per signal: not finite, outside the DBC [min, max], implausible
+(beyond the largest magnitude a vehicle can show, in SI units:
+rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's valid bit clear.
 
 Frames are found by (arbitration ID, extended) for ordinary messages and by (PGN, source
 address) for J1939 ones (priority ignored; any source address unless the mapping names
@@ -133,9 +134,10 @@ class InputDecoder:
         data = bytes(msg.data)
         reason = None
         if msg.is_fd and not dec.is_fd:
-            reason = Reject.FD_NOT_MAPPED
+            reason = Reject.FD_NOT_MAPPED  # not this message's frame: the counter ignores it
         elif len(data) != dec.length:
             reason = Reject.DLC
+            dec.unjudged += 1  # received: the next counter may step over it
         elif dec.unpack is None:
             reason, decoded = dec.accepts(msg.is_fd, data, now)
         else:
@@ -147,6 +149,7 @@ class InputDecoder:
                 data[dec.crc_byte] if dec.crc_byte is not None else dec.crc_read(data)
             ) != compute(data, value):
                 reason = Reject.CRC
+                dec.unjudged += 1
             elif counter is not None:
                 reason = dec.check_counter(value, now)
         if reason is not None:
