@@ -307,7 +307,7 @@ def _one_log(logs: list[str]) -> bool:
 
 
 def _cmd_fleet(args: argparse.Namespace) -> int:
-    from rollcan.offline.fleet import FleetError, expand, run_fleet
+    from rollcan.offline.fleet import FleetError, run_fleet, scan, skipped_text
     from rollcan.vehicle import ConfigError
 
     if args.channel or args.state or args.per_frame or args.output_format:
@@ -322,10 +322,11 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
         print(f"{entry['name']}: {what}", file=sys.stderr)
 
     try:
-        logs = expand(args.log)
+        out = output_dir(args.output)
+        inputs = scan(args.log, out)
         summary = run_fleet(
-            logs,
-            output_dir(args.output),
+            inputs.logs,
+            out,
             args.config,
             args.workers,
             args.scheduler,
@@ -337,15 +338,20 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
         return 2
     table = summary["table"]
     failed = sum(r["status"] == "failed" for r in table)
+    left_out = (
+        f"; files of the folders left out: {skipped_text(inputs.skipped)}" if inputs.skipped else ""
+    )
     print(
         f"{len(table)} logs, {failed} failed, {sum(r['episodes'] for r in table)} warning "
-        f"episodes; wrote {args.output}/fleet.json, fleet.parquet, episodes.parquet, fleet.md"
+        f"episodes{left_out}; wrote {args.output}/fleet.json, fleet.parquet, episodes.parquet, "
+        "fleet.md"
     )
     return 0 if not failed and all(r["status"] == "ok" for r in table) else 1
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
     from rollcan.gateway.config import load_config
+    from rollcan.offline.out_lock import LockedError, out_lock
     from rollcan.offline.replay import replay
     from rollcan.vehicle import ConfigError
 
@@ -354,18 +360,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     args.log = args.log[0]
     out = output_dir(args.output)
     try:
-        summary = replay(
-            args.log,
-            out,
-            load_config(args.config),
-            channel=args.channel,
-            state_file=args.state,
-            columnar=False if args.per_frame else None,
-            estimates=args.estimates,
-            output_format=args.output_format,
-            progress=None if args.quiet else "stderr",
-        )
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        with out_lock(out):
+            summary = replay(
+                args.log,
+                out,
+                load_config(args.config),
+                channel=args.channel,
+                state_file=args.state,
+                columnar=False if args.per_frame else None,
+                estimates=args.estimates,
+                output_format=args.output_format,
+                progress=None if args.quiet else "stderr",
+            )
+    except (ConfigError, FileNotFoundError, ValueError, LockedError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     d = summary.as_dict()

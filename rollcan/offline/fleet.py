@@ -25,24 +25,36 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from rollcan import __version__
+from rollcan.atomic import Staged, write_text_atomic
 from rollcan.estimation.signals import WarningLevel
 from rollcan.gateway.config import load_config
 from rollcan.gateway.step import StepResult
-from rollcan.offline.logfile import FORMATS, LogError
-from rollcan.offline.replay import log_suffix, replay
+from rollcan.offline.logfile import FORMATS, LogError, TolerantGzip
+from rollcan.offline.out_lock import LockedError, out_lock
+from rollcan.offline.replay import (
+    SUMMARY,
+    OutputError,
+    log_suffix,
+    output_names,
+    refuse_inputs,
+    replay,
+)
 
 ENTRY_FILE = "fleet-entry.json"
 EXTRA = "pip install 'rollcan[fleet]'"
@@ -74,36 +86,168 @@ def _is_log(path: Path) -> bool:
     return bool(suffixes) and suffixes[-1] in FORMATS
 
 
-def expand(args: Iterable[str]) -> list[str]:
-    """The logs named by LOG, DIR (its logs, recursively, sorted) and @LIST (one a line)."""
-    logs: list[str] = []
+FLEET_FILES = ("fleet.json", "fleet.parquet", "episodes.parquet", "fleet.md")
+"""What a fleet run writes into OUT itself: no log's name may be one of them."""
+
+_CSV_HEADER = b"timestamp,arbitration_id"
+"""How python-can's CSV logs begin (rollcan's estimates and truth CSVs begin with t,)."""
+
+
+@dataclass
+class Inputs:
+    """The logs LOG, DIR and @LIST arguments name, and the files of DIRs left out."""
+
+    logs: list[str] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)
+    """Files of the DIRs not taken, by why: 'truth CSV', 'JSON sidecar', ..."""
+
+    def skip(self, why: str) -> None:
+        self.skipped[why] = self.skipped.get(why, 0) + 1
+
+
+def _csv_is_can_log(path: Path) -> bool:
+    """A .csv(.gz) that begins as python-can's CSV logs do (cheap: the first bytes)."""
+    try:
+        with path.open("rb") as raw:
+            stream = TolerantGzip(raw) if path.suffix.lower() == ".gz" else raw
+            head = stream.read(len(_CSV_HEADER))
+    except (OSError, EOFError, zlib.error):
+        return True  # unreadable: taken, and its replay says why it fails
+    return head.lower() == _CSV_HEADER
+
+
+def _why_not_a_log(path: Path) -> str | None:
+    """None if a file found in a DIR is taken as a CAN log, else why not."""
+    name = path.name.lower()
+    if name.startswith("."):
+        return "hidden file"
+    if name.endswith((".truth.csv", ".truth.csv.gz")):
+        return "truth CSV"
+    if not _is_log(path):
+        return "JSON sidecar" if name.endswith(".json") else "not a CAN log by its name"
+    if name.endswith((".csv", ".csv.gz")) and not _csv_is_can_log(path):
+        return "CSV that is not a CAN log"
+    return None
+
+
+def _inside(path: str, folder: str) -> bool:
+    return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
+
+
+def _scan_dir(folder: Path, out: str | None, inputs: Inputs) -> None:
+    """A DIR's logs, recursively, sorted; OUT (and hidden folders) never entered."""
+    found: list[str] = []
+    for root, dirs, files in os.walk(folder):
+        kept = []
+        for d in dirs:
+            if out is not None and _inside(os.path.realpath(os.path.join(root, d)), out):
+                inputs.skip("the output directory")
+            elif d.startswith("."):
+                inputs.skip("hidden folder")
+            else:
+                kept.append(d)
+        dirs[:] = kept
+        for f in files:
+            path = Path(root, f)
+            why = _why_not_a_log(path) if path.is_file() else "not a file"
+            if why is None:
+                found.append(str(path))
+            else:
+                inputs.skip(why)
+    inputs.logs += sorted(found)
+
+
+def _read_list(arg: str, inputs: Inputs) -> None:
+    """@LIST: one path or URL a line (blank lines and # comments skipped); a relative path
+    is relative to the list's folder."""
+    if not arg[1:]:
+        raise FleetError("@: give the list's file name after @ (@LIST)")
+    listing = Path(arg[1:])
+    if not listing.is_file():
+        raise FleetError(f"{listing}: no such list of logs")
+    try:
+        text = listing.read_bytes()
+    except OSError as exc:
+        raise FleetError(f"{listing}: cannot read the list: {exc.strerror or exc}") from None
+    for number, raw in enumerate(text.splitlines(), 1):
+        try:
+            line = raw.decode("utf-8").strip()
+        except UnicodeDecodeError:
+            raise FleetError(
+                f"{listing}: line {number} is not UTF-8 text ({raw[:60]!r}); save the list as UTF-8"
+            ) from None
+        if not line or line.startswith("#"):
+            continue
+        if not _is_url(line) and not Path(line).is_absolute():
+            line = str(listing.parent / line)
+        inputs.logs.append(line)
+
+
+def scan(args: Iterable[str], out: str | Path | None = None) -> Inputs:
+    """The logs named by LOG, DIR (its CAN logs, recursively, sorted) and @LIST (one a
+    line). In a DIR, OUT (`out`) and what is in it are never taken, nor files that are
+    not CAN logs by their suffix or, for CSV, their first line (counted in `skipped`)."""
+    inputs = Inputs()
     args = list(args)
+    out_real = os.path.realpath(out) if out is not None else None
     for arg in args:
         if arg.startswith("@"):
-            listing = Path(arg[1:])
-            if not listing.is_file():
-                raise FleetError(f"{listing}: no such list of logs")
-            lines = [line.strip() for line in listing.read_text().splitlines()]
-            logs += [line for line in lines if line and not line.startswith("#")]
+            _read_list(arg, inputs)
         elif not _is_url(arg) and Path(arg).is_dir():
-            logs += sorted(str(p) for p in Path(arg).rglob("*") if p.is_file() and _is_log(p))
+            if out_real is not None and _inside(os.path.realpath(arg), out_real):
+                raise FleetError(f"{arg}: is the output directory or inside it; nothing to read")
+            _scan_dir(Path(arg), out_real, inputs)
         else:
-            logs.append(arg)
-    if not logs:
-        raise FleetError(f"no logs to replay in {' '.join(args)}")
-    return logs
+            inputs.logs.append(arg)
+    if not inputs.logs:
+        skipped = f" ({skipped_text(inputs.skipped)} left out)" if inputs.skipped else ""
+        raise FleetError(f"no logs to replay in {' '.join(args)}{skipped}")
+    return inputs
+
+
+def skipped_text(skipped: dict[str, int]) -> str:
+    """'JSON sidecar: 2, truth CSV: 2': the files of DIRs left out, by why."""
+    return ", ".join(f"{why}: {n}" for why, n in sorted(skipped.items()))
+
+
+def expand(args: Iterable[str], out: str | Path | None = None) -> list[str]:
+    """The logs of `scan`."""
+    return scan(args, out).logs
+
+
+_NAME_CHARS = re.compile(r"[^\w.+=@,-]")
+_NAME_MAX = 100
+
+
+def _safe_stem(base: str) -> str:
+    """A log's file name without its format's suffix, as a name for a folder in OUT: no
+    separator or odd character, no leading dot ('.', '..', hidden), none of OUT's own
+    files' names."""
+    stem = base.removesuffix(log_suffix(Path(base))) or base
+    stem = _NAME_CHARS.sub("_", stem).lstrip(".")[:_NAME_MAX] or "log"
+    if stem.casefold() in FLEET_FILES:
+        stem += "_"
+    return stem
 
 
 def names(logs: list[str]) -> list[str]:
-    """Each log's output directory name: its file name without the format's suffix, made
-    unique by -2, -3, ... in the order given."""
-    seen: dict[str, int] = {}
+    """Each log's output directory name: its file name without the format's suffix
+    (`_safe_stem`), unique within the fleet (ignoring case, for case-insensitive file
+    systems): a name taken by an earlier log, or that is a later log's own, gets -2,
+    -3, ... (the first free one), in the order given."""
+    stems = [_safe_stem(log.rstrip("/").rsplit("/", 1)[-1]) for log in logs]
+    own = {s.casefold() for s in stems}
+    taken: set[str] = set()
     out = []
-    for log in logs:
-        base = log.rstrip("/").rsplit("/", 1)[-1]
-        stem = base.removesuffix(log_suffix(Path(base))) or base
-        seen[stem] = seen.get(stem, 0) + 1
-        out.append(stem if seen[stem] == 1 else f"{stem}-{seen[stem]}")
+    for stem in stems:
+        name = stem
+        if name.casefold() in taken:
+            k = 2
+            while (free := f"{stem}-{k}".casefold()) in taken or free in own:
+                k += 1
+            name = f"{stem}-{k}"
+        taken.add(name.casefold())
+        out.append(name)
     return out
 
 
@@ -207,19 +351,34 @@ def _local_copy(log: str, workdir: Path) -> Path:
 
 
 def _recorded(out_dir: Path, content: str, config_key: str) -> dict | None:
-    """The entry OUT/<name>/ holds for this log's content and config, if its outputs are
-    all there (summary.json and the files it names); None: replay it."""
+    """The entry OUT/<name>/ holds for this log's content and config, if every output it
+    names is there with the size it had when the entry was written; None: replay it."""
     try:
         saved = json.loads((out_dir / ENTRY_FILE).read_text())
-        summary = json.loads((out_dir / "summary.json").read_text())
     except (OSError, ValueError):
+        return None
+    if not isinstance(saved, dict):
         return None
     if saved.get("content") != content or saved.get("config") != config_key:
         return None
-    outputs = (summary.get("estimates_file"), summary.get("output_log"))
-    if not all(isinstance(f, str) and (out_dir / f).is_file() for f in outputs):
-        return None
-    return saved["entry"]
+    outputs = saved.get("outputs")
+    if not isinstance(outputs, dict) or SUMMARY not in outputs:
+        return None  # an entry of an older rollcan, which wrote it before its outputs
+    for file, size in outputs.items():
+        try:
+            if (out_dir / file).stat().st_size != size:
+                return None
+        except OSError:
+            return None
+    entry = saved.get("entry")
+    return entry if isinstance(entry, dict) else None
+
+
+def _check_inside(out_dir: Path, out: Path) -> None:
+    """OSError if OUT/<name> resolves out of OUT (a link put there)."""
+    real, parent = os.path.realpath(out_dir), os.path.realpath(out)
+    if os.path.dirname(real) != parent:
+        raise OSError(f"{out_dir}: resolves to {real}, outside {out}; remove it")
 
 
 def replay_one(
@@ -232,16 +391,21 @@ def replay_one(
 ) -> dict:
     """Replay one log into OUT/<name>/ (or find it done), on whichever worker runs it.
 
+    OUT/<name>/fleet-entry.json is the mark of a log done: removed before any output is
+    touched, written (atomically) after every output it names is in place, with their
+    sizes; so an interrupted, failed or other run's work is never taken for this one's.
     Returns the log's entry; never raises for a log that cannot be replayed.
     """
     out_dir = Path(out) / name
     try:
+        _check_inside(out_dir, Path(out))
         with tempfile.TemporaryDirectory() as tmp:
             path = _local_copy(log, Path(tmp)) if _is_url(log) else Path(log)
             content = _content_hash(path)
             saved = _recorded(out_dir, content, config_key)
             if saved is not None:
-                return saved
+                return {**saved, "name": name, "log": log}
+            (out_dir / ENTRY_FILE).unlink(missing_ok=True)
             episodes = _Episodes()
             result = replay(
                 path,
@@ -254,8 +418,14 @@ def replay_one(
             episodes.close(result.last_t or 0.0)
             summary = result.as_dict()
             entry = _entry(name, log, summary, episodes.done)
-            record = {"content": content, "config": config_key, "entry": entry}
-            (out_dir / ENTRY_FILE).write_text(json.dumps(record, indent=2) + "\n")
+            files = (summary["estimates_file"], summary["output_log"], SUMMARY)
+            record = {
+                "content": content,
+                "config": config_key,
+                "outputs": {f: (out_dir / f).stat().st_size for f in files},
+                "entry": entry,
+            }
+            write_text_atomic(out_dir / ENTRY_FILE, json.dumps(record, indent=2) + "\n")
             return entry
     except (LogError, OSError, ValueError) as exc:
         return _failed(name, log, str(exc))
@@ -264,6 +434,27 @@ def replay_one(
 
 
 Submit = Callable[..., Future]
+
+
+def _planned_outputs(out: Path, tasks: list[tuple[str, str]], estimates: str) -> Iterator[Path]:
+    """Every path a fleet run may write (but the temporary ones)."""
+    yield from (out / f for f in FLEET_FILES)
+    for log, name in tasks:
+        base = Path(log.rstrip("/").rsplit("/", 1)[-1])
+        yield out / name / ENTRY_FILE
+        yield from (out / name / f for f in output_names(base, estimates))
+
+
+def _refuse_inputs(
+    out: Path, tasks: list[tuple[str, str]], config_path: str | None, estimates: str
+) -> None:
+    inputs = [Path(log) for log, _ in tasks if not _is_url(log)]
+    if config_path is not None:
+        inputs.append(Path(config_path))
+    try:
+        refuse_inputs(_planned_outputs(out, tasks, estimates), inputs)
+    except OutputError as exc:
+        raise FleetError(str(exc)) from None
 
 
 def run_fleet(
@@ -276,45 +467,151 @@ def run_fleet(
     estimates: str = "csv",
 ) -> dict[str, Any]:
     """Replay every log (see the module docstring); returns the fleet summary written as
-    OUT/fleet.json. `workers`: local processes (default: the core count); `scheduler`: a
-    Dask distributed scheduler's address instead."""
+    OUT/fleet.json. `workers`: local processes (default: the core count; never more
+    than the logs); `scheduler`: a Dask distributed scheduler's address instead.
+
+    FleetError before any work if another run holds OUT (rollcan.offline.out_lock) or a
+    log is one of the files the run would write.
+    """
     pa = needs("pyarrow")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     key = config_hash(config_path) + ("" if estimates == "csv" else f"-{estimates}")
-    entries: list[dict | None] = [None] * len(logs)
     tasks = list(zip(logs, names(logs), strict=True))
-    absolute = str(out.resolve())
-    if scheduler is not None:
-        distributed = needs("distributed")
-        with distributed.Client(scheduler) as client:
-            futures = {
-                client.submit(
-                    replay_one, log, name, absolute, config_path, key, estimates, pure=False
-                ): i
-                for i, (log, name) in enumerate(tasks)
-            }
-            for future in distributed.as_completed(futures):
-                i = futures[future]
-                entries[i] = entry = _result(future, *tasks[i])
-                if on_entry is not None:
-                    on_entry(entry)
-    else:
-        with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-            futures = {
-                pool.submit(replay_one, log, name, absolute, config_path, key, estimates): i
-                for i, (log, name) in enumerate(tasks)
-            }
-            for future in as_completed(futures):
-                i = futures[future]
-                entries[i] = entry = _result(future, *tasks[i])
-                if on_entry is not None:
-                    on_entry(entry)
-    summary = fleet_summary([e for e in entries if e is not None], key)
-    (out / "fleet.json").write_text(json.dumps(summary, indent=2) + "\n")
-    write_tables(pa, summary, out)
-    (out / "fleet.md").write_text(report(summary))
-    return summary
+    with contextlib.ExitStack() as held:
+        try:
+            held.enter_context(out_lock(out))
+        except LockedError as exc:
+            raise FleetError(str(exc)) from None
+        _refuse_inputs(out, tasks, config_path, estimates)
+        # A fleet.json left by an earlier run would claim logs this run may replace.
+        for f in FLEET_FILES:
+            (out / f).unlink(missing_ok=True)
+        entries: list[dict | None] = [None] * len(logs)
+
+        def done(i: int, entry: dict) -> None:
+            entries[i] = entry
+            if on_entry is not None:
+                on_entry(entry)
+
+        args = (str(out.resolve()), config_path, key, estimates)
+        if scheduler is not None:
+            _on_dask(scheduler, tasks, args, done)
+        else:
+            _on_pool(min(workers or os.cpu_count() or 1, len(tasks)), tasks, args, done)
+        summary = fleet_summary([e for e in entries if e is not None], key)
+        write_tables(pa, summary, out)
+        write_text_atomic(out / "fleet.md", report(summary))
+        write_text_atomic(out / "fleet.json", json.dumps(summary, indent=2) + "\n")  # last
+        return summary
+
+
+def _on_dask(
+    scheduler: str, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
+) -> None:
+    distributed = needs("distributed")
+    with distributed.Client(scheduler) as client:
+        futures = {
+            client.submit(replay_one, log, name, *args, pure=False): i
+            for i, (log, name) in enumerate(tasks)
+        }
+        for future in distributed.as_completed(futures):
+            i = futures[future]
+            done(i, _result(future, *tasks[i]))
+
+
+_started: Any = None
+"""In a pool's worker: the queue it says which task it starts on."""
+
+
+def _worker_init(queue: Any) -> None:
+    global _started
+    _started = queue
+
+
+def _pool_task(i: int, *args: Any) -> dict:
+    _started.put(i)  # a SimpleQueue: written through before the task runs
+    return replay_one(*args)
+
+
+def _on_pool(
+    workers: int, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
+) -> None:
+    """The tasks on local processes. A worker that dies (SIGKILL, the OOM killer) breaks
+    its pool: the logs that had not started go on on a fresh pool, each log that was
+    running then is retried alone in a pool of its own, and only a log that breaks its
+    own pool is reported failed."""
+    pending = list(range(len(tasks)))
+    suspects: set[int] = set()
+    while pending:
+        batch = [i for i in pending if i not in suspects]
+        if batch:
+            size = min(workers, len(batch))
+        else:
+            batch, size = [pending[0]], 1
+        finished, running, broken = _pool_round(batch, size, tasks, args, done)
+        pending = [i for i in pending if i not in finished]
+        if broken is None:
+            continue
+        if not running:  # the pool broke before any task ran: nothing to retry on
+            for i in batch:
+                done(i, _failed(tasks[i][1], tasks[i][0], f"worker failed: {broken}"))
+            pending = [i for i in pending if i not in batch]
+            continue
+        for i in running:
+            if i in suspects:
+                done(i, _failed(tasks[i][1], tasks[i][0], _crashed(broken)))
+                pending.remove(i)
+            else:
+                suspects.add(i)
+
+
+def _crashed(broken: BaseException) -> str:
+    return (
+        "worker failed: its process died while replaying this log, and again when the "
+        f"log was replayed alone (killed, or out of memory?): {type(broken).__name__}"
+    )
+
+
+def _pool_round(
+    batch: list[int],
+    size: int,
+    tasks: list[tuple[str, str]],
+    args: tuple,
+    done: Callable[[int, dict], None],
+) -> tuple[set[int], list[int], BaseException | None]:
+    """One pool over `batch`: (finished, running when the pool broke, what broke it)."""
+    import multiprocessing
+
+    started: multiprocessing.SimpleQueue[int] = multiprocessing.SimpleQueue()
+    ran: set[int] = set()
+    finished: set[int] = set()
+    broken: BaseException | None = None
+    pool = ProcessPoolExecutor(max_workers=size, initializer=_worker_init, initargs=(started,))
+    try:
+        futures = {pool.submit(_pool_task, i, tasks[i][0], tasks[i][1], *args): i for i in batch}
+        for future in as_completed(futures):
+            while not started.empty():  # drained as it goes: a full pipe would block them
+                ran.add(started.get())
+            i = futures[future]
+            try:
+                entry = future.result()
+            except BrokenProcessPool as exc:
+                broken = exc
+                continue
+            except Exception as exc:  # a task that could not be sent or returned
+                entry = _failed(
+                    tasks[i][1], tasks[i][0], f"worker failed: {type(exc).__name__}: {exc}"
+                )
+            finished.add(i)
+            done(i, entry)
+    finally:
+        # An interrupt: the tasks not started are dropped, the running ones end first.
+        pool.shutdown(wait=True, cancel_futures=True)
+    while not started.empty():
+        ran.add(started.get())
+    started.close()
+    return finished, sorted(ran - finished), broken
 
 
 def _free_port() -> int:
@@ -408,7 +705,6 @@ def write_tables(pa: Any, summary: dict, out: Path) -> None:
     """fleet.parquet (one row per log) and episodes.parquet (one per warning episode)."""
     import pyarrow.parquet as pq
 
-    pq.write_table(pa.Table.from_pylist(summary["table"]), out / "fleet.parquet")
     schema = pa.schema(
         [
             ("name", pa.string()),
@@ -420,9 +716,12 @@ def write_tables(pa: Any, summary: dict, out: Path) -> None:
             ("level", pa.string()),
         ]
     )
-    pq.write_table(
-        pa.Table.from_pylist(episodes_of(summary), schema=schema), out / "episodes.parquet"
-    )
+    with Staged() as staged:
+        table = pa.Table.from_pylist(summary["table"])
+        pq.write_table(table, staged.path(out / "fleet.parquet"))
+        episodes = pa.Table.from_pylist(episodes_of(summary), schema=schema)
+        pq.write_table(episodes, staged.path(out / "episodes.parquet"))
+        staged.commit()
 
 
 def report(summary: dict, shown: int = 20) -> str:

@@ -13,7 +13,11 @@ and counts the rest as the gateway would), the very code the daemon runs
   what the time rule did ("time": every anomaly with its time and position) and what
   was read of the file ("log_file": damage with positions, bytes and lines lost).
 A log that cannot be read at all, or holds no frame, raises LogError before anything is
-written.
+written; so does an output that is one of the inputs (the log, a DBC, the state file).
+Every output is written under a temporary name in DIR and renamed into place when the
+replay is complete (rollcan.atomic), summary.json last: a replay that fails or is
+interrupted leaves the files DIR held before, and a DIR whose summary.json is there
+holds the whole set.
 """
 
 from __future__ import annotations
@@ -23,16 +27,18 @@ import csv
 import itertools
 import json
 import operator
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, TextIO
+from typing import Any, Literal, NoReturn, TextIO
 
 import can
 from can.typechecking import Channel
 
+from rollcan.atomic import Staged
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
 from rollcan.gateway.adapted_state import StateFile
@@ -234,7 +240,7 @@ def _fraction(first: float, now: float, end: float | None, reader: LogFile) -> f
 
 def log_suffix(path: Path) -> str:
     """The log format's suffix, with .gz if compressed: 'drive.asc.gz' -> '.asc.gz'."""
-    return "".join(path.suffixes[-2:]) if path.suffix == ".gz" else path.suffix
+    return "".join(path.suffixes[-2:]) if path.suffix.lower() == ".gz" else path.suffix
 
 
 OUTPUT_FORMATS = ("log", "log.gz", "asc", "asc.gz", "blf", "csv", "csv.gz", "trc", "trc.gz")
@@ -250,6 +256,54 @@ def output_suffix(path: Path, output_format: str | None = None) -> str:
         return "." + output_format
     suffix = log_suffix(path).lower()
     return suffix if suffix.lstrip(".") in OUTPUT_FORMATS else ".blf"
+
+
+SUMMARY = "summary.json"
+
+
+class OutputError(ValueError):
+    """An output that cannot be written where asked (it is one of the inputs)."""
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def refuse_inputs(outputs: Iterable[Path], inputs: Iterable[Path]) -> None:
+    """OutputError if an output path is, or resolves to (a link, the same file by another
+    name), one of the inputs: writing it would destroy the input."""
+    by_id: dict[tuple[int, int], Path] = {}
+    by_real: dict[str, Path] = {}
+    for path in inputs:
+        by_real[os.path.realpath(path)] = path
+        key = _identity(path)
+        if key is not None:
+            by_id[key] = path
+    for out in outputs:
+        key = _identity(out)
+        same = by_id.get(key) if key is not None else None
+        same = same or by_real.get(os.path.realpath(out))
+        if same is not None:
+            raise OutputError(
+                f"{out}: is the input {same}; writing it would destroy the input "
+                "(give another output directory)"
+            )
+
+
+def output_names(log: Path, estimates: str = "csv", output_format: str | None = None) -> list[str]:
+    """The names `replay` writes into its directory, in the order it renames them."""
+    return [f"estimates.{estimates}", "output" + output_suffix(log, output_format), SUMMARY]
+
+
+def _raise_named(exc: OSError, path: Path) -> NoReturn:
+    """Raise `exc` with the file it was writing (a full disk or `ulimit -f` names none)."""
+    if exc.filename is not None:
+        raise exc
+    raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
 
 
 def input_channel(log: Path, only: frozenset[tuple[int, bool]]) -> Channel | None:
@@ -341,14 +395,19 @@ def replay(
     # sys.stderr as it is now, not as it was at import (a test's capture may have ended).
     bar = Progress("replay", sys.stderr if progress == "stderr" else progress)
     started = time.perf_counter()
-    output_path = out_dir / ("output" + output_suffix(log, output_format))
+    estimates_name, output_name, summary_name = output_names(log, estimates, output_format)
+    output_path = out_dir / output_name
     summary.output_log = output_path.name
-    summary.estimates_file = f"estimates.{estimates}"
+    summary.estimates_file = estimates_name
     if columnar is None:
         columnar = channel is None
     if columnar and channel is not None:
         raise ValueError("the columnar replay reads every channel: give no channel")
-    with LogFile(log, only=gateway.mapped_ids()) as reader:
+    inputs = [log, config.dbc, config.output.dbc]
+    if state_file is not None:
+        inputs.append(Path(state_file))
+    refuse_inputs((out_dir / n for n in (estimates_name, output_name, summary_name)), inputs)
+    with LogFile(log, only=gateway.mapped_ids()) as reader, Staged() as staged:
         # FrameBlocks on the columnar path, can.Messages on the per-frame one.
         frames: Iterator[Any] = reader.blocks() if columnar else iter(reader)
         first = next(frames, None)  # a log without a frame is refused before any output
@@ -357,8 +416,15 @@ def replay(
         clock = _clock(config, reader)
         out_channel = channel if channel is not None else input_channel(log, gateway.mapped_ids())
         out_dir.mkdir(parents=True, exist_ok=True)
-        with can.Logger(output_path) as writer, _estimates(out_dir, estimates) as rows:
+        estimates_path = out_dir / estimates_name
+        with (
+            _named(output_path),
+            can.Logger(staged.path(output_path)) as writer,
+            _named(estimates_path),
+            _estimates(staged.path(estimates_path), estimates) as rows,
+        ):
             outputs = _Outputs(summary, writer, rows, bar, on_step, reader, out_channel)
+            outputs.paths = (estimates_path, output_path)
             outputs.end = last_stamp(log) if bar.enabled else None
             if columnar:
                 blocks = _counted_blocks(itertools.chain([first], frames), summary)
@@ -375,17 +441,31 @@ def replay(
         summary.frames_read += skipped
         gateway.count_skipped(skipped)
         summary.log_file = reader.report()
-    bar.done()
-    summary.wall_seconds = time.perf_counter() - started
-    summary.fault_intervals = outputs.faults.close(summary.last_t or 0.0)
-    summary.counts = _counts_dict(gateway)
-    summary.time = clock.report.as_dict()
-    summary.roll_model = roll_model_dict(gateway.bank, state is not None and state.loaded)
-    if state is not None:
-        learnt = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
-        summary.roll_model["state_saved"] = state.save(learnt)
-    (out_dir / "summary.json").write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
+        bar.done()
+        summary.wall_seconds = time.perf_counter() - started
+        summary.fault_intervals = outputs.faults.close(summary.last_t or 0.0)
+        summary.counts = _counts_dict(gateway)
+        summary.time = clock.report.as_dict()
+        summary.roll_model = roll_model_dict(gateway.bank, state is not None and state.loaded)
+        if state is not None:
+            learnt = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
+            summary.roll_model["state_saved"] = state.save(learnt)
+        summary_path = out_dir / summary_name
+        with _named(summary_path):
+            staged.path(summary_path).write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
+        # The old summary.json goes first: while the files are renamed, DIR holds no
+        # summary.json beside a mixed set; the new one comes last.
+        staged.commit(first_removed=[summary_path])
     return summary
+
+
+@contextlib.contextmanager
+def _named(path: Path) -> Iterator[None]:
+    """An OSError without a file name (EFBIG, ENOSPC on a write) gets `path`'s."""
+    try:
+        yield
+    except OSError as exc:
+        _raise_named(exc, path)
 
 
 def roll_model_dict(bank: object, state_loaded: bool = False) -> dict[str, Any]:
@@ -421,11 +501,12 @@ class _CsvEstimates:
 
 
 @contextlib.contextmanager
-def _estimates(out_dir: Path, kind: str) -> Iterator[_CsvEstimates | ParquetEstimates]:
+def _estimates(path: Path, kind: str) -> Iterator[_CsvEstimates | ParquetEstimates]:
+    """The estimates writer of `kind` on `path`."""
     if kind == "csv":
-        rows: _CsvEstimates | ParquetEstimates = _CsvEstimates(out_dir / "estimates.csv")
+        rows: _CsvEstimates | ParquetEstimates = _CsvEstimates(path)
     elif kind == "parquet":
-        rows = ParquetEstimates(out_dir / "estimates.parquet", ESTIMATE_COLUMNS, _state_values)
+        rows = ParquetEstimates(path, ESTIMATE_COLUMNS, _state_values)
     else:
         raise ValueError(f"estimates: {kind!r}; csv or parquet")
     try:
@@ -455,6 +536,8 @@ class _Outputs:
         self.end: float | None = None
         """The log's last stamp, s (where it is known): the progress's total."""
         self.write_row = rows.write
+        self.paths = (Path("estimates"), Path("output"))
+        """The estimates' and the output log's final paths, for a write error's message."""
 
     def write(self, result: StepResult) -> None:
         summary = self.summary
@@ -462,11 +545,17 @@ class _Outputs:
             summary.first_t = result.now
         summary.last_t = result.now
         summary.steps += 1
-        self.write_row(result)
-        for frame in result.frames:  # as rollcan sends them, on the input's channel
-            frame.channel = self.channel
-            frame.is_rx = False
-            self.writer.on_message_received(frame)
+        try:
+            self.write_row(result)
+        except OSError as exc:
+            _raise_named(exc, self.paths[0])
+        try:
+            for frame in result.frames:  # as rollcan sends them, on the input's channel
+                frame.channel = self.channel
+                frame.is_rx = False
+                self.writer.on_message_received(frame)
+        except OSError as exc:
+            _raise_named(exc, self.paths[1])
         summary.frames_written += len(result.frames)
         self.faults.update(result.faults, result.now)
         if result.states.warning_level != self.level:
