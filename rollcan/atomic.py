@@ -32,12 +32,18 @@ def is_temporary(name: str) -> bool:
 
 
 def write_text_atomic(path: Path, text: str) -> None:
-    """Replace `path` with `text`, whole or not at all."""
+    """Replace `path` with `text`, whole or not at all; an OSError names `path`."""
     tmp = temporary_beside(path)
     try:
         with tmp.open("w", encoding="utf-8") as f:
             f.write(text)
         os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        if exc.filename is not None:
+            raise
+        # A full disk or `ulimit -f` fails a write with no file name: give the final one.
+        raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

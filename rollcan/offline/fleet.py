@@ -9,9 +9,16 @@ gathers into OUT/fleet.json, OUT/fleet.parquet (one row per log), OUT/episodes.p
 (one row per warning episode) and OUT/fleet.md (the closest calls first). Nothing here
 changes what one replay computes.
 
-Resumable: OUT/<name>/fleet-entry.json records the log's content hash and the config's;
-a log whose entry matches both is not replayed again. A log that fails (unreadable, no
-frames, a worker lost) is an entry with its reason; the others go on.
+Resumable: OUT/<name>/fleet-entry.json records the log's content hash, the config's (with
+the options) and the size of every output; it is removed before any output of the log
+is touched and written after all of them are in place, so a log whose entry matches is
+done, and is not replayed again. A log that fails (unreadable, no frames, a worker lost)
+is an entry with its reason; the others go on.
+
+Nothing lost, nothing overwritten (docs/fleet.md, "Safe outputs"): one run per OUT
+(rollcan.offline.out_lock), every file written under a temporary name and renamed into
+place (rollcan.atomic), no output over an input, no name that leads out of OUT, and OUT
+never scanned for logs.
 
 Logs are paths the workers can see, or fsspec URLs (copied to a local temporary file on
 the worker first); OUT must be a directory every worker can write. `dask_processes`
@@ -94,7 +101,7 @@ _CSV_HEADER = b"timestamp,arbitration_id"
 
 
 @dataclass
-class Inputs:
+class FleetInputs:
     """The logs LOG, DIR and @LIST arguments name, and the files of DIRs left out."""
 
     logs: list[str] = field(default_factory=list)
@@ -134,7 +141,7 @@ def _inside(path: str, folder: str) -> bool:
     return path == folder or path.startswith(folder.rstrip(os.sep) + os.sep)
 
 
-def _scan_dir(folder: Path, out: str | None, inputs: Inputs) -> None:
+def _scan_dir(folder: Path, out: str | None, inputs: FleetInputs) -> None:
     """A DIR's logs, recursively, sorted; OUT (and hidden folders) never entered."""
     found: list[str] = []
     for root, dirs, files in os.walk(folder):
@@ -157,7 +164,7 @@ def _scan_dir(folder: Path, out: str | None, inputs: Inputs) -> None:
     inputs.logs += sorted(found)
 
 
-def _read_list(arg: str, inputs: Inputs) -> None:
+def _read_list(arg: str, inputs: FleetInputs) -> None:
     """@LIST: one path or URL a line (blank lines and # comments skipped); a relative path
     is relative to the list's folder."""
     if not arg[1:]:
@@ -183,11 +190,11 @@ def _read_list(arg: str, inputs: Inputs) -> None:
         inputs.logs.append(line)
 
 
-def scan(args: Iterable[str], out: str | Path | None = None) -> Inputs:
+def scan(args: Iterable[str], out: str | Path | None = None) -> FleetInputs:
     """The logs named by LOG, DIR (its CAN logs, recursively, sorted) and @LIST (one a
     line). In a DIR, OUT (`out`) and what is in it are never taken, nor files that are
     not CAN logs by their suffix or, for CSV, their first line (counted in `skipped`)."""
-    inputs = Inputs()
+    inputs = FleetInputs()
     args = list(args)
     out_real = os.path.realpath(out) if out is not None else None
     for arg in args:
@@ -215,14 +222,15 @@ def expand(args: Iterable[str], out: str | Path | None = None) -> list[str]:
     return scan(args, out).logs
 
 
-_NAME_CHARS = re.compile(r"[^\w.+=@,-]")
+_NAME_CHARS = re.compile(r"[\x00-\x1f\x7f/\\]")
+"""What a folder's name cannot hold (a separator, NUL) or should not (control codes)."""
 _NAME_MAX = 100
 
 
 def _safe_stem(base: str) -> str:
     """A log's file name without its format's suffix, as a name for a folder in OUT: no
-    separator or odd character, no leading dot ('.', '..', hidden), none of OUT's own
-    files' names."""
+    separator or control code (each made '_'), no leading dot ('.', '..', hidden), none of
+    OUT's own files' names (fleet.json.log -> 'fleet.json_')."""
     stem = base.removesuffix(log_suffix(Path(base))) or base
     stem = _NAME_CHARS.sub("_", stem).lstrip(".")[:_NAME_MAX] or "log"
     if stem.casefold() in FLEET_FILES:

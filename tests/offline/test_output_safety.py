@@ -1,9 +1,9 @@
-"""Replay and fleet outputs: nothing lost, nothing overwritten (issue 23).
+"""Replay and fleet outputs: nothing lost, nothing overwritten.
 
-Each test reproduces one way today's outputs could destroy an input, lie about a run or
-escape OUT, on real logs of the simulator, mostly through real `rollcan` processes:
-written under temporary names and renamed into place, never over an input, a resume
-that cannot take other work for its own, one run per OUT, no path outside it.
+Each test is one way outputs could destroy an input, lie about a run or escape OUT, on
+real logs of the simulator, mostly through real `rollcan` processes: every output written
+under a temporary name and renamed into place, never over an input, a resume that cannot
+take other work for its own, one run per OUT, no path outside it, OUT never read as input.
 """
 
 from __future__ import annotations
