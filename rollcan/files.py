@@ -5,6 +5,10 @@ O_EXCL, so never a file or symlink someone put there), written, given its mode, 
 then `os.replace`d over the target. A reader sees the old file or the new one, never half
 of one; a symlink at the target is replaced, never written through.
 
+`Staged`: the same for files a writer opens by name (python-can's `can.Logger`, pyarrow,
+a CSV stream): each written under a temporary name beside its target that keeps the
+target's suffixes, then all fsync'd and renamed into place; nothing left if not.
+
 `read_regular`: the file opened without blocking (a FIFO does not hang the caller), checked
 with fstat on that open file (no race between a check and the open) to be a regular file,
 and read up to a size cap (a file that grows while it is read is refused too).
@@ -47,11 +51,76 @@ def write_atomic(path: str | Path, data: str | bytes, mode: int = 0o644) -> None
             os.fchmod(f.fileno(), mode)  # explicit: mkstemp's 0600 and the umask are not it
             os.fsync(f.fileno())  # the data on disk before the rename makes it the file
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:
+            # A full disk or `ulimit -f` fails the write without a name: give the target's.
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
     _fsync_folder(path.parent)
+
+
+class Staged:
+    """Files written by name under temporary names, renamed into place by `commit`.
+
+        with Staged() as staged:
+            write(staged.path(out / "a.csv")); write(staged.path(out / "b.log.gz"))
+            staged.commit()   # fsync'd, then renamed in the order asked for
+
+    A temporary name is hidden and ends with the target's name (`.tmp-k3j9x2ab-b.log.gz`),
+    so a writer that chooses its format by the suffixes (`can.Logger`) sees the target's.
+    Leaving the block without `commit` (an exception, an interrupt) removes every
+    temporary file; the targets keep what they held.
+    """
+
+    def __init__(self, mode: int = 0o644) -> None:
+        self.mode = mode
+        self._files: dict[Path, Path] = {}
+
+    def path(self, final: Path) -> Path:
+        """The temporary path to write `final` under (made, empty, O_EXCL)."""
+        tmp = self._files.get(final)
+        if tmp is None:
+            fd, name = tempfile.mkstemp(prefix=".tmp-", suffix=f"-{final.name}", dir=final.parent)
+            try:
+                os.fchmod(fd, self.mode)
+            finally:
+                os.close(fd)
+            tmp = self._files[final] = Path(name)
+        return tmp
+
+    def commit(self, first_removed: tuple[Path, ...] | list[Path] = ()) -> None:
+        """Remove `first_removed` (a mark of a whole set, so that none stands beside a
+        mixed one while the files are renamed), then fsync and rename every file."""
+        for tmp in self._files.values():
+            fd = os.open(tmp, os.O_RDONLY | os.O_CLOEXEC)
+            try:
+                os.fsync(fd)  # on disk before a name (and then an entry) says it is there
+            finally:
+                os.close(fd)
+        for path in first_removed:
+            path.unlink(missing_ok=True)
+        folders = {final.parent for final in self._files}
+        while self._files:
+            final, tmp = next(iter(self._files.items()))
+            os.replace(tmp, final)
+            del self._files[final]
+        for folder in folders:
+            _fsync_folder(folder)
+
+    def discard(self) -> None:
+        """Remove the temporary files not renamed."""
+        for tmp in self._files.values():
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+        self._files.clear()
+
+    def __enter__(self) -> Staged:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()
 
 
 def _fsync_folder(folder: Path) -> None:

@@ -17,7 +17,7 @@ is an entry with its reason; the others go on.
 
 Nothing lost, nothing overwritten (docs/fleet.md, "Safe outputs"): one run per OUT
 (rollcan.offline.out_lock), every file written under a temporary name and renamed into
-place (rollcan.atomic), no output over an input, no name that leads out of OUT, and OUT
+place (rollcan.files), no output over an input, no name that leads out of OUT, and OUT
 never scanned for logs.
 
 Logs are paths the workers can see, or fsspec URLs (copied to a local temporary file on
@@ -48,8 +48,8 @@ from pathlib import Path
 from typing import Any
 
 from rollcan import __version__
-from rollcan.atomic import Staged, write_text_atomic
 from rollcan.estimation.signals import WarningLevel
+from rollcan.files import Staged, write_atomic
 from rollcan.gateway.config import load_config
 from rollcan.gateway.step import StepResult
 from rollcan.offline.logfile import FORMATS, LogError, TolerantGzip
@@ -433,7 +433,7 @@ def replay_one(
                 "outputs": {f: (out_dir / f).stat().st_size for f in files},
                 "entry": entry,
             }
-            write_text_atomic(out_dir / ENTRY_FILE, json.dumps(record, indent=2) + "\n")
+            write_atomic(out_dir / ENTRY_FILE, json.dumps(record, indent=2) + "\n")
             return entry
     except (LogError, OSError, ValueError) as exc:
         return _failed(name, log, str(exc))
@@ -509,8 +509,8 @@ def run_fleet(
             _on_pool(min(workers or os.cpu_count() or 1, len(tasks)), tasks, args, done)
         summary = fleet_summary([e for e in entries if e is not None], key)
         write_tables(pa, summary, out)
-        write_text_atomic(out / "fleet.md", report(summary))
-        write_text_atomic(out / "fleet.json", json.dumps(summary, indent=2) + "\n")  # last
+        write_atomic(out / "fleet.md", report(summary))
+        write_atomic(out / "fleet.json", json.dumps(summary, indent=2) + "\n")  # last
         return summary
 
 

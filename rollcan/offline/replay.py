@@ -15,7 +15,7 @@ and counts the rest as the gateway would), the very code the daemon runs
 A log that cannot be read at all, or holds no frame, raises LogError before anything is
 written; so does an output that is one of the inputs (the log, a DBC, the state file).
 Every output is written under a temporary name in DIR and renamed into place when the
-replay is complete (rollcan.atomic), summary.json last: a replay that fails or is
+replay is complete (rollcan.files.Staged), summary.json last: a replay that fails or is
 interrupted leaves the files DIR held before, and a DIR whose summary.json is there
 holds the whole set.
 """
@@ -38,9 +38,9 @@ from typing import Any, Literal, NoReturn, TextIO
 import can
 from can.typechecking import Channel
 
-from rollcan.atomic import Staged
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
+from rollcan.files import Staged
 from rollcan.gateway.adapted_state import StateFile
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.log_time import LogClock, gap_limit

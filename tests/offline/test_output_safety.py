@@ -80,7 +80,8 @@ def _files(folder: Path) -> dict[str, bytes]:
 
 
 def _temporaries(folder: Path) -> list[Path]:
-    return [p for p in folder.rglob(".tmp-*")]
+    """Hidden files left in `folder` (every temporary name is hidden), but a held lock."""
+    return [p for p in folder.rglob(".*") if p.name != ".rollcan-replay.lock"]
 
 
 def _one_error_line(stderr: str) -> str:
@@ -367,7 +368,7 @@ def test_a_can_csv_is_taken_and_other_csvs_are_not(drives, tmp_path):
             writer.on_message_received(msg)
     (folder / "estimates.csv").write_text("t,E1_vy\n0.0,0.0\n")
     (folder / "table.csv.gz").write_bytes(gzip.compress(b"t,phi\n0.0,0.0\n"))
-    (folder / ".tmp-1-ab-drive.log").write_text("(0.0) can0 0C2#00\n")
+    (folder / ".tmp-k3j9x2ab-drive.log").write_text("(0.0) can0 0C2#00\n")
     inputs = scan([str(folder)])
     assert inputs.logs == [str(folder / "drive.csv")]
     assert inputs.skipped == {"CSV that is not a CAN log": 2, "hidden file": 1}
