@@ -20,6 +20,7 @@ import contextlib
 import os
 import stat
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 _KINDS = {
@@ -90,7 +91,7 @@ class Staged:
             tmp = self._files[final] = Path(name)
         return tmp
 
-    def commit(self, first_removed: tuple[Path, ...] | list[Path] = ()) -> None:
+    def commit(self, first_removed: Iterable[Path] = ()) -> None:
         """Remove `first_removed` (a mark of a whole set, so that none stands beside a
         mixed one while the files are renamed), then fsync and rename every file."""
         for tmp in self._files.values():

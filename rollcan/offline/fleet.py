@@ -371,7 +371,7 @@ def _recorded(out_dir: Path, content: str, config_key: str) -> dict | None:
         return None
     outputs = saved.get("outputs")
     if not isinstance(outputs, dict) or SUMMARY not in outputs:
-        return None  # an entry of an older rollcan, which wrote it before its outputs
+        return None  # no sizes: nothing says the outputs are the ones it was written after
     for file, size in outputs.items():
         try:
             if (out_dir / file).stat().st_size != size:
@@ -546,7 +546,7 @@ def _on_pool(
     workers: int, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
 ) -> None:
     """The tasks on local processes. A worker that dies (SIGKILL, the OOM killer) breaks
-    its pool: the logs that had not started go on on a fresh pool, each log that was
+    its pool: the logs that had not started go on in a fresh pool, each log that was
     running then is retried alone in a pool of its own, and only a log that breaks its
     own pool is reported failed."""
     pending = list(range(len(tasks)))
@@ -561,9 +561,10 @@ def _on_pool(
         pending = [i for i in pending if i not in finished]
         if broken is None:
             continue
-        if not running:  # the pool broke before any task ran: nothing to retry on
+        if not running:  # the pool broke with no task running: no log to blame or retry
             for i in batch:
-                done(i, _failed(tasks[i][1], tasks[i][0], f"worker failed: {broken}"))
+                if i not in finished:
+                    done(i, _failed(tasks[i][1], tasks[i][0], f"worker failed: {broken}"))
             pending = [i for i in pending if i not in batch]
             continue
         for i in running:

@@ -423,6 +423,8 @@ def replay(
             _named(estimates_path),
             _estimates(staged.path(estimates_path), estimates) as rows,
         ):
+            if isinstance(writer, can.TRCWriter):  # its header names the file: the final one
+                writer.filepath = os.path.abspath(output_path)
             outputs = _Outputs(summary, writer, rows, bar, on_step, reader, out_channel)
             outputs.paths = (estimates_path, output_path)
             outputs.end = last_stamp(log) if bar.enabled else None

@@ -159,7 +159,14 @@ def _outputs(folder: Path) -> dict[str, bytes]:
 
 
 def _state(folder: Path) -> dict[str, tuple[int, int]]:
-    return {p.name: (p.stat().st_size, p.stat().st_mtime_ns) for p in folder.iterdir()}
+    state = {}
+    for path in folder.iterdir():
+        try:
+            st = path.stat()
+        except FileNotFoundError:  # gone between the listing and the stat: a change
+            continue
+        state[path.name] = (st.st_size, st.st_mtime_ns)
+    return state
 
 
 def _interrupt_when_changed(proc: subprocess.Popen, folder: Path, timeout: float = 60) -> None:
@@ -496,3 +503,10 @@ def test_an_upper_case_gz_suffix_is_still_gzip(drives, tmp_path):
     assert done.returncode == 0, done.stderr
     names = [e["name"] for e in json.loads((out / "fleet.json").read_text())["logs"]]
     assert names == ["g", "s1"]
+
+
+def test_a_trc_output_names_its_own_file_not_the_temporary_one(drives, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["-q", "replay", str(drives[0]), "-o", str(out), "--output-format", "trc"]) == 0
+    header = (out / "output.trc").read_text().split(";---", 1)[0]
+    assert str((out / "output.trc").resolve()) in header and ".tmp-" not in header
