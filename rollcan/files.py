@@ -6,8 +6,8 @@ then `os.replace`d over the target. A reader sees the old file or the new one, n
 of one; a symlink at the target is replaced, never written through.
 
 `Staged`: the same for files a writer opens by name (python-can's `can.Logger`, pyarrow,
-a CSV stream): each written under a temporary name beside its target that keeps the
-target's suffixes, then all fsync'd and renamed into place; nothing left if not.
+a CSV stream): each written under its own name in a new hidden folder beside its target,
+then all fsync'd and renamed into place; nothing left if not.
 
 `read_regular`: the file opened without blocking (a FIFO does not hang the caller), checked
 with fstat on that open file (no race between a check and the open) to be a regular file,
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import stat
 import tempfile
 from collections.abc import Iterable
@@ -63,32 +64,41 @@ def write_atomic(path: str | Path, data: str | bytes, mode: int = 0o644) -> None
 
 
 class Staged:
-    """Files written by name under temporary names, renamed into place by `commit`.
+    """Files written by name in a temporary folder, renamed into place by `commit`.
 
         with Staged() as staged:
             write(staged.path(out / "a.csv")); write(staged.path(out / "b.log.gz"))
             staged.commit()   # fsync'd, then renamed in the order asked for
 
-    A temporary name is hidden and ends with the target's name (`.tmp-k3j9x2ab-b.log.gz`),
-    so a writer that chooses its format by the suffixes (`can.Logger`) sees the target's.
-    Leaving the block without `commit` (an exception, an interrupt) removes every
-    temporary file; the targets keep what they held.
+    Each target's file is written under its own name in a new hidden folder beside it
+    (`mkdtemp`: `out/.tmp-k3j9x2ab/b.log.gz`, mode 0700, so no one else can plant a file
+    or a link in it): a writer that chooses the format by the suffixes (`can.Logger`) or
+    records the name (gzip's header) sees the target's. The rename out of it stays on
+    the target's file system, so it is atomic. Leaving the block without `commit` (an
+    exception, an interrupt) removes the temporary folders; the targets keep what they
+    held.
     """
 
     def __init__(self, mode: int = 0o644) -> None:
         self.mode = mode
         self._files: dict[Path, Path] = {}
+        self._folders: dict[Path, Path] = {}
 
     def path(self, final: Path) -> Path:
         """The temporary path to write `final` under (made, empty, O_EXCL)."""
         tmp = self._files.get(final)
         if tmp is None:
-            fd, name = tempfile.mkstemp(prefix=".tmp-", suffix=f"-{final.name}", dir=final.parent)
+            folder = self._folders.get(final.parent)
+            if folder is None:
+                folder = Path(tempfile.mkdtemp(prefix=".tmp-", dir=final.parent))
+                self._folders[final.parent] = folder
+            tmp = folder / final.name
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, self.mode)
             try:
-                os.fchmod(fd, self.mode)
+                os.fchmod(fd, self.mode)  # explicit: not the umask's
             finally:
                 os.close(fd)
-            tmp = self._files[final] = Path(name)
+            self._files[final] = tmp
         return tmp
 
     def commit(self, first_removed: Iterable[Path] = ()) -> None:
@@ -102,20 +112,20 @@ class Staged:
                 os.close(fd)
         for path in first_removed:
             path.unlink(missing_ok=True)
-        folders = {final.parent for final in self._files}
         while self._files:
             final, tmp = next(iter(self._files.items()))
             os.replace(tmp, final)
             del self._files[final]
-        for folder in folders:
-            _fsync_folder(folder)
+        for parent in self._folders:
+            _fsync_folder(parent)
+        self.discard()
 
     def discard(self) -> None:
-        """Remove the temporary files not renamed."""
-        for tmp in self._files.values():
-            with contextlib.suppress(OSError):
-                tmp.unlink()
+        """Remove the temporary folders and what is left in them."""
+        for folder in self._folders.values():
+            shutil.rmtree(folder, ignore_errors=True)
         self._files.clear()
+        self._folders.clear()
 
     def __enter__(self) -> Staged:
         return self

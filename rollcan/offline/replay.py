@@ -14,7 +14,7 @@ and counts the rest as the gateway would), the very code the daemon runs
   was read of the file ("log_file": damage with positions, bytes and lines lost).
 A log that cannot be read at all, or holds no frame, raises LogError before anything is
 written; so does an output that is one of the inputs (the log, a DBC, the state file).
-Every output is written under a temporary name in DIR and renamed into place when the
+Every output is written in a temporary folder in DIR and renamed into place when the
 replay is complete (rollcan.files.Staged), summary.json last: a replay that fails or is
 interrupted leaves the files DIR held before, and a DIR whose summary.json is there
 holds the whole set.

@@ -505,8 +505,15 @@ def test_an_upper_case_gz_suffix_is_still_gzip(drives, tmp_path):
     assert names == ["g", "s1"]
 
 
-def test_a_trc_output_names_its_own_file_not_the_temporary_one(drives, tmp_path, capsys):
+def test_outputs_that_record_their_name_record_their_own(drives, tmp_path, capsys):
+    """A .trc header names its file, a gzip header its name: the final ones."""
     out = tmp_path / "out"
     assert main(["-q", "replay", str(drives[0]), "-o", str(out), "--output-format", "trc"]) == 0
     header = (out / "output.trc").read_text().split(";---", 1)[0]
     assert str((out / "output.trc").resolve()) in header and ".tmp-" not in header
+    compressed = tmp_path / "drive.log.gz"
+    compressed.write_bytes(gzip.compress(drives[0].read_bytes()))
+    assert main(["-q", "replay", str(compressed), "-o", str(tmp_path / "gz")]) == 0
+    head = (tmp_path / "gz" / "output.log.gz").read_bytes()
+    assert head[3] & 0x08  # FNAME: the name, zero-ended, after the 10-byte header
+    assert head[10 : head.index(b"\0", 10)] == b"output.log"
