@@ -59,12 +59,18 @@ class YawRollDiscretisations:
         """The discretisations held (speed quanta times step-size bins)."""
         return self._held
 
-    def _entries(self, vx: float) -> StepSizeCache[_Entry]:
+    def _speed_key(self, vx: float) -> tuple[float, float]:
+        """(cache key, the speed the model is made for): v_x rounded to its quantum."""
         q = self.config.vx_quantum
-        key = round(vx / q) if q > 0 else vx
+        if q > 0:
+            key = round(vx / q)
+            return key, key * q
+        return vx, vx
+
+    def _entries(self, vx: float) -> StepSizeCache[_Entry]:
+        key, vx_model = self._speed_key(vx)
         cache = self._by_speed.get(key)
         if cache is None:
-            vx_model = key * q if q > 0 else vx
             cache = self._by_speed[key] = StepSizeCache(
                 lambda dt: self._make(vx_model, dt), limit=self.LIMIT
             )
@@ -101,11 +107,9 @@ class YawRollDiscretisations:
     def steady_vy(self, vx: float, delta_f: float, sin_bank: float) -> float:
         """The model's steady v_y, m/s, for a held road-wheel angle (rad) and bank at
         `vx` m/s: the crab a cross slope needs (the tyres' slip carries gravity's pull)."""
-        q = self.config.vx_quantum
-        key = round(vx / q) if q > 0 else vx
+        key, vx_model = self._speed_key(vx)
         gains = self._steady.get(key)
         if gains is None:
-            vx_model = key * q if q > 0 else vx
             A, B = yaw_roll_matrices(self.vehicle, vx_model)
             inputs = np.column_stack((B[:, 0], bank_input(self.vehicle, vx_model)))
             k = -np.linalg.solve(A, inputs)[0]

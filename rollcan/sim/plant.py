@@ -19,7 +19,7 @@ CG, and the library writes the roll and pitch equations about the CGs, so it add
 moment there. The road frame turns with the bank's and the grade's change along the path:
 each body's roll (and the body's pitch) is relative to the road, so the frame's angular
 acceleration is subtracted from their angular accelerations (the translational terms of
-that rotation, below 0.05 m/s^2 on these roads, are left out).
+that rotation, estimated at a few hundredths of a m/s^2 on these roads, are left out).
 """
 
 from __future__ import annotations
