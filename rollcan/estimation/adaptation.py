@@ -26,6 +26,7 @@ learnt while nothing new comes in).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -398,6 +399,57 @@ def choose(
     gain, w_n, zeta = chosen
     coefficients = RollCoefficients(d_r1=gain * w_n**2, c_r1=2.0 * zeta * w_n, c_r2=w_n**2)
     return RollChoice(coefficients, use)  # type: ignore[arg-type]
+
+
+UNLOADED_REL_STD = 0.05
+"""The largest relative standard error of an adapted roll gain that may stand for the car
+unloaded (`UnloadedGain`)."""
+UNLOADED_STEADY = (6, 0.02)
+"""An adapted gain stands for the unloaded car only once this many consecutive estimates
+(one per `adapt_apply_interval`, 5 s) agree within this relative spread: while the
+regression moves from one car to another (a load put on), its estimate passes through
+values that are neither."""
+LOAD_DEAD_BAND = 0.10
+"""A learnt gain this much (relative) above the unloaded car's is not yet read as a load:
+estimates of one car from drive to drive scatter by a few per cent."""
+
+
+class UnloadedGain:
+    """The roll gain of the car with nothing on it, rad/(m/s^2): what a load is judged by.
+
+    A load only ever adds roll moment per g, and it is put on at a standstill; a data sheet
+    can be off either way from the first metre. So the smallest gain the adaptation has
+    known well (relative standard error <= `UNLOADED_REL_STD`) stands for the unloaded car,
+    seeded by a calibrated vehicle file's (a calibration drive is made unloaded) and kept in
+    the state file. A gain learnt later above it by more than `LOAD_DEAD_BAND` is a load;
+    the same gain learnt from the first drive on is the vehicle file's error, not a load.
+    """
+
+    def __init__(self, calibrated_gain: float | None) -> None:
+        self.gain = calibrated_gain
+        """rad/(m/s^2); None: not yet known (a data sheet, nothing learnt)."""
+        self._recent: deque[float] = deque(maxlen=UNLOADED_STEADY[0])
+
+    def observe(self, estimate: RollEstimate | None) -> None:
+        """Take a well-known, steady adapted gain lower than the unloaded one as the
+        unloaded one (None: no estimate to go by, which breaks the run of steady ones)."""
+        if estimate is None or estimate.rel_std[0] > UNLOADED_REL_STD:
+            self._recent.clear()
+            return
+        self._recent.append(estimate.gain)
+        count, spread = UNLOADED_STEADY
+        if len(self._recent) < count or max(self._recent) > (1.0 + spread) * min(self._recent):
+            return
+        if self.gain is None or estimate.gain < self.gain:
+            self.gain = estimate.gain
+
+    def load_ratio(self, gain: float) -> float:
+        """`gain` over the unloaded car's where that shows a load (beyond the dead band);
+        1 otherwise, and while the unloaded car is not known."""
+        if self.gain is None:
+            return 1.0
+        ratio = gain / self.gain
+        return ratio if ratio > 1.0 + LOAD_DEAD_BAND else 1.0
 
 
 class StraightBias:

@@ -25,9 +25,11 @@ from __future__ import annotations
 import math
 
 from rollcan.estimation.adaptation import (
+    BANDS,
     RollAdaptation,
     RollChoice,
     StraightBias,
+    UnloadedGain,
     choose,
     configured_rel_std,
     roll_parameters,
@@ -43,7 +45,7 @@ from rollcan.estimation.lateral_velocity import (
     vy_rate_new,
     vy_rate_old,
 )
-from rollcan.estimation.road_tilt import RoadBank, RoadGrade, YawGyroBias
+from rollcan.estimation.road_tilt import RoadBank, RoadGrade, RoadRollRate, YawGyroBias
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.rollover import RolloverMonitor, loaded_vehicle
@@ -117,11 +119,14 @@ class EstimatorBank:
         self.straight_bias = StraightBias()
         self.kinematics = KinematicCheck(c.e6_linear_limit)
         self.frozen_inputs = FrozenInputs()
-        self.yaw_bias = YawGyroBias(vehicle.track)
+        self.yaw_bias = YawGyroBias(vehicle.track, limit=GYRO_BIAS_LIMIT)
         self.road_bank = RoadBank(linear_limit=c.e6_linear_limit)
+        self.road_rate = RoadRollRate()
         self.road_grade = RoadGrade()
         self._road_tilt = c.road_tilt
         self.roll_choice = RollChoice(roll, (False, False, False))
+        # a calibration is made on the car unloaded; a data sheet's gain may be off
+        self.unloaded = UnloadedGain(roll.roll_gain if vehicle.roll is not None else None)
         self._since_choice = 0.0
         self._last = States()
         self._vx_wheels = 0.0  # last usable un-driven wheel speed, m/s (old method, eq. 7)
@@ -158,6 +163,8 @@ class EstimatorBank:
         }
         if self.adaptation is not None:
             state["roll"] = self.adaptation.state()
+        if self.unloaded.gain is not None:
+            state["unloaded_gain"] = self.unloaded.gain
         return state
 
     def restore_adaptation(self, state: dict[str, object]) -> None:
@@ -180,6 +187,19 @@ class EstimatorBank:
                     f"adaptation state: {name} = {value:g} ({value * scale:.3g} {unit}) is not "
                     f"a sensor's bias: more than {limit * scale:.3g} {unit}"
                 )
+        unloaded = state.get("unloaded_gain")
+        if unloaded is not None:
+            lo, hi = BANDS["K"]
+            gain = self.vehicle.roll_coefficients().roll_gain
+            if not (
+                isinstance(unloaded, int | float)
+                and not isinstance(unloaded, bool)
+                and lo * gain <= unloaded <= hi * gain
+            ):
+                raise ValueError(
+                    f"adaptation state: unloaded_gain = {unloaded!r} is not this car's roll "
+                    f"gain: outside {lo:g}-{hi:g} x the vehicle file's {gain:.4g} rad/(m/s^2)"
+                )
         self._restore(state)
 
     def _restore(self, state: dict[str, object]) -> None:
@@ -189,6 +209,9 @@ class EstimatorBank:
         )
         if self.adaptation is not None and isinstance(state.get("roll"), dict):
             self.adaptation.restore(state["roll"])  # type: ignore[arg-type]
+        unloaded = state.get("unloaded_gain")
+        if isinstance(unloaded, int | float):
+            self.unloaded.gain = float(unloaded)
         if math.isfinite(accel_var):
             self.straight_bias.restore(accel, accel_var, self.config)
         self.e5.restore_biases(gyro, gyro_var, accel, accel_var)
@@ -199,19 +222,23 @@ class EstimatorBank:
         if self.adaptation is None:
             return
         configured = self.vehicle.roll_coefficients()
-        choice = choose(configured, self._configured_rel, self.adaptation.estimate())
+        estimate = self.adaptation.estimate()
+        choice = choose(configured, self._configured_rel, estimate)
         old = roll_parameters(self.roll_choice.coefficients)
         new = roll_parameters(choice.coefficients)
         changed = any(abs(n / o - 1.0) > 0.005 for n, o in zip(new, old, strict=True))
         self.roll_choice = choice
-        if not changed:
+        unloaded = self.unloaded.gain
+        self.unloaded.observe(estimate if choice.adapted[0] else None)
+        if not changed and self.unloaded.gain == unloaded:
             return
         roll = choice.coefficients
         self.e2 = self.e2.with_coefficients(roll)
         self.e4 = self.e4.with_coefficients(roll)
         self.e5 = self.e5.with_coefficients(roll)
-        gain_ratio = new[0] / roll_parameters(configured)[0]
-        self.rollover = self.rollover.with_vehicle(loaded_vehicle(self.vehicle, roll, gain_ratio))
+        self.rollover = self.rollover.with_vehicle(
+            loaded_vehicle(self.vehicle, roll, self.unloaded.load_ratio(new[0]))
+        )
 
     def step(self, inputs: Inputs, dt: float) -> States:
         """Advance every estimator by `dt` seconds with this snapshot of the inputs.
@@ -247,7 +274,11 @@ class EstimatorBank:
         r_bias = self.yaw_bias.step(r_raw, wheels, last.vx, ay, dt) if tilt else 0.0
         r_m = r_raw - r_bias if r_raw is not None else None
         p_gyro = float(inputs.roll_rate) if usable & _P else None
-        p_m = p_gyro - self.road_bank.rate if p_gyro is not None else None
+        p_m = p_gyro
+        if tilt and p_gyro is not None:
+            # the last step's model rate and settled flag: both are updated further down
+            road_rate = self.road_rate.step(p_gyro, self.e4.x[1], self.road_bank.settled, dt)
+            p_m = p_gyro - road_rate
         out = States(used=input_set(usable), frozen=input_set(frozen))
 
         # Longitudinal speed, eq. (8)-(9); held when no wheel speed is usable.
@@ -270,8 +301,8 @@ class EstimatorBank:
         if self.adaptation is not None:
             # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics
             consistent = self.kinematics.step(ay, r_m, last.vx, last.phi, dt)
-            # the gyro as it reads: the road's rate comes from the residual after the
-            # roll model, and would carry the model's own error into what it learns
+            # the gyro as it reads: the road's rate is what the gyro shows beyond the roll
+            # model, and would carry the model's own error into what it learns
             self.adaptation.step(ay, p_gyro, dt, kinematics_ok=consistent)
             self._since_choice += dt
             if self._since_choice >= self.config.adapt_apply_interval:
@@ -343,7 +374,8 @@ class EstimatorBank:
         """The road's bank and grade (road_tilt), from a_y,m less its bias (m/s^2), r_m
         less its bias (rad/s), E3's dv_y/dt (m/s^2) and the wheels' v_x (m/s)."""
         phi = out.phi if out.phi_valid else 0.0
-        out.bank = self.road_bank.step(ay, r_m, out.vx, vy_rate, phi, delta, dt)
+        road_rate = self.road_rate.rate if int(out.used) & _P else None
+        out.bank = self.road_bank.step(ay, r_m, out.vx, vy_rate, phi, delta, dt, road_rate)
         out.bank_valid = self.road_bank.valid
         out.bank_confounded = self.road_bank.confounded
         out.phi_abs = out.phi + out.bank

@@ -59,6 +59,10 @@ class EstimatorConfig:
     initial_sigma_accel_bias: float = 0.2  # m/s^2
     accel_bias_walk: float = 0.002  # m/s^2 per sqrt(s)
     straight_ay_sigma: float = 0.05  # m/s^2, lateral specific force allowed when straight
+    # With road_tilt: a straight's a_y,m also holds the road's unknown cross slope, the same
+    # from one step to the next; allowed as this much, independent only over this long.
+    straight_cross_slope: float = 0.5 * _DEG  # rad
+    straight_cross_slope_time: float = 1.0  # s
     straight_max_steer: float = 0.3 * _DEG  # rad road-wheel angle: "driving straight" below
     straight_max_yaw_rate: float = 1.0 * _DEG  # rad/s
     straight_max_ay: float = 0.3  # m/s^2
@@ -83,9 +87,8 @@ class EstimatorConfig:
     vy_flag_hold: float = 1.0  # s
     # Online adaptation of the 1-DOF roll model (rollcan.estimation.adaptation).
     adapt: bool = True  # learn the roll model while driving (needs a roll-rate sensor)
-    # estimate the road's bank and grade and take them out (docs/roads.md); off until the
-    # whole suite has been judged with it on
-    road_tilt: bool = False
+    # estimate the road's bank and grade and take them out (docs/roads.md)
+    road_tilt: bool = True
     adapt_bandwidth: float = 3.0  # Hz, the regression's low-pass
     adapt_memory: float = 120.0  # s of learning (excited driving) the estimate remembers
     adapt_apply_interval: float = 5.0  # s between switches of the coefficients in use
@@ -149,6 +152,15 @@ class EstimatorConfig:
         ):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
+        if not 0.0 <= self.straight_cross_slope <= 10.0 * _DEG:
+            raise ConfigError(
+                f"straight_cross_slope = {self.straight_cross_slope!r}: must be 0-10 deg in rad "
+                "(a road's cross slope)"
+            )
+        if self.straight_cross_slope_time <= 0:
+            raise ConfigError(
+                f"straight_cross_slope_time = {self.straight_cross_slope_time!r}: must be > 0"
+            )
         if not self.vy_beta_min <= self.vy_beta_max < math.pi / 2:
             raise ConfigError(
                 f"vy_beta_min <= vy_beta_max < pi/2 rad must hold, got {self.vy_beta_min}, "

@@ -59,11 +59,16 @@ class YawGyroBias:
 
     r_wheels = ((v_FR - v_FL) + (v_RR - v_RL)) / (2 track): unbiased (a tyre radius error
     scales it, a yaw-gyro bias offsets the gyro), but noisy; the difference is averaged
-    over `tau` s while both are trustworthy (moving, no hard braking or cornering).
+    over `tau` s while both are trustworthy (moving, no hard braking or cornering). The
+    estimate is held within +-`limit` rad/s: a larger disagreement is not a gyro's bias (a
+    wheel-speed fault, or a tyre of another size) and must not be taken out of the gyro.
     """
 
-    def __init__(self, track: float, tau: float = 20.0, min_speed: float = 5.0) -> None:
+    def __init__(
+        self, track: float, tau: float = 20.0, min_speed: float = 5.0, limit: float = 0.05
+    ) -> None:
         self.track = track
+        self.limit = limit
         self.filter = LowPass(tau)
         self.min_speed = min_speed
         self.seconds = 0.0
@@ -96,23 +101,28 @@ class YawGyroBias:
 
     @property
     def bias(self) -> float:
-        return self.filter.y
+        return min(self.limit, max(-self.limit, self.filter.y))
 
 
 class RoadBank:
     """The road's bank angle, rad (+ right side down), from the kinematic residual.
 
     beta = LP(asin((a_y,m - b_a - (r_m - b_r) v_x - dv_y/dt) / g) - phi), LP a first-order
-    low-pass of `tau` s. Believed (`valid`) while v_x >= `min_speed`, |a_y,m| <=
-    `linear_limit` and the steering rate is below `max_steer_rate` (a quick steer makes
-    dv_y/dt large and the model less sure); held, and not valid, otherwise.
+    low-pass of `tau` s. The residual holds where the models do: the car is `steady`
+    (v_x >= `min_speed`, |a_y,m| <= `linear_limit`, the steering rate below
+    `max_steer_rate` and the model's |dv_y/dt| below `max_vy_rate`: after a lane change
+    the model's lateral velocity settles otherwise than the car's, and their difference
+    would read as bank), and has been so for `settle` s (`settled`). Elsewhere the estimate
+    is held. `valid`: settled for `hold_valid` s.
 
-    `rate` is the road's roll rate, rad/s: the estimate's change, low-passed over
-    `rate_tau` s; the roll gyro reads it on top of the body's. It is taken from the
-    accelerometer's side alone: a road rate found as the gyro's disagreement with the roll
-    model would hide the model's own errors (and feed them back into the gyro's bias).
     `confounded`: the roll model's share of the residual is large, so a roll-gain error
     would read as bank.
+
+    With a roll gyro the estimate is a complementary filter: the road's roll rate the gyro
+    shows (`RoadRollRate`) is integrated every step, and the residual corrects it where it
+    holds. The bank then follows a ramp without the low-pass's lag (the largest errors of
+    the residual alone: 1.5-1.9 deg where the mountain road's bank ramps) and is carried
+    through the transients where the residual is not believed.
     """
 
     def __init__(
@@ -121,27 +131,24 @@ class RoadBank:
         min_speed: float = 5.0,
         linear_limit: float = 4.0,
         max_steer_rate: float = 0.05,
+        max_vy_rate: float = 0.3,
+        settle: float = 1.0,
         hold_valid: float = 2.0,
-        rate_tau: float = 0.3,
     ) -> None:
         self.filter = LowPass(tau)
-        self._rate = LowPass(rate_tau)
         self.min_speed = min_speed
         self.linear_limit = linear_limit
         self.max_steer_rate = max_steer_rate
+        self.max_vy_rate = max_vy_rate
+        self.settle = settle
         self.hold_valid = hold_valid
-        self.valid = False
-        self.confounded = False
-        self._believed_for = 0.0
+        self.steady = self.settled = self.valid = self.confounded = False
+        self._steady_for = 0.0
         self._last_delta: float | None = None
 
     @property
     def bank(self) -> float:
         return self.filter.y
-
-    @property
-    def rate(self) -> float:
-        return self._rate.y
 
     def step(
         self,
@@ -152,43 +159,67 @@ class RoadBank:
         phi: float,
         delta: float | None,
         dt: float,
+        road_rate: float | None = None,
     ) -> float:
         """Update with a_y,m less its bias (m/s^2), r_m less its bias (rad/s), v_x (m/s),
-        the model's dv_y/dt (m/s^2), the roll relative to the road (rad) and the road-wheel
-        angle (rad); returns the bank, rad."""
+        the model's dv_y/dt (m/s^2), the roll relative to the road (rad), the road-wheel
+        angle (rad) and, with a roll gyro, the road's roll rate (rad/s, `RoadRollRate`);
+        returns the bank, rad."""
         steer_rate = 0.0
         if delta is not None and self._last_delta is not None:
             steer_rate = abs(delta - self._last_delta) / dt
         self._last_delta = delta
-        believe = (
+        self.steady = (
             ay_m is not None
             and yaw_rate is not None
             and vx >= self.min_speed
             and abs(ay_m) <= self.linear_limit
             and steer_rate <= self.max_steer_rate
+            and abs(vy_rate) <= self.max_vy_rate
         )
-        before = self.filter.y
-        if believe:
+        self._steady_for = self._steady_for + dt if self.steady else 0.0
+        self.settled = self._steady_for >= self.settle
+        if road_rate is not None:
+            self.filter.y += road_rate * dt
+        if self.settled:
             residual = (ay_m - yaw_rate * vx - vy_rate) / G  # type: ignore[operator]
             absolute = math.asin(min(1.0, max(-1.0, residual)))
             self.filter.step(absolute - phi, dt)
-            self._believed_for += dt
             self.confounded = abs(phi) > 0.5 * max(abs(absolute), math.radians(0.5)) and (
                 abs(ay_m) > 0.5 * self.linear_limit  # type: ignore[arg-type]
             )
-        else:
-            self._believed_for = 0.0
-        self._rate.step((self.filter.y - before) / dt, dt)
-        self.valid = believe and self._believed_for >= self.hold_valid
+        self.valid = self._steady_for >= self.settle + self.hold_valid
         return self.filter.y
 
-    def reset(self) -> None:
-        self.filter.y = 0.0
-        self._rate.y = 0.0
-        self.valid = False
-        self.confounded = False
-        self._believed_for = 0.0
-        self._last_delta = None
+
+class RoadRollRate:
+    """The road's roll rate as the roll gyro reads it, rad/s: what the gyro shows beyond
+    the body's roll rate of the 1-DOF model (driven by a_y,m, which the road's tilt does not
+    move), low-passed over `tau` s while the bank estimator is settled (quasi-steady
+    driving in the linear range, where that model is right to a few hundredths of a
+    degree); in transients, where the gyro is what the estimators need, it decays to zero
+    over `decay` s.
+
+    A road's tilt changes over seconds and along the road, not with the steering; taken
+    from the bank estimate's own derivative instead, the rate is too late and too noisy
+    (0.13-0.17 deg of roll RMS on the cross slope and the banked curve, against 0.03 so).
+    The gyro's bias is taken out with it in quasi-steady driving.
+    """
+
+    def __init__(self, tau: float = 0.1, decay: float = 0.5) -> None:
+        self._follow = LowPass(tau)
+        self._decay = LowPass(decay)
+        self.rate = 0.0
+
+    def step(self, gyro: float, model_rate: float, settled: bool, dt: float) -> float:
+        """Update with the gyro's p_m and the model's roll rate (rad/s); returns the rate."""
+        if settled:
+            self._follow.y = self.rate
+            self.rate = self._follow.step(gyro - model_rate, dt)
+        else:
+            self._decay.y = self.rate
+            self.rate = self._decay.step(0.0, dt)
+        return self.rate
 
 
 class RoadGrade:

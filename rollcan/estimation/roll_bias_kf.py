@@ -11,18 +11,22 @@ acceleration, which is a roll offset of d_r1 / c_r2 * b_a. With both biases as s
 filter removes them: the gyro bias shows against the model's low-frequency anchor, the
 accelerometer bias while the car drives straight, when the true lateral specific force is
 zero on a level road. A banked or crowned road reads as accelerometer bias there; its
-allowance is `straight_ay_sigma`. Without a roll-rate gyro E5 is E4 with the accelerometer
-bias removed.
+allowance is `straight_ay_sigma`, and with `road_tilt` an unknown cross slope of
+`straight_cross_slope` that stays for `straight_cross_slope_time` (so that a straight on a
+cross slope teaches the bias slowly, and the bank estimate takes the slope). Without a
+roll-rate gyro E5 is E4 with the accelerometer bias removed.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
 from rollcan.estimation.kalman import FloatKalmanFilter4, StepSizeCache, Sym4, flat, packed4
-from rollcan.vehicle import RollCoefficients
+from rollcan.vehicle import G, RollCoefficients
 
 _H_P = (0.0, 1.0, 1.0, 0.0)
 _H_STRAIGHT = (0.0, 0.0, 0.0, 1.0)
@@ -60,6 +64,12 @@ class RollBiasKF:
         self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
         self._r_p = k.sigma_roll_rate**2
         self._r_straight = k.sigma_ay**2 + k.straight_ay_sigma**2
+        # a cross slope is one error for a second of steps, not a new one each step
+        self._r_cross = (
+            (G * math.sin(k.straight_cross_slope)) ** 2 * k.straight_cross_slope_time
+            if k.road_tilt
+            else 0.0
+        )
         self.discretisations = StepSizeCache(self._make)
         """Per step-size bin: (Ad, Bd, Qd) and the same as floats."""
 
@@ -94,7 +104,7 @@ class RollBiasKF:
         if roll_rate is not None:
             self.kf.update(_H_P, roll_rate, self._r_p)
         if straight:
-            self.kf.update(_H_STRAIGHT, ay_m, self._r_straight)
+            self.kf.update(_H_STRAIGHT, ay_m, self._r_straight + self._r_cross / dt)
 
     def reset(self) -> None:
         self.kf.x, self.kf.P = (0.0, 0.0, 0.0, 0.0), self._P0_packed

@@ -81,6 +81,8 @@ def state_to_toml(state: dict[str, Any], vehicle: VehicleParams) -> str:
     if isinstance(roll, dict):
         lines += ["", "[roll]", f"dt = {_float(roll['dt'])}"]
         lines.append("sums = [" + ", ".join(_float(v) for v in roll["sums"]) + "]")
+    if state.get("unloaded_gain") is not None:
+        lines += ["", "[load]", f"unloaded_gain = {_float(state['unloaded_gain'])}"]
     return "\n".join(lines) + "\n"
 
 
@@ -132,6 +134,9 @@ def read_state(path: Path, vehicle: VehicleParams) -> dict[str, Any] | None:
     state: dict[str, Any] = dict(biases)
     if isinstance(data.get("roll"), dict):
         state["roll"] = dict(data["roll"])
+    load = data.get("load")
+    if isinstance(load, dict) and "unloaded_gain" in load:
+        state["unloaded_gain"] = load["unloaded_gain"]
     return state
 
 

@@ -101,9 +101,7 @@ def run_road_study(
     from rollcan.sim.truth import write_truth_csv
 
     out = Path(out_dir)
-    default = default_config()
-    # the road-tilt estimators are not yet the default (docs/roads.md)
-    base = replace(default, estimator=replace(default.estimator, road_tilt=True))
+    base = default_config()
     rows: list[RoadRow] = []
     for vehicle in vehicles:
         slug = VEHICLES[vehicle]

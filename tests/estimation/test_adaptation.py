@@ -19,6 +19,7 @@ from rollcan.estimation.adaptation import (
     roll_parameters,
 )
 from rollcan.estimation.roll_1dof import OpenLoopRoll
+from rollcan.estimation.rollover import RolloverMonitor, loaded_vehicle
 from rollcan.vehicle import G, RollCoefficients, VehicleParams
 
 DT = 0.01
@@ -38,14 +39,14 @@ def drive(seconds: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 def drive_with_roll(
-    seconds: float, seed: int = 0
+    seconds: float, seed: int = 0, true: RollCoefficients = TRUE
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """`drive`, and the roll angle (rad) of the `TRUE` model: (a_y,m, p_m, p, phi)."""
+    """`drive`, and the roll angle (rad) of the `true` model: (a_y,m, p_m, p, phi)."""
     n = round(seconds / DT)
     t = np.arange(n * SUB) * DT / SUB
     waves = ((1.5, 0.2, 0), (1.0, 0.55, 1), (0.6, 1.1, 2))
     fine = sum(a * np.sin(2 * np.pi * f * t + ph) for a, f, ph in waves)
-    model = OpenLoopRoll(TRUE)
+    model = OpenLoopRoll(true)
     p, phi = np.empty(n), np.empty(n)
     for k in range(n * SUB):
         if k % SUB == 0:
@@ -207,3 +208,51 @@ def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
     assert fresh.roll_choice == bank.roll_choice  # chosen on what was learnt up to the reset
     for a, p, f in zip(ay_m[:500], p_m[:500], phi[:500], strict=True):
         assert bank.step(turning(a, p, f), DT) == fresh.step(turning(a, p, f), DT)
+
+
+def _phi_lift(bank: EstimatorBank, load_ratio: float) -> float:
+    """The roll at lift of `bank`'s vehicle file with its roll model in use, loaded by
+    `load_ratio` (1: the CG where the file has it)."""
+    vehicle = loaded_vehicle(bank.vehicle, bank.e5.coefficients, load_ratio)
+    return RolloverMonitor(vehicle, CONFIG).phi_lift
+
+
+def test_a_data_sheet_that_is_off_is_corrected_without_raising_the_cg():
+    """A data sheet 20 % soft in roll stiffness: the gain learnt differs from it from the
+    first drive on, which is the file's error, not a load; a gain learnt after a later
+    standstill (a restart from the state file) above that one is a load."""
+    sheet = VehicleParams(k_phi=0.8 * VehicleParams().k_phi)
+    assert sheet.roll is None  # no calibration: its gain is a guess
+    ay_m, p_m, _, phi = drive_with_roll(120.0)
+    bank = EstimatorBank(sheet, CONFIG)
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        bank.step(turning(a, p, f), DT)
+    gain = roll_parameters(bank.e5.coefficients)[0]
+    assert gain == pytest.approx(roll_parameters(TRUE)[0], rel=0.03)
+    assert gain / sheet.roll_coefficients().roll_gain == pytest.approx(0.84, abs=0.03)
+    assert bank.unloaded.gain == pytest.approx(gain, rel=0.03)
+    assert bank.rollover.phi_lift == pytest.approx(_phi_lift(bank, 1.0))  # CG not raised
+
+    # then a roof load, put on at a standstill: 1.5 times the roll moment per g
+    state = bank.adaptation_state()
+    loaded = RollCoefficients(d_r1=TRUE.d_r1 * 1.5 * 0.6, c_r1=TRUE.c_r1, c_r2=TRUE.c_r2 * 0.6)
+    ay_m, p_m, _, phi = drive_with_roll(420.0, seed=1, true=loaded)
+    after = EstimatorBank(sheet, CONFIG)
+    after.restore_adaptation(state)
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        after.step(turning(a, p, f), DT)
+    ratio = roll_parameters(after.e5.coefficients)[0] / state["unloaded_gain"]
+    # (the regression forgets the unloaded car over its 120 s memory: 1.29 after 240 s)
+    assert ratio == pytest.approx(1.5, rel=0.06)
+    assert after.unloaded.gain == state["unloaded_gain"]
+    assert after.rollover.phi_lift == pytest.approx(_phi_lift(after, ratio))
+    assert after.rollover.phi_lift < 0.9 * _phi_lift(after, 1.0)  # the CG raised
+
+
+def test_a_calibration_stands_for_the_car_unloaded():
+    calibrated = VehicleParams(roll=TRUE)
+    bank = EstimatorBank(calibrated, CONFIG)
+    assert bank.unloaded.gain == pytest.approx(roll_parameters(TRUE)[0])
+    assert "unloaded_gain" in bank.adaptation_state()
+    with pytest.raises(ValueError, match="unloaded_gain"):
+        bank.restore_adaptation({**bank.adaptation_state(), "unloaded_gain": 10.0})

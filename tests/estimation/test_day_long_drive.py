@@ -1,6 +1,7 @@
 """A simulated 24-hour drive through the estimator bank, as fast as it runs.
 
-Synthetic, self-consistent inputs (a bicycle model's yaw rate and lateral acceleration,
+Synthetic, self-consistent inputs (a steady bicycle model's yaw rate, lateral velocity
+and lateral acceleration,
 the quasi-static roll rate, sensor noise) drive EstimatorBank directly, not the
 multi-body simulator, in ten-minute segments of every kind a long run sees: cornering,
 standstill, reversing, dropouts of each input, a stuck sensor, large sensor biases, dt
@@ -87,7 +88,11 @@ def _segment(kind: str, n: int, rng: np.random.Generator) -> dict[str, np.ndarra
     delta = 0.04 * np.sin(2 * math.pi * t / rng.uniform(4.0, 20.0)) * (kind != "standstill")
     k_us = vehicle.understeer_gradient()
     r = v * delta / (vehicle.wheelbase + k_us * v * np.abs(v))
-    ay = v * r
+    # the steady bicycle model's lateral velocity, so that a_y, r v_x and dv_y/dt agree
+    vy = r * (
+        vehicle.b - vehicle.mass * vehicle.a * v * np.abs(v) / (vehicle.wheelbase * vehicle.C_r)
+    )
+    ay = v * r + np.gradient(vy, DT)
     phi = vehicle.roll_coefficients().roll_gain * ay
     p = np.gradient(phi, DT)
     noise = {"r": 0.2 * _DEG, "ay": 0.08, "p": 0.2 * _DEG, "w": 0.05, "d": 0.1 * _DEG / 16}

@@ -25,13 +25,14 @@ def test_left_turn_on_the_model_gives_positive_estimates_in_the_bank():
         ay = xdot[0] + x[1] * vx  # true lateral acceleration
         ay_m = ay * math.cos(x[2]) + G * math.sin(x[2])
         wheels = vx / math.cos(delta)
+        half = x[1] * VEHICLE.track / 2  # the outer wheels faster, as the yaw rate says
         s = bank.step(
             Inputs(
                 delta_f=delta,
-                wheel_fl=wheels,
-                wheel_fr=wheels,
-                wheel_rl=vx,
-                wheel_rr=vx,
+                wheel_fl=wheels - half,
+                wheel_fr=wheels + half,
+                wheel_rl=vx - half,
+                wheel_rr=vx + half,
                 yaw_rate=x[1],
                 ay_m=ay_m,
                 roll_rate=x[3],

@@ -16,14 +16,16 @@ _DEG = math.pi / 180.0
 
 
 def turn(v: float = 15.0) -> Inputs:
-    """A steady left turn at `v` m/s (a_y,m about 2.9 m/s^2 at 15 m/s)."""
+    """A steady left turn at `v` m/s (a_y,m about 2.9 m/s^2 at 15 m/s), the wheels' speeds
+    and the yaw gyro agreeing (the outer wheels r * track / 2 faster)."""
     r = 0.18 * v / 15.0
+    half = r * VehicleParams().track / 2
     return Inputs(
         delta_f=0.03,
-        wheel_fl=v,
-        wheel_fr=v + 0.1,
-        wheel_rl=v,
-        wheel_rr=v + 0.1,
+        wheel_fl=v - half,
+        wheel_fr=v + half,
+        wheel_rl=v - half,
+        wheel_rr=v + half,
         yaw_rate=r,
         ay_m=r * v + 0.2,
         roll_rate=0.0,

@@ -61,6 +61,20 @@ def test_a_state_file_round_trips_and_belongs_to_its_vehicle(tmp_path, caplog):
     assert load_state(tmp_path / "none.toml", vehicle) is None
 
 
+def test_the_unloaded_cars_roll_gain_is_kept_in_the_state_file(tmp_path):
+    vehicle = VehicleParams()
+    bank = _learnt_bank(vehicle)
+    bank.unloaded.gain = 0.0105
+    path = tmp_path / "adapted.toml"
+    assert save_state(path, bank.adaptation_state(), vehicle)
+    assert "[load]\nunloaded_gain = 0.0105" in path.read_text()
+    state = load_state(path, vehicle)
+    assert state is not None and state["unloaded_gain"] == 0.0105
+    fresh = EstimatorBank(vehicle)
+    fresh.restore_adaptation(state)
+    assert fresh.unloaded.gain == 0.0105
+
+
 def test_the_config_key_and_the_systemd_default(tmp_path, monkeypatch):
     monkeypatch.setenv("STATE_DIRECTORY", "/var/lib/rollcan")
     assert default_state_path() == state_path_from_config({}, tmp_path, "x")
