@@ -1,4 +1,9 @@
-"""States -> rollcan's output frames (ROLLCAN_STATE, ROLLCAN_WARNING of dbc/rollcan.dbc).
+"""States -> rollcan's output frames (ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD of
+dbc/rollcan.dbc).
+
+ROLLCAN_ROAD (the road's bank and grade, the roll relative to gravity) goes out when the
+output DBC has a message of that name (`ROAD_MESSAGE`): an output DBC with only the state
+and warning messages (a maker's layout) gets those two frames a step.
 
 Each frame carries an alive counter (+1 per frame, modulo its length) and a checksum, by
 default a CRC-8 SAE J1850 in byte 0 over the other bytes and the data ID (frame ID &
@@ -30,7 +35,7 @@ from cantools.database.can import Database, Message, Signal
 
 from rollcan.estimation.signals import Input, States
 from rollcan.gateway.checksums import bind
-from rollcan.gateway.config import OutputConfig, checksum_field
+from rollcan.gateway.config import ConfigError, OutputConfig, checksum_field
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.layout import lsb_shift
 from rollcan.gateway.message_state import is_fd_message
@@ -69,6 +74,12 @@ WARNING_INTS = (
 )
 """The signals `encode` fills besides counter, CRC and fault bits, in its order: physical
 values (floats), then integers (valid bits, enumerations)."""
+ROAD_MESSAGE = "ROLLCAN_ROAD"
+"""The road-tilt message, sent where the output DBC has it (its name is not configurable)."""
+ROAD_VALUES = ("RoadBank", "RoadGrade", "RollAngleAbs")
+ROAD_INTS = ("RoadBankValid", "RoadGradeValid", "RollAngleAbsValid", "RoadBankConfounded")
+"""The road frame's signals, as STATE_VALUES and STATE_INTS: the first len(ROAD_VALUES) of
+ROAD_INTS are the valid bits of ROAD_VALUES, in their order (cleared for a NaN/inf)."""
 
 _DEG = 180.0 / math.pi
 _Field = tuple[str, float, float, float, float, int, int, bool]
@@ -384,7 +395,8 @@ def j1939_id(
 
 
 class OutputEncoder:
-    """Encodes one step's States into the state and warning frames."""
+    """Encodes one step's States into the state and warning frames, and the road frame
+    where the output DBC has `ROAD_MESSAGE` (`road` is None where it has not)."""
 
     strict = False
     """cantools' strict range check on encode (cantools path only): redundant after the
@@ -403,13 +415,37 @@ class OutputEncoder:
         names = {s.name for s in warning.signals}
         flags = (*_FAULT_BITS, *((bit, n) for bit, n in STATE_FLAGS if n in names))
         self.warning = self._output(warning, WARNING_VALUES, WARNING_INTS, flags)
+        self.road = self._road(db, output)
         if output.j1939:
-            for out, pgn in ((self.state, output.state_pgn), (self.warning, output.warning_pgn)):
+            # The road frame has no PGN key: it keeps the PGN of its DBC ID if that is a
+            # 29-bit one, and is not sent if not (an 11-bit ID's bits would make PGN 0,
+            # J1939's TSC1), nor on the ID of another output (it would be read as that one).
+            outs = [(self.state, output.state_pgn), (self.warning, output.warning_pgn)]
+            road = self.road
+            if road is not None and road.is_extended_id:
+                outs.append((road, None))
+            for out, pgn in outs:
                 out.frame_id = j1939_id(out.frame_id, pgn, output.source_address, output.priority)
                 out.is_extended_id = True
                 out.protect(out.frame_id)
+            others = (self.state.frame_id, self.warning.frame_id)
+            if road is not None and (not road.is_extended_id or road.frame_id in others):
+                self.road = None
         ttr_max = self.warning.limits["TimeToRollover"][1]
         self._ttr_max = ttr_max if ttr_max is not None else math.inf
+
+    def _road(self, db: Database, output: OutputConfig) -> _Output | None:
+        """The road frame's output, None if the DBC has no `ROAD_MESSAGE`; ConfigError if
+        it lacks a signal the encoder fills."""
+        try:
+            road = db.get_message_by_name(ROAD_MESSAGE)
+        except KeyError:
+            return None
+        needed = {*ROAD_VALUES, *ROAD_INTS, *output.signal_names(ROAD_MESSAGE)}
+        missing = sorted(needed - {s.name for s in road.signals})
+        if missing:
+            raise ConfigError(f"{output.dbc}: {ROAD_MESSAGE} lacks signals {missing}")
+        return self._output(road, ROAD_VALUES, ROAD_INTS, ())
 
     def _output(
         self,
@@ -472,4 +508,23 @@ class OutputEncoder:
         if states.adaptation_fault:
             flags |= ADAPTATION_FAULT
         warning = self.warning.frame((index, ttr), ints, flags, now)
-        return [state, warning]
+        if self.road is None:
+            return [state, warning]
+        values = (states.bank * _DEG, states.grade * _DEG, states.phi_abs * _DEG)
+        valid = (
+            int(states.bank_valid),
+            int(states.grade_valid),
+            int(states.phi_valid),  # RollAngleAbs = RollAngle + RoadBank
+            int(states.bank_confounded),
+        )
+        if not all(map(isfinite, values)):  # as the state frame's: 0, its valid bit clear
+            not_finite = self.counts.not_finite_out
+            finite = [isfinite(v) for v in values]
+            for name in itertools.compress(ROAD_VALUES, [not ok for ok in finite]):
+                not_finite[name] += 1
+            valid = (
+                *(bit if ok else 0 for bit, ok in zip(valid, finite, strict=False)),
+                *valid[len(values) :],
+            )
+            values = tuple(v if ok else 0.0 for v, ok in zip(values, finite, strict=True))
+        return [state, warning, self.road.frame(values, valid, 0, now)]

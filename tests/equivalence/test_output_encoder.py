@@ -4,7 +4,8 @@
 every frame goes through cantools' `Message.encode`, which is the reference here:
 random States, every DBC boundary and its neighbours, NaN/inf, every fault pattern, every
 warning level and source value (and ones outside the ranges), on the project DBC and on a
-Motorola/mixed-order one with offsets and integer scales.
+Motorola/mixed-order one with offsets and integer scales. The road frame (ROLLCAN_ROAD) is
+also decoded with cantools and compared with the States it came from.
 """
 
 from __future__ import annotations
@@ -14,10 +15,11 @@ import random
 
 import cantools
 import pytest
+from crccheck.crc import Crc8SaeJ1850
 
 from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, States, WarningLevel
 from rollcan.gateway import output_encoder as encoder_module
-from rollcan.gateway.config import OutputConfig, load_config, load_database
+from rollcan.gateway.config import ConfigError, OutputConfig, load_config, load_database
 from rollcan.gateway.counts import Counts
 from rollcan.gateway.output_encoder import OutputEncoder, packing_problem
 
@@ -40,6 +42,16 @@ FLOATS = [
     ("vx", "LongVelocity", 1.0),
     ("rollover_index", "RolloverIndex", 1.0),
     ("time_to_rollover", "TimeToRollover", 1.0),
+    ("bank", "RoadBank", 180.0 / math.pi),
+    ("grade", "RoadGrade", 180.0 / math.pi),
+    ("phi_abs", "RollAngleAbs", 180.0 / math.pi),
+]
+# (States attribute, road frame bit): RollAngleAbs is valid as RollAngle is.
+ROAD_BITS = [
+    ("bank_valid", "RoadBankValid"),
+    ("grade_valid", "RoadGradeValid"),
+    ("phi_valid", "RollAngleAbsValid"),
+    ("bank_confounded", "RoadBankConfounded"),
 ]
 
 
@@ -62,6 +74,12 @@ def _states(rng: random.Random) -> States:
         phi_source=rng.choice(list(Estimator)),
         vy_source=rng.choice(list(Estimator)),
         low_speed=rng.random() < 0.5,
+        bank=value(0.4),
+        grade=value(0.4),
+        phi_abs=value(0.7),
+        bank_valid=rng.random() < 0.8,
+        grade_valid=rng.random() < 0.8,
+        bank_confounded=rng.random() < 0.3,
     )
 
 
@@ -122,7 +140,8 @@ def _cases(db, seed: int, random_count: int):
     for flag in (False, True, 0, 1, 2, -1):
         states = _states(rng)
         states.phi_valid = states.vy_valid = states.low_speed = flag
-        states.p_valid = not flag
+        states.bank_valid = states.bank_confounded = flag
+        states.p_valid = states.grade_valid = not flag
         yield states, random_faults(), True
 
 
@@ -136,10 +155,11 @@ def test_packer_covers_the_project_messages():
     config = load_config(None)
     db = load_database(config.output.dbc)
     fast, ref = _encoders(db, config.output)
-    for out in (fast.state, fast.warning):
+    for out in (fast.state, fast.warning, fast.road):
         assert isinstance(out, encoder_module._PackedOutput)
-    assert fast.warning.int_table and fast.state.int_table  # the per-step lookups
-    for out in (ref.state, ref.warning, StrictEncoder(db, config.output, Counts()).state):
+    assert fast.warning.int_table and fast.state.int_table and fast.road.int_table
+    strict = StrictEncoder(db, config.output, Counts())
+    for out in (ref.state, ref.warning, ref.road, strict.state, strict.road):
         assert isinstance(out, encoder_module._CantoolsOutput)
 
 
@@ -171,12 +191,14 @@ def test_packed_bytes_and_counts_equal_cantools_on_the_project_dbc():
         assert clipped[name] > 0
     for name in ("TimeToRollover", "WarningLevel", "PrimaryRollSource", "RollAngleValid"):
         assert clipped[name] > 0
+    for name in ("RoadBank", "RoadGrade", "RollAngleAbs", "RoadBankValid", "RoadBankConfounded"):
+        assert clipped[name] > 0
     assert set(fast.counts.not_finite_out) == {name for _, name, _ in FLOATS}
 
 
-# ROLLCAN_STATE and ROLLCAN_WARNING of dbc/rollcan.dbc in Motorola (and mixed) byte order,
-# with offsets, a binary scale (exact rounding ties), an integer scale, an integer signal
-# with an offset, a fault bit without a range and one whose range clips 0 to 1.
+# ROLLCAN_STATE, ROLLCAN_WARNING and ROLLCAN_ROAD of dbc/rollcan.dbc in Motorola (and
+# mixed) byte order, with offsets, binary scales (exact rounding ties), an integer scale, an
+# integer signal with an offset, a fault bit without a range and one whose range clips 0 to 1.
 MOTOROLA_DBC = """VERSION ""
 
 BU_: ROLLCAN VEHICLE
@@ -212,6 +234,17 @@ BO_ 2147484577 ROLLCAN_WARNING: 8 ROLLCAN
  SG_ FaultRollRate : 55|1@0+ (1,0) [0|1] "" VEHICLE
  SG_ PrimaryRollSource : 51|4@0+ (1,0) [0|15] "" VEHICLE
  SG_ PrimaryLatVelSource : 56|4@1+ (1,0) [0|15] "" VEHICLE
+
+BO_ 930 ROLLCAN_ROAD: 8 ROLLCAN
+ SG_ ROLLCAN_ROAD_CRC : 7|8@0+ (1,0) [0|255] "" VEHICLE
+ SG_ ROLLCAN_ROAD_COUNTER : 11|4@0+ (1,0) [0|15] "" VEHICLE
+ SG_ RoadBankValid : 15|1@0+ (1,0) [0|1] "" VEHICLE
+ SG_ RoadGradeValid : 14|1@1+ (1,0) [0|1] "" VEHICLE
+ SG_ RollAngleAbsValid : 13|1@0+ (1,0) [0|1] "" VEHICLE
+ SG_ RoadBankConfounded : 12|1@0+ (1,0) [0|1] "" VEHICLE
+ SG_ RoadBank : 23|13@0- (0.0078125,0) [-30|30] "deg" VEHICLE
+ SG_ RoadGrade : 26|13@0- (0.01,0.5) [-29.5|30.5] "deg" VEHICLE
+ SG_ RollAngleAbs : 48|13@1- (0.01,0) [-40.96|40.95] "deg" VEHICLE
 """
 
 
@@ -225,13 +258,15 @@ def test_packed_bytes_and_counts_equal_cantools_on_a_motorola_dbc():
     fast, ref = _encoders(db, output)
     assert isinstance(fast.state, encoder_module._PackedOutput)
     assert isinstance(fast.warning, encoder_module._PackedOutput)
-    assert fast.state.has_big and fast.warning.has_big
+    assert isinstance(fast.road, encoder_module._PackedOutput)
+    assert fast.state.has_big and fast.warning.has_big and fast.road.has_big
     n = _run(fast, ref, _cases(db, seed=11, random_count=4000))
     assert n > 5000
     clipped = fast.counts.clipped
     # FaultWheelFR's range [1, 1] clips every clear bit; LongVelocity's offset range.
     assert clipped["FaultWheelFR"] > 0 and clipped["LongVelocity"] > 0
     assert clipped["WarningLevel"] > 0 and "FaultWheelFL" not in clipped
+    assert clipped["RoadGrade"] > 0 and clipped["RoadBank"] > 0
 
 
 def test_a_wrong_packer_is_caught():
@@ -318,3 +353,94 @@ def test_float_signals_go_through_cantools():
     assert isinstance(fast.state, encoder_module._PackedOutput)
     states = States(time_to_rollover=1.25, rollover_index=0.5)
     _run(fast, CantoolsEncoder(db, OutputConfig(), Counts()), [(states, Input(5), True)] * 20)
+
+
+def _road_frames(db, output: OutputConfig, cases):
+    """(states, decoded ROLLCAN_ROAD) for every case, from the packing encoder's frames."""
+    fast = OutputEncoder(db, output, Counts())
+    road = db.get_message_by_name("ROLLCAN_ROAD")
+    counters = []
+    for k, (states, faults, bus_fault) in enumerate(cases):
+        frames = fast.encode(states, faults, bus_fault, k * 0.01)
+        assert [f.arbitration_id for f in frames] == [928, 929, road.frame_id]
+        frame = frames[2]
+        assert frame.data[0] == Crc8SaeJ1850.calc(bytes(frame.data[1:]) + bytes([0xA2]))
+        decoded = db.decode_message(road.frame_id, frame.data, decode_choices=False)
+        counters.append(decoded["ROLLCAN_ROAD_COUNTER"])
+        yield states, decoded
+    assert counters == [k % 16 for k in range(len(counters))]  # +1 per frame, mod 16
+
+
+def test_road_frame_decodes_to_the_states_it_came_from():
+    """cantools' decoding of the road frames gives the States' bank, grade and absolute
+    roll in degrees within half a resolution step (the DBC range clips), the bits exactly."""
+    config = load_config(None)
+    db = load_database(config.output.dbc)
+    by_name = {s.name: s for s in db.get_message_by_name("ROLLCAN_ROAD").signals}
+    assert db.get_message_by_name("ROLLCAN_ROAD").cycle_time == 10  # as ROLLCAN_STATE's
+    n = held = 0
+    for states, decoded in _road_frames(db, config.output, _cases(db, seed=3, random_count=3000)):
+        finite = {}
+        for attr, name, factor in FLOATS[-3:]:
+            value = getattr(states, attr) * factor
+            sig = by_name[name]
+            finite[name] = math.isfinite(value)
+            want = min(max(value, sig.minimum), sig.maximum) if finite[name] else 0.0
+            held += want != value
+            assert decoded[name] == pytest.approx(want, abs=sig.scale / 2 + 1e-9), (name, states)
+        for (attr, bit), name in zip(ROAD_BITS, [n for _, n, _ in FLOATS[-3:]], strict=False):
+            ok = min(max(int(getattr(states, attr)), 0), 1) if finite[name] else 0
+            assert decoded[bit] == ok, (bit, states)
+        flag = min(max(int(states.bank_confounded), 0), 1)
+        assert decoded["RoadBankConfounded"] == flag
+        n += 1
+    assert n > 3000 and held > 100
+
+
+def test_road_frame_signs_and_scaling():
+    """+ right side down for bank and roll, + uphill for grade; RollAngleAbs scaled as
+    RollAngle (0.01 deg) and RoadBank to 0.01 deg."""
+    config = load_config(None)
+    db = load_database(config.output.dbc)
+    states = States(
+        phi=math.radians(1.5),
+        bank=math.radians(-2.34),
+        grade=math.radians(4.56),
+        phi_abs=math.radians(1.5 - 2.34),
+        phi_valid=True,
+        bank_valid=True,
+        grade_valid=True,
+    )
+    [(_, road)] = _road_frames(db, config.output, [(states, Input(0), False)])
+    assert road["RoadBank"] == pytest.approx(-2.34) and road["RoadGrade"] == pytest.approx(4.56)
+    assert road["RollAngleAbs"] == pytest.approx(-0.84)
+    assert (road["RoadBankValid"], road["RoadGradeValid"], road["RollAngleAbsValid"]) == (1, 1, 1)
+    assert road["RoadBankConfounded"] == 0
+    state = db.get_message_by_name("ROLLCAN_STATE").get_signal_by_name("RollAngle")
+    absolute = db.get_message_by_name("ROLLCAN_ROAD").get_signal_by_name("RollAngleAbs")
+    for attr in ("start", "length", "is_signed", "scale", "offset", "minimum", "maximum", "unit"):
+        if attr != "start":
+            assert getattr(absolute, attr) == getattr(state, attr), attr
+    bank = db.get_message_by_name("ROLLCAN_ROAD").get_signal_by_name("RoadBank")
+    assert bank.scale <= 0.01 and bank.minimum <= -30 and bank.maximum >= 30 and bank.is_signed
+
+
+def test_a_dbc_without_the_road_message_gets_two_frames():
+    db = load_database(load_config(None).output.dbc)
+    db.messages.remove(db.get_message_by_name("ROLLCAN_ROAD"))
+    db.refresh()
+    fast, ref = _encoders(db, OutputConfig())
+    assert fast.road is None and ref.road is None
+    rng = random.Random(5)
+    cases = [(_states(rng), Input(rng.randrange(int(ALL_INPUTS) + 1)), False) for _ in range(500)]
+    assert _run(fast, ref, cases) == 500
+    assert len(fast.encode(States(), Input(0), False, 0.0)) == 2
+
+
+def test_a_road_message_lacking_a_signal_is_a_config_error():
+    text = load_config(None).output.dbc.read_text()
+    old = "RoadBankConfounded : 15|1@1+"
+    assert old in text
+    db = cantools.database.load_string(text.replace(old, "Spare : 15|1@1+"), strict=True)
+    with pytest.raises(ConfigError, match=r"ROLLCAN_ROAD lacks signals \['RoadBankConfounded'\]"):
+        OutputEncoder(db, OutputConfig(), Counts())

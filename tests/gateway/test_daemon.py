@@ -29,7 +29,8 @@ from tests.gateway.flaky_bus import FlakyBus
 from tests.gateway.notify_socket import notify_socket
 from tests.gateway.scenario import decode_outputs, left_turn, synthesise
 
-OUTPUT_IDS = {928, 929}
+OUTPUT_IDS = {928, 929, 930}
+"""ROLLCAN_STATE, ROLLCAN_WARNING and ROLLCAN_ROAD of the project DBC."""
 
 
 @contextmanager

@@ -93,7 +93,7 @@ def test_the_loop_on_a_fake_clock_steps_every_deadline(config, channel) -> None:
     # Every step but those before the bus opened (the first, at most) went onto the bus.
     computed = [payload for *_, frames, _ in steps for payload in frames]
     assert [bytes(m.data) for m in outputs] == computed[len(computed) - len(outputs) :]
-    assert len(computed) - len(outputs) <= 2
+    assert len(computed) - len(outputs) <= 3  # one step's state, warning and road frames
     assert max(s.phi for *_, s in steps) > 0.02  # rad: it saw the left turn
     stats = json.loads(config.stats_file.read_text())
     assert stats["state"] == "stopped"

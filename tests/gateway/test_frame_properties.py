@@ -189,7 +189,7 @@ def test_any_traffic_is_counted_once_and_only_valid_values_reach_the_estimators(
     # Only the sealed frames (right length, CRC, counter) can be decoded.
     assert c.decoded <= kinds.count("sealed") + kinds.count("mapped")
     for result in results:
-        assert len(result.frames) == 2
+        assert len(result.frames) == 3  # ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD
         assert not (result.faults & ~gw.mapped_inputs)
 
 

@@ -63,7 +63,8 @@ def test_replay_is_deterministic(project_config) -> None:
     frames = synthesise(project_config, left_turn, 1.5)
     one = [bytes(f.data) for r in run_frames(Gateway(project_config), frames) for f in r.frames]
     two = [bytes(f.data) for r in run_frames(Gateway(project_config), frames) for f in r.frames]
-    assert one == two and len(one) == 2 * 150  # steps at 0.00 .. 1.49 s
+    # Steps at 0.00 .. 1.49 s, three frames each: ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD.
+    assert one == two and len(one) == 3 * 150
 
 
 def test_step_times_follow_the_log(project_config) -> None:

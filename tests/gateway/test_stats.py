@@ -83,9 +83,10 @@ def test_daemon_writes_its_stats_while_running_and_at_stop(
     final = read_stats(stats_file)
     assert final["state"] == "stopped"
     assert final["counts"]["received"] == final["counts"]["decoded"] == len(log)
-    # Every step's two frames were sent, or skipped while the bus was still opening.
+    # Every step's three frames (state, warning, road) were sent, or skipped while the bus
+    # was still opening.
     c = final["counts"]
-    assert c["sent"] + c["send_skipped"] == 2 * c["steps"] and c["sent"] > 300
+    assert c["sent"] + c["send_skipped"] == 3 * c["steps"] and c["sent"] > 300
     assert set(final["stale"]) == mapped
     summary = [r.getMessage() for r in caplog.records if r.getMessage().startswith("stopped")]
     assert summary and f"{len(log)} frames received ({len(log)} decoded" in summary[0]
