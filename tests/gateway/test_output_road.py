@@ -3,6 +3,7 @@ and warning frames, with its own counter and CRC, and as J1939 with the other ou
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 
@@ -16,11 +17,23 @@ from rollcan.resources import project_dbc_path
 from tests.gateway.scenario import left_turn, synthesise
 
 
-def test_every_step_sends_the_road_frame_with_its_states(project_config) -> None:
-    db = load_database(project_config.output.dbc)
+@pytest.mark.parametrize("road_tilt", [False, True])
+def test_every_step_sends_the_road_frame_with_its_states(project_config, road_tilt) -> None:
+    """With [estimator] road_tilt off (the default) the frame goes out all the same: bank
+    and grade 0 and not valid, RollAngleAbs = RollAngle."""
+    estimator = dataclasses.replace(project_config.estimator, road_tilt=road_tilt)
+    config = dataclasses.replace(project_config, estimator=estimator)
+    db = load_database(config.output.dbc)
     road = db.get_message_by_name("ROLLCAN_ROAD")
-    frames = synthesise(project_config, left_turn, 1.5)
-    results = list(run_frames(Gateway(project_config), frames))
+    frames = synthesise(config, left_turn, 1.5)
+    results = list(run_frames(Gateway(config), frames))
+    tilt = [(r.states.bank, r.states.grade_valid, r.states.bank_confounded) for r in results]
+    if road_tilt:  # something to compare: a bank read, a grade valid, confounded steps
+        assert max(abs(b) for b, _, _ in tilt) > 0.005
+        assert any(g for _, g, _ in tilt) and any(c for _, _, c in tilt)
+    else:
+        assert not any(any(x) for x in tilt)
+        assert all(r.states.phi_abs == r.states.phi for r in results)
     assert len(results) == 150
     for k, result in enumerate(results):
         ids = [f.arbitration_id for f in result.frames]
