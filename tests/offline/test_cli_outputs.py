@@ -16,7 +16,7 @@ from rollcan.gateway.config import default_config
 from rollcan.offline.evaluate import evaluate
 from tests.gateway.scenario import left_turn, synthesise
 
-OUTPUT_IDS = {928, 929}
+OUTPUT_IDS = {928, 929, 930}  # ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD
 
 
 @pytest.fixture(scope="module")

@@ -46,10 +46,13 @@ def test_replay_writes_estimates_output_and_summary(fishhook, tmp_path):
         summary["frames_decoded"] + summary["frames_ignored"] + rejected + summary["error_frames"]
     )
     assert summary["frames_read"] > 1000 and rejected == 0
-    # The output log holds two CRC-protected frames per step that decode with cantools.
+    # The output log holds three CRC-protected frames per step (ROLLCAN_STATE,
+    # ROLLCAN_WARNING, ROLLCAN_ROAD) that decode with cantools.
     db = cantools.database.load_file(project_dbc_path())
     out = list(can.LogReader(tmp_path / "output.log"))
-    assert len(out) == 2 * summary["steps"] == summary["frames_written"]
+    assert len(out) == 3 * summary["steps"] == summary["frames_written"]
+    ids = [m.arbitration_id for m in out]
+    assert ids == [0x3A0, 0x3A1, 0x3A2] * summary["steps"]
     for msg in out:
         assert msg.data[0] == compute_crc(msg.data, 0, CRC, msg.arbitration_id & 0xFF)
     states = [db.decode_message(m.arbitration_id, m.data) for m in out if m.arbitration_id == 0x3A0]

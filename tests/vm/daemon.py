@@ -15,7 +15,9 @@ import can
 from rollcan.gateway.stats import read_stats
 from tests.vm.canbus import CHANNEL, open_bus
 
-STATE_ID, WARNING_ID = 0x3A0, 0x3A1
+STATE_ID, WARNING_ID, ROAD_ID = 0x3A0, 0x3A1, 0x3A2
+OUTPUT_IDS = (STATE_ID, WARNING_ID, ROAD_ID)
+"""rollcan's frames on the project DBC: ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD."""
 
 
 @dataclass(frozen=True)
@@ -144,7 +146,5 @@ class Daemon:
 
 
 def outputs(frames: list[can.Message]) -> list[can.Message]:
-    """rollcan's own frames in a recording."""
-    return [
-        f for f in frames if not f.is_extended_id and f.arbitration_id in (STATE_ID, WARNING_ID)
-    ]
+    """rollcan's own frames in a recording (three a step)."""
+    return [f for f in frames if not f.is_extended_id and f.arbitration_id in OUTPUT_IDS]

@@ -31,7 +31,7 @@ from rollcan.gateway.config import load_config
 from rollcan.gateway.step import Gateway
 from tests.vm.canbus import CHANNEL, Candump, cansend, ip_link
 from tests.vm.compare import REACH, compare_with_replay
-from tests.vm.daemon import STATE_ID, WARNING_ID, Daemon, Health, outputs
+from tests.vm.daemon import ROAD_ID, STATE_ID, WARNING_ID, Daemon, Health, outputs
 from tests.vm.scenario import write_gateway_config, write_slowed_log
 
 RATE_HZ = 10.0
@@ -162,6 +162,7 @@ def test_outputs_carry_a_valid_crc_and_alive_counter(replay: Replay) -> None:
     for frame_id, counter in (
         (STATE_ID, "ROLLCAN_STATE_COUNTER"),
         (WARNING_ID, "ROLLCAN_WARNING_COUNTER"),
+        (ROAD_ID, "ROLLCAN_ROAD_COUNTER"),
     ):
         frames = [f for f in outputs(replay.recorded) if f.arbitration_id == frame_id]
         assert len(frames) > RATE_HZ * 3
@@ -245,7 +246,8 @@ def test_kernel_filters_keep_unrelated_traffic_from_the_daemon(
     }
     assert {can_id for _, can_id, _ in daemon_filters} == INPUT_IDS, receivers
     before = daemon.next_health()
-    unrelated = [["-I", "0C3"], ["-I", "3A2"], ["-I", "7FE"], ["-e", "-I", "000000C2"]]
+    # 0x3A3: beside rollcan's own IDs (0x3A0-0x3A2, which `outputs` counts as the daemon's)
+    unrelated = [["-I", "0C3"], ["-I", "3A3"], ["-I", "7FE"], ["-e", "-I", "000000C2"]]
     unrelated += [["-e", "-I", "1F0001A0"]]  # 29-bit IDs whose low 11 bits are mapped
     with Candump(workdir / "unrelated.candump.log") as dump:
         for args in unrelated:
@@ -316,7 +318,8 @@ def test_link_outage_leaves_the_daemon_running_and_is_flagged(
     assert warnings[0]["FaultBus"] == 1, "the first warning after the outage does not flag it"
     assert warnings[-1]["FaultBus"] == 0, "FaultBus still set long after the link came back"
     last_second = [f for f in resumed if f.timestamp > outage.up + AFTER_OUTAGE - 1.0]
-    assert len(last_second) >= 2 * RATE_HZ * 0.8, "not back to its rate after the outage"
+    # three frames a step: ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD
+    assert len(last_second) >= 3 * RATE_HZ * 0.8, "not back to its rate after the outage"
     assert outage.after.bus_errors > outage.before.bus_errors, "the outage was not counted"
 
 
