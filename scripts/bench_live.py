@@ -11,7 +11,7 @@ CPU is read per thread from /proc/self/task/<tid>/schedstat, so the daemon's sha
 + link thread; key "rx" in the JSON, the receive thread's name before the loop took over
 reception) is reported apart from the player's and the listener's. The virtual bus
 deep-copies each frame for every receiver in the *sender's* thread, so that cost lands on
-the player (input) and on the daemon's loop (its two output frames a step). Unlike
+the player (input) and on the daemon's loop (its three output frames a step). Unlike
 SocketCAN, the virtual bus filters in software: the daemon's drain takes every frame off
 its queue, mapped or not.
 

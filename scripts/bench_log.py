@@ -49,7 +49,7 @@ def unrelated_messages() -> list[Unrelated]:
     for count, rate in UNRELATED_GROUPS:
         for _ in range(count):
             extended = k % EXTENDED_EVERY == EXTENDED_EVERY - 1
-            frame_id = 0x18FF0000 + k if extended else 0x500 + 0x8 * k  # clear of 0x0C2..0x3A1
+            frame_id = 0x18FF0000 + k if extended else 0x500 + 0x8 * k  # clear of 0x0C2..0x3A2
             out.append(Unrelated(f"OTHER_{k:02d}", frame_id, extended, rate))
             k += 1
     return out

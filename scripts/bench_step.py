@@ -2,7 +2,7 @@
 
 Each rollcan estimator is set beside a filterpy KalmanFilter predict/update of the same
 size (states, measurements, one input), measured in the same run. The output encoding of
-a step (OutputEncoder.encode: the state and warning frames) is set beside the same
+a step (OutputEncoder.encode: the state, warning and road frames) is set beside the same
 encoder on cantools' Message.encode path.
 
 Usage (this section alone): .venv/bin/python scripts/bench_step.py
@@ -79,7 +79,7 @@ class _CantoolsEncoder(OutputEncoder):
 
 
 def encode_figures(bank: EstimatorBank, inputs: list[Inputs], repeats: int) -> list[Figure]:
-    """us per OutputEncoder.encode (2 frames) of the weave's States, rollcan vs cantools."""
+    """us per OutputEncoder.encode (3 frames) of the weave's States, rollcan vs cantools."""
     states = [bank.step(x, DT) for x in inputs]
     output = OutputConfig()
     db = load_database(output.dbc)

@@ -29,7 +29,8 @@ from rollcan.gateway.counts import Counts
 log = logging.getLogger(__name__)
 
 SEND_ERRORS_BEFORE_REOPEN = 50
-"""Consecutive failed sends (0.5 s at 100 Hz, two frames a step) before the bus is reopened.
+"""Consecutive failed sends (about 0.17 s at 100 Hz, three frames a step) before the bus
+is reopened.
 
 One failed send is usually a full TX queue (ENOBUFS) that clears by itself; a run of
 them means the interface is gone.
