@@ -325,6 +325,7 @@ class EstimatorBank:
         risk = self.rollover.assess(ay_index, out.phi, out.p, dt)
         out.ltr, out.time_to_rollover = risk.ltr, risk.time_to_rollover
         out.rollover_index, out.warning_level = risk.index, risk.level
+        out.wheel_lift = risk.wheel_lift
         self._last = out
         return out
 

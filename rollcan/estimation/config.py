@@ -130,6 +130,12 @@ class EstimatorConfig:
                 "ltr_caution < ltr_warning < ltr_critical must hold, got "
                 f"{self.ltr_caution}, {self.ltr_warning}, {self.ltr_critical}"
             )
+        if self.ltr_critical > 1.0:
+            raise ConfigError(
+                f"ltr_critical = {self.ltr_critical!r}: must be at most 1 (the rollover index "
+                "is bounded by the load transfer of a wheel lifting, 1: a higher threshold "
+                "is never reached)"
+            )
         if self.min_speed < max(MIN_SPEED_FLOOR, self.vx_quantum):
             raise ConfigError(
                 f"min_speed = {self.min_speed!r}: must be at least {MIN_SPEED_FLOOR} m/s and "

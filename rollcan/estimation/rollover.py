@@ -17,6 +17,13 @@ a_y is the true lateral acceleration, recovered from the accelerometer as
 a_y = a_y,m - g sin(phi) (cos(phi) ~ 1); phi'' comes from the 1-DOF roll model (the
 bank). |LTR| = 1 means an inner wheel lifts.
 
+After lift: the balance assumes both sides carry load. Once the inner tyres carry none,
+the load transfer stays at 1 whatever the balance says (a surplus moment rolls the whole
+vehicle about its outer tyres instead of moving more load), and the balance, which goes
+on growing past 1 with a_y and phi, says only that the wheels are off the ground. So the
+reported LTR and index are bounded to +-1, `wheel_lift` is set while the balance reaches
+|LTR| >= 1, and the time to rollover is 0 then.
+
 Prediction: the 1-DOF roll model, eq. (6), run ahead from the current (phi, p) with the
 measured a_y,m held, gives the roll, roll acceleration and so the LTR a moment ahead. A
 body rolling fast towards lift is braked by its suspension; extrapolating the roll rate
@@ -28,7 +35,7 @@ predicted |LTR| reaches 1, else infinite; predicted only once the load transfer 
 `ltr_caution` (before that no rollover is near, and the prediction costs the step time).
 
 The rollover index is the larger of |LTR| now and the |LTR| predicted `lookahead` seconds
-ahead; it carries the sign of the roll (+ = left turn).
+ahead, at most 1; it carries the sign of the roll (+ = left turn).
 """
 
 from __future__ import annotations
@@ -52,12 +59,14 @@ TTR_STEP = 0.05
 
 @dataclass(frozen=True, slots=True)
 class RolloverAssessment:
-    """One step's rollover figures: LTR (-), time to rollover (s), index (-), level."""
+    """One step's rollover figures: LTR (-, |LTR| <= 1), time to rollover (s), index (-,
+    |index| <= 1), level, and whether the inner wheels are estimated off the ground."""
 
     ltr: float
     time_to_rollover: float
     index: float
     level: WarningLevel
+    wheel_lift: bool = False
 
 
 def loaded_vehicle(
@@ -113,8 +122,9 @@ class RolloverMonitor:
         self._time = 0.0
 
     def ltr(self, ay: float, phi: float, roll_accel: float = 0.0) -> float:
-        """Load-transfer ratio for true lateral acceleration `ay` m/s^2, roll `phi` rad and
-        roll acceleration `roll_accel` rad/s^2."""
+        """Load-transfer ratio by the moment balance for true lateral acceleration `ay`
+        m/s^2, roll `phi` rad and roll acceleration `roll_accel` rad/s^2; not bounded:
+        beyond +-1 it says the inner wheels have lifted (`assess` reports +-1 then)."""
         return self._k_ay * ay + self._k_phi * math.sin(phi) - self._k_roll_accel * roll_accel
 
     def roll_accel(self, ay_m: float, phi: float, p: float) -> float:
@@ -143,20 +153,29 @@ class RolloverMonitor:
 
     def assess(self, ay_m: float, phi: float, p: float, dt: float) -> RolloverAssessment:
         """Index and level for this step from a_y,m (m/s^2, accelerometer bias removed),
-        phi (rad) and p (rad/s)."""
+        phi (rad) and p (rad/s). The LTR and the index are bounded to +-1: where the
+        moment balance goes beyond, the inner wheels are off the ground (`wheel_lift`)
+        and the time to rollover is 0."""
         self._time += dt
-        ltr_now = self.ltr(ay_m - G * math.sin(phi), phi, self.roll_accel(ay_m, phi, p))
+        balance = self.ltr(ay_m - G * math.sin(phi), phi, self.roll_accel(ay_m, phi, p))
+        lifted = abs(balance) >= 1.0
+        # bounded by comparisons that let a NaN through (min/max would hide it)
+        ltr_now = 1.0 if balance > 1.0 else -1.0 if balance < -1.0 else balance
         magnitude = abs(ltr_now)
-        if self._ahead is not None:
+        if self._ahead is not None and not lifted:
             magnitude = max(magnitude, abs(self.predicted_ltr(ay_m, phi, p, self._ahead)))
+        if magnitude > 1.0:
+            magnitude = 1.0
         sign = 1.0 if (phi if abs(phi) > 1e-6 else ltr_now) >= 0 else -1.0
         ttr = TTR_NOT_PREDICTED
-        if magnitude >= self.config.ltr_caution:
+        if lifted:
+            ttr = 0.0
+        elif magnitude >= self.config.ltr_caution:
             ttr = self.time_to_rollover(ay_m, phi, p, ltr_now)
         # A short time to rollover counts only once the load transfer is substantial.
         urgent = ttr <= self.config.ttr_critical and abs(ltr_now) >= self.config.ltr_caution
         self.level = self._update_level(magnitude, urgent)
-        return RolloverAssessment(ltr_now, ttr, sign * magnitude, self.level)
+        return RolloverAssessment(ltr_now, ttr, sign * magnitude, self.level, lifted)
 
     def _raw_level(self, magnitude: float, urgent: bool, margin: float) -> WarningLevel:
         """The highest level whose threshold (less `margin`) `magnitude` reaches."""

@@ -162,9 +162,14 @@ class States:
     vy_valid: bool = False
     vx_valid: bool = False
     ltr: float = 0.0
+    """The load-transfer ratio, + left turn, |ltr| <= 1 (rollcan.estimation.rollover)."""
     time_to_rollover: float = math.inf
     rollover_index: float = 0.0
+    """The signed rollover index, |rollover_index| <= 1."""
     warning_level: WarningLevel = WarningLevel.NONE
+    wheel_lift: bool = False
+    """The estimated load transfer has reached +-1: the inner wheels are estimated off the
+    ground (ltr and rollover_index are +-1 and time_to_rollover 0 then)."""
     used: Input = NO_INPUTS
     """The inputs that were usable and used this step."""
     frozen: Input = NO_INPUTS

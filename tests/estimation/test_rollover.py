@@ -125,3 +125,67 @@ def test_roll_on_its_way_to_lift_raises_the_index_ahead_of_the_ltr():
     assert rolling.index > settled.index
     assert abs(rolling.index) > abs(rolling.ltr)
     assert rolling.time_to_rollover < 1.0
+
+
+def _balance(m: RolloverMonitor, ay_m: float, phi: float, p: float) -> float:
+    """The moment balance's LTR at this state, unbounded."""
+    return m.ltr(ay_m - G * math.sin(phi), phi, m.roll_accel(ay_m, phi, p))
+
+
+def test_past_lift_the_ltr_and_index_stay_at_one_and_the_wheels_are_off_the_ground():
+    m = RolloverMonitor(VEHICLE, EstimatorConfig())
+    for target in (1.01, 1.2, 2.0, 2.9):  # a_y,m up to 30 m/s^2
+        ay, phi = steady_turn(m, target)
+        assert _balance(m, ay, phi, 0.0) >= target - 1e-9  # the balance is past lift
+        for sign in (1.0, -1.0):
+            risk = m.assess(sign * ay, sign * phi, 0.0, DT)
+            assert (risk.ltr, risk.index) == (sign * 1.0, sign * 1.0), target
+            assert risk.wheel_lift, target
+            assert risk.time_to_rollover == 0.0
+            assert risk.level is WarningLevel.CRITICAL
+    # rolling out fast towards the outside, far past lift: still bounded
+    ay, phi = steady_turn(m, 3.0)
+    risk = m.assess(ay, 1.5 * phi, 2.0, DT)
+    assert abs(risk.index) <= 1.0 and abs(risk.ltr) <= 1.0 and risk.wheel_lift
+
+
+def test_below_lift_no_wheel_is_off_the_ground():
+    m = RolloverMonitor(VEHICLE, EstimatorConfig())
+    ay, phi = steady_turn(m, 0.97)
+    risk = m.assess(ay, phi, 0.0, DT)
+    assert risk.ltr == pytest.approx(0.97, abs=1e-6)
+    assert not risk.wheel_lift and risk.time_to_rollover > 0.0
+
+
+def test_a_lift_predicted_ahead_bounds_the_index_without_lifting_the_wheels_now():
+    m = RolloverMonitor(VEHICLE, EstimatorConfig())
+    # The body upright and a_y,m stepping up: the roll is still to come, so the balance
+    # now is below 1 (the roll acceleration takes load transfer) while the one predicted
+    # lookahead ahead is past it.
+    found = None
+    for k in range(1, 400):
+        ay = 0.05 * k
+        ahead = m.predicted_ltr(ay, 0.0, 0.0, m._ahead)
+        if _balance(m, ay, 0.0, 0.0) < 1.0 < ahead:
+            found = ay
+            break
+    assert found is not None
+    m.reset()
+    risk = m.assess(found, 0.0, 0.0, DT)
+    assert risk.index == 1.0 and not risk.wheel_lift and risk.ltr < 1.0
+
+
+def test_wheel_lift_clears_when_the_balance_drops_below_one_and_the_level_holds():
+    m = RolloverMonitor(VEHICLE, EstimatorConfig())
+    assert m.assess(*steady_turn(m, 1.5), 0.0, DT).wheel_lift
+    after = m.assess(*steady_turn(m, 0.5), 0.0, DT)
+    assert not after.wheel_lift and after.ltr == pytest.approx(0.5, abs=1e-6)
+    assert after.level is WarningLevel.CRITICAL  # held for warning_hold
+
+
+def test_a_critical_threshold_past_lift_is_refused():
+    from rollcan.estimation.config import ConfigError
+
+    EstimatorConfig(ltr_critical=1.0)
+    with pytest.raises(ConfigError, match=r"ltr_critical = 1\.2: must be at most 1"):
+        EstimatorConfig(ltr_critical=1.2)
