@@ -85,8 +85,18 @@ _FLOAT_COLUMNS = (
 """The States floats estimates.csv holds, in its order: each is the States attribute of
 the lower-cased name (E1_vy is States.e1_vy)."""
 
-ESTIMATE_COLUMNS = ("t", *_FLOAT_COLUMNS, "warning_level", "phi_source", "vy_source", "faults")
-"""Columns of estimates.csv: t in s (log time), angles rad, rates rad/s, speeds m/s."""
+ESTIMATE_COLUMNS = (
+    "t",
+    *_FLOAT_COLUMNS,
+    "warning_level",
+    "wheel_lift",
+    "phi_source",
+    "vy_source",
+    "faults",
+)
+"""Columns of estimates.csv: t in s (log time), angles rad, rates rad/s, speeds m/s; then
+the warning level (0-3), wheel_lift (1: the inner wheels estimated off the ground), the
+primary roll's and v_y's estimators by name, and the faulty inputs' bits."""
 
 _STATE_FIELDS = tuple(column.lower() for column in _FLOAT_COLUMNS)
 
@@ -104,7 +114,7 @@ def estimate_line(result: StepResult) -> str:
     s: States = result.states
     floats = ",".join(map(repr, map(float, _state_values(s))))
     return (
-        f"{float(result.now)!r},{floats},{int(s.warning_level)},"
+        f"{float(result.now)!r},{floats},{int(s.warning_level)},{int(s.wheel_lift)},"
         f"{s.phi_source.name},{s.vy_source.name},{int(result.faults)}\r\n"
     )
 

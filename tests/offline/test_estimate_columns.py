@@ -13,8 +13,9 @@ from rollcan.offline.replay import ESTIMATE_COLUMNS, estimate_line
 def test_every_float_column_is_a_states_float_and_a_line_has_every_column() -> None:
     fields = {f.name for f in dataclasses.fields(States)}
     assert ESTIMATE_COLUMNS[0] == "t"
-    assert ESTIMATE_COLUMNS[-4:] == ("warning_level", "phi_source", "vy_source", "faults")
-    for column in ESTIMATE_COLUMNS[1:-4]:
+    tail = ("warning_level", "wheel_lift", "phi_source", "vy_source", "faults")
+    assert ESTIMATE_COLUMNS[-5:] == tail
+    for column in ESTIMATE_COLUMNS[1:-5]:
         assert column.lower() in fields, column
         assert isinstance(getattr(States(), column.lower()), float), column
     assert len(set(ESTIMATE_COLUMNS)) == len(ESTIMATE_COLUMNS)

@@ -131,12 +131,14 @@ def test_estimate_lines_are_what_csv_writes():
             value = float(rng.normal(0, 10.0 ** rng.integers(-8, 8)))
             setattr(states, name, specials[k % len(specials)] if k % 3 == 0 else value)
         states.warning_level = WarningLevel(k % 4)
+        states.wheel_lift = k % 5 == 0
         states.phi_source, states.vy_source = Estimator(k % 9), Estimator((k + 4) % 9)
         result = StepResult(1.7e9 + k / 100, 0.01, Inputs(), states, Input(k % 512))
         buffer = io.StringIO()
         row = [result.now]
-        row += [float(getattr(states, c.lower())) for c in ESTIMATE_COLUMNS[1:-4]]
-        row += [int(states.warning_level), states.phi_source.name, states.vy_source.name]
+        row += [float(getattr(states, c.lower())) for c in ESTIMATE_COLUMNS[1:-5]]
+        row += [int(states.warning_level), int(states.wheel_lift)]
+        row += [states.phi_source.name, states.vy_source.name]
         csv.writer(buffer).writerow([*row, int(result.faults)])
         assert estimate_line(result) == buffer.getvalue()
 
