@@ -58,7 +58,12 @@ FAULT_SIGNALS: dict[Input, str] = {
 _FAULT_BITS = tuple((int(flag), name) for flag, name in FAULT_SIGNALS.items())
 ROLL_ADAPTED = 1 << 16
 ADAPTATION_FAULT = 1 << 17
-STATE_FLAGS = ((ROLL_ADAPTED, "RollModelAdapted"), (ADAPTATION_FAULT, "AdaptationFault"))
+WHEEL_LIFT = 1 << 18
+STATE_FLAGS = (
+    (ROLL_ADAPTED, "RollModelAdapted"),
+    (ADAPTATION_FAULT, "AdaptationFault"),
+    (WHEEL_LIFT, "WheelLift"),
+)
 """One-bit signals of the warning frame from the estimator's state, beside the fault bits
 (sent where the output DBC's warning message has them)."""
 
@@ -507,6 +512,8 @@ class OutputEncoder:
             flags |= ROLL_ADAPTED
         if states.adaptation_fault:
             flags |= ADAPTATION_FAULT
+        if states.wheel_lift:
+            flags |= WHEEL_LIFT
         warning = self.warning.frame((index, ttr), ints, flags, now)
         if self.road is None:
             return [state, warning]

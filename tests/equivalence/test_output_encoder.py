@@ -80,6 +80,9 @@ def _states(rng: random.Random) -> States:
         bank_valid=rng.random() < 0.8,
         grade_valid=rng.random() < 0.8,
         bank_confounded=rng.random() < 0.3,
+        roll_adapted=rng.random() < 0.3,
+        adaptation_fault=rng.random() < 0.1,
+        wheel_lift=rng.random() < 0.2,
     )
 
 
@@ -423,6 +426,30 @@ def test_road_frame_signs_and_scaling():
             assert getattr(absolute, attr) == getattr(state, attr), attr
     bank = db.get_message_by_name("ROLLCAN_ROAD").get_signal_by_name("RoadBank")
     assert bank.scale <= 0.01 and bank.minimum <= -30 and bank.maximum >= 30 and bank.is_signed
+
+
+def test_warning_frame_state_bits_decode_to_the_states_they_came_from():
+    """WheelLift, RollModelAdapted and AdaptationFault, decoded by cantools, are the
+    States' bits; WheelLift sits in bit 56, clear of every other warning signal."""
+    config = load_config(None)
+    db = load_database(config.output.dbc)
+    warning = db.get_message_by_name("ROLLCAN_WARNING")
+    lift = warning.get_signal_by_name("WheelLift")
+    assert (lift.start, lift.length, lift.byte_order) == (56, 1, "little_endian")
+    assert "off the ground" in (lift.comment or "")
+    fast = OutputEncoder(db, config.output, Counts())
+    assert isinstance(fast.warning, encoder_module._PackedOutput)
+    rng = random.Random(11)
+    seen = set()
+    for k in range(2000):
+        states = _states(rng)
+        frame = fast.encode(states, Input(rng.randrange(int(ALL_INPUTS) + 1)), False, k * 0.01)[1]
+        decoded = db.decode_message(warning.frame_id, frame.data, decode_choices=False)
+        bits = (states.wheel_lift, states.roll_adapted, states.adaptation_fault)
+        names = ("WheelLift", "RollModelAdapted", "AdaptationFault")
+        assert tuple(bool(decoded[n]) for n in names) == bits, (k, states)
+        seen.add(bits)
+    assert len(seen) == 8  # every combination went out
 
 
 def test_a_dbc_without_the_road_message_gets_two_frames():
