@@ -46,10 +46,13 @@ def test_replay_writes_estimates_output_and_summary(fishhook, tmp_path):
         summary["frames_decoded"] + summary["frames_ignored"] + rejected + summary["error_frames"]
     )
     assert summary["frames_read"] > 1000 and rejected == 0
-    # The output log holds two CRC-protected frames per step that decode with cantools.
+    # The output log holds three CRC-protected frames per step (ROLLCAN_STATE,
+    # ROLLCAN_WARNING, ROLLCAN_ROAD) that decode with cantools.
     db = cantools.database.load_file(project_dbc_path())
     out = list(can.LogReader(tmp_path / "output.log"))
-    assert len(out) == 2 * summary["steps"] == summary["frames_written"]
+    assert len(out) == 3 * summary["steps"] == summary["frames_written"]
+    ids = [m.arbitration_id for m in out]
+    assert ids == [0x3A0, 0x3A1, 0x3A2] * summary["steps"]
     for msg in out:
         assert msg.data[0] == compute_crc(msg.data, 0, CRC, msg.arbitration_id & 0xFF)
     states = [db.decode_message(m.arbitration_id, m.data) for m in out if m.arbitration_id == 0x3A0]
@@ -128,12 +131,14 @@ def test_estimate_lines_are_what_csv_writes():
             value = float(rng.normal(0, 10.0 ** rng.integers(-8, 8)))
             setattr(states, name, specials[k % len(specials)] if k % 3 == 0 else value)
         states.warning_level = WarningLevel(k % 4)
+        states.wheel_lift = k % 5 == 0
         states.phi_source, states.vy_source = Estimator(k % 9), Estimator((k + 4) % 9)
         result = StepResult(1.7e9 + k / 100, 0.01, Inputs(), states, Input(k % 512))
         buffer = io.StringIO()
         row = [result.now]
-        row += [float(getattr(states, c.lower())) for c in ESTIMATE_COLUMNS[1:-4]]
-        row += [int(states.warning_level), states.phi_source.name, states.vy_source.name]
+        row += [float(getattr(states, c.lower())) for c in ESTIMATE_COLUMNS[1:-5]]
+        row += [int(states.warning_level), int(states.wheel_lift)]
+        row += [states.phi_source.name, states.vy_source.name]
         csv.writer(buffer).writerow([*row, int(result.faults)])
         assert estimate_line(result) == buffer.getvalue()
 
