@@ -19,8 +19,8 @@ from tests.gateway.scenario import left_turn, synthesise
 
 @pytest.mark.parametrize("road_tilt", [False, True])
 def test_every_step_sends_the_road_frame_with_its_states(project_config, road_tilt) -> None:
-    """With [estimator] road_tilt off (the default) the frame goes out all the same: bank
-    and grade 0 and not valid, RollAngleAbs = RollAngle."""
+    """With [estimator] road_tilt off the frame goes out all the same: bank and grade 0
+    and not valid, RollAngleAbs = RollAngle."""
     estimator = dataclasses.replace(project_config.estimator, road_tilt=road_tilt)
     config = dataclasses.replace(project_config, estimator=estimator)
     db = load_database(config.output.dbc)

@@ -26,7 +26,7 @@ from rollcan.sim.scenarios import ScenarioFiles, run_scenario, write_scenario
 
 WARNING_ID = 0x3A1
 ROAD_TILT = (False, True)
-"""Both settings of [estimator] road_tilt (its default may change)."""
+"""Both settings of [estimator] road_tilt (on by default)."""
 
 
 @pytest.fixture(scope="module")
