@@ -162,6 +162,7 @@ class RollAdaptation:
         """Forget everything learnt."""
         # R: sum of phi phi' (packed 3x3), r: sum of phi y, yy: sum of y^2, weight: sum of 1
         self.sums = [0.0] * 10 + [0.0]
+        self._carried = False  # restored from a run that had learnt long enough
         self.dt = 0.01
         """s, the step the sums were taken at (their noise terms depend on it)."""
         self.frozen: str | None = "starting"
@@ -288,7 +289,7 @@ class RollAdaptation:
         """The model the sums determine, None while they do not."""
         s, dt = self.sums, self.dt
         n = s[10]
-        if n * dt < MIN_LEARNT:
+        if n * dt < MIN_LEARNT and not self._carried:
             return None
         R = np.array([[s[0], s[1], s[2]], [s[1], s[3], s[4]], [s[2], s[4], s[5]]])
         r = np.array(s[6:9])
@@ -325,8 +326,9 @@ class RollAdaptation:
         """What to keep across restarts: the learnt sums (plain floats)."""
         return {"sums": list(self.sums), "dt": self.dt}
 
-    def restore(self, state: dict[str, object]) -> None:
-        """Continue from `state()` of an earlier run (ValueError if it is not one)."""
+    def restore(self, state: dict[str, object], weight: float = 1.0) -> None:
+        """Continue from `state()` of an earlier run (ValueError if it is not one), its
+        evidence counted `weight` times (the estimate is the same, its uncertainty wider)."""
         sums = state.get("sums")
         if not (
             isinstance(sums, list)
@@ -338,8 +340,9 @@ class RollAdaptation:
         dt = state.get("dt")
         if not (isinstance(dt, int | float) and 0 < dt <= 1.0):
             raise ValueError("adaptation state: 'dt' must be a step in s, 0 < dt <= 1")
-        self.sums = [float(v) for v in sums]
         self.dt = float(dt)
+        self._carried = float(sums[10]) * self.dt >= MIN_LEARNT
+        self.sums = [weight * float(v) for v in sums]
 
 
 MODEL_ERROR = (0.01, 0.06, 0.10)

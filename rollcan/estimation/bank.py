@@ -167,9 +167,12 @@ class EstimatorBank:
             state["unloaded_gain"] = self.unloaded.gain
         return state
 
-    def restore_adaptation(self, state: dict[str, object]) -> None:
+    def restore_adaptation(self, state: dict[str, object], new_drive: bool = True) -> None:
         """Start from what an earlier run learnt: ValueError, in one line, if `state` is not
-        that or its biases are beyond `bias_limits` (nothing of it is taken then)."""
+        that or its biases are beyond `bias_limits` (nothing of it is taken then). From a
+        `new_drive` (a standstill since), the roll regression's evidence counts
+        `adapt_carry_over` of its weight: the estimate is the same, but a load put on since
+        moves it within the drive."""
         numbers = ("gyro_bias", "gyro_bias_var", "accel_bias", "accel_bias_var")
         values = [state.get(k) for k in numbers]
         if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in values):
@@ -200,15 +203,15 @@ class EstimatorBank:
                     f"adaptation state: unloaded_gain = {unloaded!r} is not this car's roll "
                     f"gain: outside {lo:g}-{hi:g} x the vehicle file's {gain:.4g} rad/(m/s^2)"
                 )
-        self._restore(state)
+        self._restore(state, self.config.adapt_carry_over if new_drive else 1.0)
 
-    def _restore(self, state: dict[str, object]) -> None:
+    def _restore(self, state: dict[str, object], weight: float = 1.0) -> None:
         gyro, gyro_var, accel, accel_var = (
             float(state[k])  # type: ignore[arg-type]
             for k in ("gyro_bias", "gyro_bias_var", "accel_bias", "accel_bias_var")
         )
         if self.adaptation is not None and isinstance(state.get("roll"), dict):
-            self.adaptation.restore(state["roll"])  # type: ignore[arg-type]
+            self.adaptation.restore(state["roll"], weight)  # type: ignore[arg-type]
         unloaded = state.get("unloaded_gain")
         if isinstance(unloaded, int | float):
             self.unloaded.gain = float(unloaded)

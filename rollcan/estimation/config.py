@@ -91,6 +91,9 @@ class EstimatorConfig:
     road_tilt: bool = True
     adapt_bandwidth: float = 3.0  # Hz, the regression's low-pass
     adapt_memory: float = 120.0  # s of learning (excited driving) the estimate remembers
+    # share of an earlier run's learning a new one starts with (a state file): a load may
+    # have been put on at the standstill between them
+    adapt_carry_over: float = 0.05
     adapt_apply_interval: float = 5.0  # s between switches of the coefficients in use
     adapt_configured_rel_std: float | None = None
     """Relative uncertainty of the vehicle file's roll model, which the adapted one must
@@ -158,6 +161,11 @@ class EstimatorConfig:
         ):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
+        if not 0.0 < self.adapt_carry_over <= 1.0:
+            raise ConfigError(
+                f"adapt_carry_over = {self.adapt_carry_over!r}: must be > 0 and <= 1 (a share "
+                "of what an earlier run learnt)"
+            )
         if not 0.0 <= self.straight_cross_slope <= 10.0 * _DEG:
             raise ConfigError(
                 f"straight_cross_slope = {self.straight_cross_slope!r}: must be 0-10 deg in rad "

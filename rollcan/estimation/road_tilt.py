@@ -62,13 +62,26 @@ class YawGyroBias:
     over `tau` s while both are trustworthy (moving, no hard braking or cornering). The
     estimate is held within +-`limit` rad/s: a larger disagreement is not a gyro's bias (a
     wheel-speed fault, or a tyre of another size) and must not be taken out of the gyro.
+    It is used once it has `min_evidence` s behind it: a drive's first seconds are often
+    the start of a manoeuvre, where one uncorrected bias of another sensor (the
+    accelerometer's, learnt over minutes) is then met by a corrected one.
+
+    Not modelled: a rolling-radius difference between left and right tyres (pressure,
+    wear) reads as a yaw rate proportional to speed (0.1 % is 0.76 deg/s at 20 m/s on a
+    1.5 m track) and is taken for bias up to `limit`. The simulator's tyres have none.
     """
 
     def __init__(
-        self, track: float, tau: float = 20.0, min_speed: float = 5.0, limit: float = 0.05
+        self,
+        track: float,
+        tau: float = 20.0,
+        min_speed: float = 5.0,
+        limit: float = 0.05,
+        min_evidence: float = 5.0,
     ) -> None:
         self.track = track
         self.limit = limit
+        self.min_evidence = min_evidence
         self.filter = LowPass(tau)
         self.min_speed = min_speed
         self.seconds = 0.0
@@ -101,6 +114,8 @@ class YawGyroBias:
 
     @property
     def bias(self) -> float:
+        if self.seconds < self.min_evidence:
+            return 0.0
         return min(self.limit, max(-self.limit, self.filter.y))
 
 

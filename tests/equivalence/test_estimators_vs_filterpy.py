@@ -18,7 +18,7 @@ from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.speed import SpeedFilter
 from rollcan.estimation.yaw_roll_kf import YawRollKF
-from rollcan.vehicle import VehicleParams
+from rollcan.vehicle import G, VehicleParams
 
 VEHICLE, CONFIG, DT, STEPS = VehicleParams(), EstimatorConfig(), 0.01, 2000
 
@@ -88,6 +88,9 @@ def test_e5_matches_filterpy_with_gyro_and_straight_updates():
     e5 = RollBiasKF(VEHICLE.roll_coefficients(), CONFIG)
     ref = _reference(np.zeros(4), e5._P0)
     r_straight = CONFIG.sigma_ay**2 + CONFIG.straight_ay_sigma**2
+    if CONFIG.road_tilt:  # a cross slope that stays: one error for its time, not per step
+        slope = (G * math.sin(CONFIG.straight_cross_slope)) ** 2
+        r_straight += slope * CONFIG.straight_cross_slope_time / DT
     for k in range(STEPS):
         ay = 0.05 + (3.0 * math.sin(k / 60.0) if k % 400 > 200 else 0.0) + rng.normal(0, 0.08)
         p_m = 0.003 + rng.normal(0.0, 0.003) if k % 4 else None

@@ -184,7 +184,13 @@ def test_the_bank_switches_to_the_adapted_model_and_keeps_it_across_a_restart():
     fresh = EstimatorBank(vehicle, CONFIG)
     fresh.restore_adaptation(state)
     assert fresh.roll_choice.adapted == (True, True, True)
-    assert fresh.adaptation.estimate() == bank.adaptation.estimate()
+    # the same estimate, its evidence carried over at a share of its weight: a new drive
+    learnt, carried = bank.adaptation.estimate(), fresh.adaptation.estimate()
+    wider = CONFIG.adapt_carry_over**-0.5
+    assert (carried.gain, carried.w_n, carried.zeta) == pytest.approx(
+        (learnt.gain, learnt.w_n, learnt.zeta), rel=1e-9
+    )
+    assert carried.rel_std == pytest.approx(tuple(wider * r for r in learnt.rel_std), rel=1e-9)
     assert roll_parameters(fresh.e5.coefficients)[0] == pytest.approx(gain, rel=0.005)
     with pytest.raises(ValueError):
         fresh.restore_adaptation({"gyro_bias": "x"})
@@ -204,7 +210,7 @@ def test_reset_restarts_the_estimators_and_keeps_what_was_learnt():
     assert bank.last == States()  # the step state is gone
     assert bank.adaptation_state() == learnt and bank.roll_choice.adapted == choice.adapted
     fresh = EstimatorBank(vehicle, CONFIG)
-    fresh.restore_adaptation(learnt)
+    fresh.restore_adaptation(learnt, new_drive=False)  # the same drive: all of it counts
     assert fresh.roll_choice == bank.roll_choice  # chosen on what was learnt up to the reset
     for a, p, f in zip(ay_m[:500], p_m[:500], phi[:500], strict=True):
         assert bank.step(turning(a, p, f), DT) == fresh.step(turning(a, p, f), DT)

@@ -10,7 +10,7 @@ import threading
 import pytest
 
 from rollcan.cli import main
-from rollcan.estimation import EstimatorBank
+from rollcan.estimation import EstimatorBank, EstimatorConfig
 from rollcan.gateway.adapted_state import (
     default_state_path,
     load_state,
@@ -102,7 +102,10 @@ def test_the_daemon_starts_from_the_state_file_and_saves_it_at_stop(
     try:
         assert daemon.running.wait(5.0)
         assert daemon.gateway.bank.e5.kf.x[2] == pytest.approx(learnt["gyro_bias"])
-        assert daemon.gateway.bank.adaptation.sums[:10] == learnt["roll"]["sums"][:10]
+        carried = project_config.estimator.adapt_carry_over  # a load may have changed
+        assert daemon.gateway.bank.adaptation.sums == pytest.approx(
+            [carried * v for v in learnt["roll"]["sums"]]
+        )
         play(channel, synthesise(project_config, left_turn, 1.0))
     finally:
         daemon.stop()
@@ -132,7 +135,9 @@ def test_replay_warms_the_state_and_a_second_replay_starts_from_it(tmp_path, cap
     summary = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert summary["roll_model"]["state_loaded"] is True
     second = load_state(state, VehicleParams())
-    assert second["roll"]["sums"][10] > first["roll"]["sums"][10] * 1.5  # learnt on
+    # a share of the first run carried over (a load may have changed), then learnt on
+    carried = first["roll"]["sums"][10] * EstimatorConfig().adapt_carry_over
+    assert second["roll"]["sums"][10] > carried + 0.5 * first["roll"]["sums"][10]
 
 
 def test_a_stats_style_check_config_line_names_the_adaptation(tmp_path, capsys):

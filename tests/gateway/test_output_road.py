@@ -25,7 +25,8 @@ def test_every_step_sends_the_road_frame_with_its_states(project_config, road_ti
     config = dataclasses.replace(project_config, estimator=estimator)
     db = load_database(config.output.dbc)
     road = db.get_message_by_name("ROLLCAN_ROAD")
-    frames = synthesise(config, left_turn, 1.5)
+    # 3 s: the bank is read only after 1 s of steady driving (the steering ramps in for 1 s)
+    frames = synthesise(config, left_turn, 3.0)
     results = list(run_frames(Gateway(config), frames))
     tilt = [(r.states.bank, r.states.grade_valid, r.states.bank_confounded) for r in results]
     if road_tilt:  # something to compare: a bank read, a grade valid, confounded steps
@@ -34,7 +35,7 @@ def test_every_step_sends_the_road_frame_with_its_states(project_config, road_ti
     else:
         assert not any(any(x) for x in tilt)
         assert all(r.states.phi_abs == r.states.phi for r in results)
-    assert len(results) == 150
+    assert len(results) == 300
     for k, result in enumerate(results):
         ids = [f.arbitration_id for f in result.frames]
         assert ids == [928, 929, road.frame_id]
