@@ -62,6 +62,8 @@ class RoadRow:
     vx_rms: float
     level: int
     true_ltr_peak: float
+    true_bank_rms: float
+    """deg: the truth's bank, RMS after `SKIP` (what reading no bank at all would miss)."""
 
     def misses(self) -> list[str]:
         """The targets this row misses, each with its figure and limit."""
@@ -75,7 +77,7 @@ class RoadRow:
 
 def _row(
     vehicle: int, vehicle_file: str, sensors: str, scenario: str, ev: Evaluation, level: int,
-    ltr_peak: float,
+    ltr_peak: float, bank_rms: float,
 ) -> RoadRow:  # fmt: skip
     def fig(column: str) -> tuple[float, float]:
         f = ev.figure(column)
@@ -83,8 +85,9 @@ def _row(
 
     vy, phi, bank = fig("vy"), fig("phi"), fig("bank")
     return RoadRow(
-        vehicle, vehicle_file, sensors, scenario, *vy, *phi, *bank, fig("vx")[0], level, ltr_peak
-    )
+        vehicle, vehicle_file, sensors, scenario, *vy, *phi, *bank, fig("vx")[0], level,
+        ltr_peak, bank_rms,
+    )  # fmt: skip
 
 
 def run_road_study(
@@ -114,6 +117,8 @@ def run_road_study(
             write_truth_csv(truth, run.truth)
             columns = read_columns(truth)
             ltr_peak = float(np.max(np.abs(true_ltr(columns))))
+            after = columns["t"] >= columns["t"][0] + SKIP
+            bank_rms = float(np.degrees(np.sqrt(np.mean(columns["bank"][after] ** 2))))
             for sensors in sensor_sets:
                 tag = sensors.replace(" ", "-")
                 log_path = folder / f"{tag}.log"
@@ -128,7 +133,8 @@ def run_road_study(
                     estimates = replay_dir / "estimates.csv"
                     ev = evaluate(estimates, truth, skip=SKIP, config=base.estimator)
                     level = int(read_columns(estimates)["warning_level"].max())
-                    rows.append(_row(vehicle, vehicle_file, sensors, scenario, ev, level, ltr_peak))
+                    figures = (ev, level, ltr_peak, bank_rms)
+                    rows.append(_row(vehicle, vehicle_file, sensors, scenario, *figures))
     return rows
 
 
@@ -136,14 +142,16 @@ def report(rows: list[RoadRow]) -> str:
     """docs/roads.md's figures: one table row per replay, then every miss."""
     lines = [
         "| vehicle | vehicle file | sensors | scenario | v_y RMS / max (m/s) | roll RMS / max "
-        "(deg) | bank RMS / max (deg) | v_x RMS (m/s) | level | true peak LTR |",
-        "|---|---|---|---|---:|---:|---:|---:|---:|---:|",
+        "(deg) | bank RMS / max (deg) | true bank RMS (deg) | v_x RMS (m/s) | level | true "
+        "peak LTR |",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(
             f"| {VEHICLE_NAMES[r.vehicle]} | {r.vehicle_file} | {r.sensors} | {r.scenario} | "
             f"{r.vy_rms:.3f} / {r.vy_max:.2f} | {r.phi_rms:.3f} / {r.phi_max:.2f} | "
-            f"{r.bank_rms:.2f} / {r.bank_max:.2f} | {r.vx_rms:.3f} | {r.level} | "
+            f"{r.bank_rms:.2f} / {r.bank_max:.2f} | {r.true_bank_rms:.2f} | {r.vx_rms:.3f} | "
+            f"{r.level} | "
             f"{r.true_ltr_peak:.2f} |"
         )
     misses = [(r, m) for r in rows for m in r.misses()]
