@@ -13,7 +13,10 @@ driven by a_y,m (it follows the tyre forces, which the bank does not change). Th
 bias, times v_x, would read as bank (0.3 deg/s at 22 m/s is 0.7 deg), so `YawGyroBias`
 learns it against the yaw rate of the wheel speeds. The residual is low-passed and is
 believed only where the models hold: above a speed, inside the linear range, with the
-steering steady; elsewhere the bank is held and flagged.
+steering steady and the car settled; elsewhere the bank is held and flagged. A roll gyro
+reads the road's roll rate as well as the body's: `RoadRollRate` finds it as what the gyro
+shows beyond the 1-DOF model in quasi-steady driving, the estimators take it out of the
+gyro, and `RoadBank` integrates it between the residual's corrections.
 
 What the accelerometer alone cannot tell apart: a constant bank from a constant sensor
 bias (both offset a_y,m by a constant), and, in a turn, a bank from an error of the roll
