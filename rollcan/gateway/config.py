@@ -277,6 +277,7 @@ def config_from_dict(data: dict[str, Any], source: str, base_dir: Path) -> Gatew
     output_bus = None
     if "output_bus" in data:
         output_bus = _bus(data["output_bus"], source, "output_bus", fd_used)
+    _check_own_frames(output, output_db, inputs, db, bus, output_bus, source)
     stats_file, prometheus_file = paths_from_config(data, base_dir, source)
     return GatewayConfig(
         source=source,
@@ -302,13 +303,98 @@ def _is_fd(message: Message) -> bool:
 
 
 def with_bus(config: GatewayConfig, **overrides: Any) -> GatewayConfig:
-    """A copy with some [bus] values replaced (command-line overrides); None keeps a value."""
+    """A copy with some [bus] values replaced (command-line overrides); None keeps a value.
+
+    An interface or channel that puts [bus] where [output_bus] is gets the check of
+    `config_from_dict` again: the output IDs must not be mapped inputs there either."""
     changes = {k: v for k, v in overrides.items() if v is not None}
     if "interface" in changes:
         check_interface(changes["interface"], "--interface")
     if "interface" in changes or "channel" in changes:
         changes["origin"] = "command line"
-    return replace(config, bus=replace(config.bus, **changes))
+    bus = replace(config.bus, **changes)
+    if config.output_bus is not None and _same_bus(bus, config.output_bus):
+        _check_own_frames(
+            config.output,
+            load_database(config.output.dbc, f"{config.source}: output.dbc"),
+            config.inputs,
+            load_database(config.dbc, f"{config.source}: dbc"),
+            bus,
+            config.output_bus,
+            f"{config.source} (with --interface/--channel)",
+        )
+    return replace(config, bus=bus)
+
+
+def _same_bus(bus: BusConfig, other: BusConfig | None) -> bool:
+    """True if `other` (an [output_bus], None: none) is the bus `bus` is: the same
+    python-can interface and channel."""
+    return other is None or (
+        other.interface == bus.interface and str(other.channel) == str(bus.channel)
+    )
+
+
+def output_ids(output: OutputConfig, output_db: Database) -> list[tuple[str, str, int, bool]]:
+    """(key, message name, arbitration ID, extended) of the state and warning frames, as
+    rollcan.gateway.output_encoder sends them (J1939 keys applied)."""
+    from rollcan.gateway.output_encoder import j1939_id  # it imports this module
+
+    ids = []
+    for key, name, pgn in (
+        ("state_message", output.state_message, output.state_pgn),
+        ("warning_message", output.warning_message, output.warning_pgn),
+    ):
+        message = output_db.get_message_by_name(name)
+        frame_id, extended = message.frame_id, bool(message.is_extended_frame)
+        if output.j1939:
+            frame_id = j1939_id(frame_id, pgn, output.source_address, output.priority)
+            extended = True
+        ids.append((key, name, frame_id, extended))
+    return ids
+
+
+def _check_own_frames(
+    output: OutputConfig,
+    output_db: Database,
+    inputs: tuple[InputMapping, ...],
+    db: Database,
+    bus: BusConfig,
+    output_bus: BusConfig | None,
+    source: str,
+) -> None:
+    """ConfigError if an output frame, sent on the bus the inputs are read from, would be
+    taken for a mapped input message (by its ID, or a J1939 input's PGN and source
+    address, as rollcan.gateway.input_decoder matches them): the gateway would decode its
+    own frames as its inputs."""
+    from rollcan.gateway.message_state import j1939_pgn  # it imports this module
+
+    if not _same_bus(bus, output_bus):
+        return
+    where = "no [output_bus]: the outputs go on [bus]"
+    if output_bus is not None:
+        where = f"[output_bus] is [bus] ({bus.interface} channel {bus.channel})"
+    for key, name, frame_id, extended in output_ids(output, output_db):
+        for m in inputs:
+            message = db.get_message_by_name(m.message)
+            if m.j1939:
+                hit = (
+                    extended
+                    and j1939_pgn(frame_id) == j1939_pgn(message.frame_id)
+                    and m.source_address in (None, frame_id & 0xFF)
+                )
+                what = f"ID 0x{message.frame_id:X}, read as J1939 PGN 0x{j1939_pgn(frame_id):X}"
+                what += "" if m.source_address is None else f" from {m.source_address}"
+            else:
+                hit = (frame_id, extended) == (message.frame_id, bool(message.is_extended_frame))
+                what = f"ID 0x{message.frame_id:X}"
+            if hit:
+                raise ConfigError(
+                    f"{source}: output.{key} = {name!r} (ID 0x{frame_id:X}) collides with "
+                    f"inputs.{m.name}.message = {m.message!r} ({what}) "
+                    f"on the same bus ({where}): the gateway would decode its own frames "
+                    "as input; give the output message another ID, or send it on an "
+                    "[output_bus] of its own"
+                )
 
 
 def check_interface(name: str, where: str) -> None:
