@@ -27,6 +27,7 @@ starts a scheduler and workers on 127.0.0.1, to try a cluster run on one machine
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import hashlib
 import json
@@ -41,7 +42,7 @@ import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -492,6 +493,7 @@ def run_fleet(
         except LockedError as exc:
             raise FleetError(str(exc)) from None
         _refuse_inputs(out, tasks, config_path, estimates)
+        client = None if scheduler is None else held.enter_context(dask_client(scheduler))
         # A fleet.json left by an earlier run would claim logs this run may replace.
         for f in FLEET_FILES:
             (out / f).unlink(missing_ok=True)
@@ -503,8 +505,8 @@ def run_fleet(
                 on_entry(entry)
 
         args = (str(out.resolve()), config_path, key, estimates)
-        if scheduler is not None:
-            _on_dask(scheduler, tasks, args, done)
+        if client is not None:
+            _on_dask(client, tasks, args, done)
         else:
             _on_pool(min(workers or os.cpu_count() or 1, len(tasks)), tasks, args, done)
         summary = fleet_summary([e for e in entries if e is not None], key)
@@ -514,18 +516,66 @@ def run_fleet(
         return summary
 
 
+def connect_timeout() -> float:
+    """Dask's `distributed.comm.timeouts.connect` (30 s unless set, as by
+    DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=60s), in s."""
+    import dask.config
+    import dask.utils
+
+    value = dask.config.get("distributed.comm.timeouts.connect")
+    return float(dask.utils.parse_timedelta(value, default="s") or 0.0)
+
+
+def dask_client(address: str) -> Any:
+    """A `distributed.Client` of the scheduler at `address` (a context manager), or
+    FleetError within Dask's connect timeout (`connect_timeout`).
+
+    distributed's Client bounds the TCP connection by that timeout, but then waits for
+    the scheduler's handshake without one: a port that accepts and never speaks (not a
+    scheduler, a stalled one, a proxy with nothing behind it) hung the command for good.
+    So the handshake is made first, under the same timeout, by `distributed.comm.connect`,
+    in an event loop of its own (a thread: the caller may be running one).
+    """
+    distributed = needs("distributed")
+    timeout = connect_timeout()
+    args = distributed.Security().get_connection_args("client")
+
+    async def handshake() -> None:
+        comm = await distributed.comm.connect(address, timeout=timeout, **args)
+        await comm.close()
+
+    def probe() -> None:
+        asyncio.run(asyncio.wait_for(handshake(), timeout + 1.0))
+
+    try:
+        with ThreadPoolExecutor(1, thread_name_prefix="rollcan-dask-probe") as pool:
+            pool.submit(probe).result()
+    except TimeoutError:  # asyncio.wait_for's (the built-in, since Python 3.11)
+        raise FleetError(
+            f"the Dask scheduler at {address} did not answer within {timeout:g} s: something "
+            "accepts connections there but does not speak Dask's protocol (the wait is "
+            "Dask's distributed.comm.timeouts.connect, as "
+            "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=60s)"
+        ) from None
+    except (OSError, ValueError) as exc:  # refused, unresolvable, a bad address
+        raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    try:
+        return distributed.Client(address, timeout=timeout)
+    except (OSError, ValueError) as exc:
+        raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+
+
 def _on_dask(
-    scheduler: str, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
+    client: Any, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
 ) -> None:
     distributed = needs("distributed")
-    with distributed.Client(scheduler) as client:
-        futures = {
-            client.submit(replay_one, log, name, *args, pure=False): i
-            for i, (log, name) in enumerate(tasks)
-        }
-        for future in distributed.as_completed(futures):
-            i = futures[future]
-            done(i, _result(future, *tasks[i]))
+    futures = {
+        client.submit(replay_one, log, name, *args, pure=False): i
+        for i, (log, name) in enumerate(tasks)
+    }
+    for future in distributed.as_completed(futures):
+        i = futures[future]
+        done(i, _result(future, *tasks[i]))
 
 
 _started: Any = None

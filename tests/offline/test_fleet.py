@@ -3,9 +3,17 @@ with two `dask worker` processes on 127.0.0.1, all giving the same fleet.json.""
 
 from __future__ import annotations
 
+import contextlib
 import gzip
 import json
+import os
 import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pyarrow.parquet as pq
@@ -14,6 +22,8 @@ import pytest
 from rollcan.cli import main
 from rollcan.offline.fleet import ENTRY_FILE, dask_processes, expand, names
 from rollcan.sim.scenarios import generate
+
+ROOT = Path(__file__).parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -150,6 +160,79 @@ def test_a_dask_scheduler_and_two_workers_give_the_same_summary(logs, tmp_path, 
         code, _ = fleet([*map(str, logs), "-o", str(out), "--scheduler", address], capsys)
     assert code == 1
     _same_fleet(out, local)
+
+
+@contextlib.contextmanager
+def _silent_port() -> Iterator[str]:
+    """tcp://127.0.0.1:PORT of a server that accepts every connection and never speaks."""
+    server = socket.create_server(("127.0.0.1", 0))
+    held: list[socket.socket] = []
+
+    def accept() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                held.append(server.accept()[0])
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    try:
+        yield f"tcp://127.0.0.1:{server.getsockname()[1]}"
+    finally:
+        server.close()
+        for conn in held:
+            conn.close()
+
+
+def _replay_on(address: str, logs, out: Path, timeout: str | None) -> tuple[int, str, float]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT", None)
+    if timeout is not None:
+        env["DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT"] = timeout
+    command = ["replay", *map(str, logs[1:]), "-o", str(out), "--scheduler", address]
+    start = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, "-m", "rollcan", *command],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+    return proc.returncode, proc.stderr, time.monotonic() - start
+
+
+def test_a_port_that_accepts_and_never_speaks_is_an_error_within_the_timeout(logs, tmp_path):
+    """It hung for good: distributed's Client waits for the scheduler's handshake without a
+    timeout. Now one line within Dask's connect timeout (here 3 s), and OUT as it was."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "fleet.json").write_text("{}\n")  # a fleet.json of a run before
+    with _silent_port() as address:
+        code, err, took = _replay_on(address, logs, out, "3s")
+    assert code == 2, err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert f"error: the Dask scheduler at {address} did not answer within 3 s" in err
+    assert "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT" in err
+    assert took < 20.0
+    assert (out / "fleet.json").read_text() == "{}\n"
+    assert sorted(p.name for p in out.iterdir()) == ["fleet.json"]  # and no log begun
+
+
+@pytest.mark.slow  # Dask's default connect timeout: 30 s
+def test_a_silent_port_is_an_error_within_dasks_default_connect_timeout(logs, tmp_path):
+    with _silent_port() as address:
+        code, err, took = _replay_on(address, logs, tmp_path / "out", None)
+    assert code == 2, err
+    assert "did not answer within 30 s" in err
+    assert took < 60.0
+
+
+def test_a_refused_port_is_one_line(logs, tmp_path):
+    with socket.create_server(("127.0.0.1", 0)) as s:
+        address = f"tcp://127.0.0.1:{s.getsockname()[1]}"
+    code, err, took = _replay_on(address, logs, tmp_path / "out", "2s")
+    assert code == 2, err
+    assert err.count("\n") == 1 and f"error: cannot reach the Dask scheduler at {address}" in err
+    assert took < 20.0
 
 
 def test_a_missing_extra_is_one_line_naming_it() -> None:
