@@ -12,12 +12,198 @@ import math
 from dataclasses import dataclass, fields
 from typing import Any
 
+from rollcan.estimation.signals import PLAUSIBLE_LIMIT
 from rollcan.vehicle import ConfigError, check_keys
 
 _DEG = math.pi / 180.0
 PRIMARY_POLICIES = ("paper", "rollcan")
 MIN_SPEED_FLOOR = 0.1
 """m/s: the least `min_speed`; the 3-DOF model's tyre terms grow as 1 / v_x (v_x = 0 has none)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Bound:
+    """The range a setting must lie in, [lo, hi] in `unit`, and why (the refusal says it)."""
+
+    lo: float
+    hi: float
+    unit: str
+    reason: str
+
+
+_STEER, _RATE = PLAUSIBLE_LIMIT["delta_f"], PLAUSIBLE_LIMIT["yaw_rate"]  # 1 rad, 5 rad/s
+_ACCEL, _SPEED = PLAUSIBLE_LIMIT["ay_m"], PLAUSIBLE_LIMIT["wheel_fl"]  # 50 m/s^2, 150 m/s
+_FINEST = 1e-6
+"""A sensor's noise is at least this fraction of the largest plausible value it reads:
+30 times finer than a 16-bit CAN signal over that range resolves. Below it the variance
+is a number the Kalman gain cannot use (1e-300 squared is 0: a singular innovation)."""
+
+
+def _noise(hi: float, unit: str, what: str) -> Bound:
+    return Bound(
+        _FINEST * hi,
+        hi,
+        unit,
+        f"no sensor of {what} is exact (a millionth of the largest plausible reading is 30 "
+        "times finer than a 16-bit signal resolves), and a noise as large as that reading "
+        "measures nothing",
+    )
+
+
+def _up_to(hi: float, unit: str, what: str) -> Bound:
+    return Bound(0.0, hi, unit, f"0 is none; {what}")
+
+
+_WHOLE = (
+    "more is beyond the largest plausible value of the quantity (an input beyond it is a fault)"
+)
+_PER_TENTH = "more would reach the largest plausible rate (5 rad/s) within 0.1 s"
+_WALK = "per sqrt(s): more wanders past the largest plausible reading within a second"
+_TAU = (
+    "shorter is over within one step of the fastest loop (1000 Hz); longer than an hour is "
+    "no leak on a drive, and tau (1 - exp(-dt / tau)) loses its digits"
+)
+_HOLD = "a hold of more than an hour never ends on a drive"
+
+BOUNDS: dict[str, Bound] = {
+    "sigma_delta": _noise(_STEER, "rad", "road-wheel angle"),
+    "sigma_yaw_rate": _noise(_RATE, "rad/s", "yaw rate"),
+    "sigma_roll_rate": _noise(_RATE, "rad/s", "roll rate"),
+    "sigma_ay": _noise(_ACCEL, "m/s^2", "lateral acceleration"),
+    "sigma_lateral_accel": _up_to(_ACCEL, "m/s^2", _WHOLE),
+    "sigma_yaw_accel": _up_to(10 * _RATE, "rad/s^2", _PER_TENTH),
+    "sigma_roll_accel": _up_to(10 * _RATE, "rad/s^2", _PER_TENTH),
+    "initial_sigma_vy": _up_to(_SPEED, "m/s", _WHOLE),
+    "initial_sigma_r": _up_to(_RATE, "rad/s", _WHOLE),
+    "initial_sigma_phi": _up_to(math.pi / 2, "rad", "more than 90 deg is a car past its side"),
+    "initial_sigma_p": _up_to(_RATE, "rad/s", _WHOLE),
+    "min_speed": Bound(
+        MIN_SPEED_FLOOR,
+        _SPEED,
+        "m/s",
+        "the 3-DOF model's tyre terms grow as 1 / v_x, and above the largest plausible "
+        "speed the model would never run",
+    ),
+    "vx_quantum": Bound(
+        0.0,
+        1.0,
+        "m/s",
+        "0 is exact; a coarser quantum moves the model's 1 / v_x terms by a quarter near the "
+        "3 m/s minimum speed",
+    ),
+    "max_dt": Bound(
+        0.001,
+        10.0,
+        "s",
+        "a step is at least one period of the fastest loop (1000 Hz); the model "
+        "disturbances grow with dt^2, and after a 10 s stall no estimate is worth keeping",
+    ),
+    "speed_filter_hz": Bound(
+        0.1,
+        500.0,
+        "Hz",
+        "below 0.1 Hz the speed lags a 1 g stop by more than 20 m/s (at zeta 0.7); above half "
+        "the fastest loop's rate (1000 Hz) the filter filters nothing",
+    ),
+    "speed_filter_zeta": Bound(
+        0.1,
+        10.0,
+        "",
+        "a damping ratio below 0.1 rings (73 % overshoot) on every change of speed; above "
+        "10 one pole is 20 times below the natural frequency (set speed_filter_hz instead)",
+    ),
+    "speed_filter_dv1": Bound(
+        0.0,
+        1000.0,
+        "1/s",
+        "0: no derivative feed; at 1000 1/s the filter's gain above its natural frequency "
+        "still is 1 at 160 Hz, beyond any wheel-speed frame rate: it would filter nothing",
+    ),
+    "tau_vy_old": Bound(0.001, 3600.0, "s", _TAU),
+    "tau_vy_new": Bound(0.001, 3600.0, "s", _TAU),
+    "e5_sigma_roll_accel": _up_to(10 * _RATE, "rad/s^2", _PER_TENTH),
+    "initial_sigma_gyro_bias": _up_to(_RATE, "rad/s", _WHOLE),
+    "gyro_bias_walk": _up_to(_RATE, "rad/s", _WALK),
+    "initial_sigma_accel_bias": _up_to(_ACCEL, "m/s^2", _WHOLE),
+    "accel_bias_walk": _up_to(_ACCEL, "m/s^2", _WALK),
+    "straight_ay_sigma": _up_to(_ACCEL, "m/s^2", _WHOLE),
+    "straight_cross_slope": _up_to(
+        10 * _DEG, "rad", "a road's cross slope: no road is built steeper than 10 deg"
+    ),
+    "straight_cross_slope_time": Bound(0.001, 3600.0, "s", _TAU),
+    "straight_max_steer": _up_to(_STEER, "rad", _WHOLE),
+    "straight_max_yaw_rate": _up_to(_RATE, "rad/s", _WHOLE),
+    "straight_max_ay": _up_to(_ACCEL, "m/s^2", _WHOLE),
+    "straight_min_speed": _up_to(_SPEED, "m/s", _WHOLE),
+    "e6_sigma_anchor": _noise(_SPEED, "m/s", "lateral velocity (E3's)"),
+    "e6_sigma_rate": _up_to(_ACCEL, "m/s^2", _WHOLE),
+    "e6_bias_walk": _up_to(_ACCEL, "m/s^2", _WALK),
+    "e6_initial_sigma_bias": _up_to(_ACCEL, "m/s^2", _WHOLE),
+    "e6_tau_free": Bound(0.001, 3600.0, "s", _TAU),
+    "e6_linear_limit": Bound(
+        0.1,
+        _ACCEL,
+        "m/s^2",
+        "below 0.1 m/s^2 the accelerometer's own noise leaves the linear range; above the "
+        "largest plausible a_y,m the anchor would hold in any slide",
+    ),
+    "e6_release_hold": _up_to(3600.0, "s", _HOLD),
+    "e6_straight_hold": _up_to(3600.0, "s", _HOLD),
+    "e6_sigma_straight": _noise(_SPEED, "m/s", "lateral velocity (v_y = 0 when straight)"),
+    "e6_reanchor_after": _up_to(3600.0, "s", _HOLD),
+    "vy_beta_min": _up_to(85 * _DEG, "rad", "tan(beta) grows without bound toward 90 deg"),
+    "vy_beta_max": _up_to(85 * _DEG, "rad", "tan(beta) grows without bound toward 90 deg"),
+    "vy_beta_hold": Bound(0.001, 3600.0, "s", _TAU),
+    "vy_flag_hold": _up_to(3600.0, "s", _HOLD),
+    "adapt_bandwidth": Bound(
+        0.5,
+        20.0,
+        "Hz",
+        "the regression's low-pass must pass a car's roll mode (1 to 3 Hz) and stay above "
+        "its 0.05 Hz high-pass; above 20 Hz it passes the sensors' noise into the "
+        "derivatives it fits and nears the 50 Hz Nyquist frequency of a 100 Hz loop",
+    ),
+    "adapt_memory": Bound(
+        1.0,
+        86400.0,
+        "s",
+        "shorter than a roll period (about 1 s) the fit follows noise; longer than a day "
+        "of driving it never forgets a load that has changed",
+    ),
+    "adapt_carry_over": Bound(
+        0.001,
+        1.0,
+        "",
+        "the share of an earlier run's learning a new one starts with: 1 is all of it; "
+        "below 0.1 % it is none (a load may have been put on between the runs)",
+    ),
+    "adapt_apply_interval": _up_to(3600.0, "s", "0: every step; " + _HOLD),
+    "adapt_configured_rel_std": Bound(
+        0.001,
+        10.0,
+        "",
+        "relative: no roll model is known to better than 0.1 %, and one known to 1000 % "
+        "is beaten by any fit",
+    ),
+    "ltr_caution": _up_to(1.0, "", "a load transfer ratio of 1 is wheel lift: more warns late"),
+    "ltr_warning": _up_to(1.0, "", "a load transfer ratio of 1 is wheel lift: more warns late"),
+    "ltr_critical": _up_to(
+        1.0,
+        "",
+        "the rollover index is bounded by the load transfer of a wheel lifting, 1: a higher "
+        "threshold is never reached",
+    ),
+    "warning_hysteresis": _up_to(1.0, "", "more is the whole way from 0 to wheel lift (1)"),
+    "warning_hold": _up_to(3600.0, "s", _HOLD),
+    "lookahead": _up_to(
+        2.0, "s", "the roll mode settles within about a second: beyond 2 s it predicts nothing"
+    ),
+    "ttr_critical": _up_to(
+        5.1, "s", "the time to rollover is predicted up to 5.1 s (ROLLCAN_WARNING's range)"
+    ),
+}
+"""Every number of EstimatorConfig: [lo, hi] and why (check-config and replay refuse a value
+outside with the reason; tests/estimation/test_config_bounds.py replays each end)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,60 +312,35 @@ class EstimatorConfig:
                     raise ConfigError(f"{f.name} = {value!r}: must be true or false")
                 continue
             number = isinstance(value, int | float) and not isinstance(value, bool)
-            if not (number and math.isfinite(value) and value >= 0):
-                raise ConfigError(f"{f.name} = {value!r}: must be a finite number >= 0")
-        for name in ("sigma_yaw_rate", "sigma_roll_rate", "sigma_ay", "tau_vy_old", "tau_vy_new"):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
+            bound = BOUNDS[f.name]
+            if not (number and math.isfinite(value)):
+                raise ConfigError(
+                    f"{f.name} = {value!r}: must be a finite number in "
+                    f"[{bound.lo:g}, {bound.hi:g}]{_unit(bound)}"
+                )
+            if not bound.lo <= value <= bound.hi:
+                raise ConfigError(
+                    f"{f.name} = {value!r}: must be in [{bound.lo:g}, {bound.hi:g}]"
+                    f"{_unit(bound)}: {bound.reason}"
+                )
         if not self.ltr_caution < self.ltr_warning < self.ltr_critical:
             raise ConfigError(
                 "ltr_caution < ltr_warning < ltr_critical must hold, got "
                 f"{self.ltr_caution}, {self.ltr_warning}, {self.ltr_critical}"
-            )
-        if self.ltr_critical > 1.0:
-            raise ConfigError(
-                f"ltr_critical = {self.ltr_critical!r}: must be at most 1 (the rollover index "
-                "is bounded by the load transfer of a wheel lifting, 1: a higher threshold "
-                "is never reached)"
             )
         if self.min_speed < max(MIN_SPEED_FLOOR, self.vx_quantum):
             raise ConfigError(
                 f"min_speed = {self.min_speed!r}: must be at least {MIN_SPEED_FLOOR} m/s and "
                 f"at least vx_quantum ({self.vx_quantum} m/s): the 3-DOF model needs v_x > 0"
             )
-        if self.max_dt <= 0:
-            raise ConfigError(f"max_dt = {self.max_dt!r}: must be > 0")
-        if self.speed_filter_hz <= 0 or self.speed_filter_zeta <= 0:
-            raise ConfigError("speed_filter_hz and speed_filter_zeta must be > 0")
-        for name in (
-            "e6_tau_free",
-            "e6_linear_limit",
-            "e6_sigma_straight",
-            "vy_beta_hold",
-            "adapt_bandwidth",
-            "adapt_memory",
-        ):
-            if getattr(self, name) <= 0:
-                raise ConfigError(f"{name} = {getattr(self, name)!r}: must be > 0")
-        if not 0.0 < self.adapt_carry_over <= 1.0:
+        if not self.vy_beta_min <= self.vy_beta_max:
             raise ConfigError(
-                f"adapt_carry_over = {self.adapt_carry_over!r}: must be > 0 and <= 1 (a share "
-                "of what an earlier run learnt)"
+                f"vy_beta_min <= vy_beta_max must hold, got {self.vy_beta_min}, {self.vy_beta_max}"
             )
-        if not 0.0 <= self.straight_cross_slope <= 10.0 * _DEG:
-            raise ConfigError(
-                f"straight_cross_slope = {self.straight_cross_slope!r}: must be 0-10 deg in rad "
-                "(a road's cross slope)"
-            )
-        if self.straight_cross_slope_time <= 0:
-            raise ConfigError(
-                f"straight_cross_slope_time = {self.straight_cross_slope_time!r}: must be > 0"
-            )
-        if not self.vy_beta_min <= self.vy_beta_max < math.pi / 2:
-            raise ConfigError(
-                f"vy_beta_min <= vy_beta_max < pi/2 rad must hold, got {self.vy_beta_min}, "
-                f"{self.vy_beta_max}"
-            )
+
+
+def _unit(bound: Bound) -> str:
+    return f" {bound.unit}" if bound.unit else ""
 
 
 def estimator_config_from_dict(data: dict[str, Any], source: str = "estimator") -> EstimatorConfig:

@@ -187,5 +187,7 @@ def test_a_critical_threshold_past_lift_is_refused():
     from rollcan.estimation.config import ConfigError
 
     EstimatorConfig(ltr_critical=1.0)
-    with pytest.raises(ConfigError, match=r"ltr_critical = 1\.2: must be at most 1"):
+    with pytest.raises(
+        ConfigError, match=r"ltr_critical = 1\.2: must be in \[0, 1\]: .* never reached"
+    ):
         EstimatorConfig(ltr_critical=1.2)
