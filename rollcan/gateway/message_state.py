@@ -28,6 +28,7 @@ from rollcan.gateway.checksums import bind
 from rollcan.gateway.config import checksum_field, decode_numbers
 from rollcan.gateway.counts import Counts, Reject
 from rollcan.gateway.schema import InputMapping
+from rollcan.gateway.signal_range import decoded_range
 from rollcan.gateway.unpacker import Unpacker
 
 InputRule = tuple[str, str, float | None, float | None, str | None, float, float, float, str | None]
@@ -156,7 +157,7 @@ class MessageState:
         rules: dict[int | None, list[InputRule]] = {}
         for m in mappings:
             sig = message.get_signal_by_name(m.signal)
-            lo, hi = (sig.minimum, sig.maximum) if m.range_check else (None, None)
+            lo, hi = decoded_range(sig) if m.range_check else (None, None)
             rule = (m.name, m.signal, lo, hi, m.valid_signal, m.scale, m.offset)
             rules.setdefault(m.mux, []).append((*rule, PLAUSIBLE_LIMIT[m.name], m.sign_signal))
         always = tuple(rules.pop(None, ()))
