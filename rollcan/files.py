@@ -21,7 +21,7 @@ import os
 import shutil
 import stat
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 _KINDS = {
@@ -56,11 +56,31 @@ def write_atomic(path: str | Path, data: str | bytes, mode: int = 0o644) -> None
     except BaseException as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
-        if isinstance(exc, OSError) and exc.filename is None:
-            # A full disk or `ulimit -f` fails the write without a name: give the target's.
-            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+        if isinstance(exc, OSError) and (named := named_error(exc, path)) is not exc:
+            raise named from exc
         raise
     _fsync_folder(path.parent)
+
+
+def named_error(exc: OSError, path: str | Path) -> OSError:
+    """`exc`, or, if it names no file, the same error naming `path`: a full disk or
+    `ulimit -f` fails a write without a name (`[Errno 27] File too large`), and so do
+    writers such as pyarrow's; the target's name is the one a user can act on."""
+    if exc.filename is not None:
+        return exc
+    return OSError(exc.errno, exc.strerror or str(exc), str(path))
+
+
+@contextlib.contextmanager
+def naming(path: str | Path) -> Iterator[None]:
+    """Writes to `path` in the block: an OSError naming no file is raised naming it."""
+    try:
+        yield
+    except OSError as exc:
+        named = named_error(exc, path)
+        if named is exc:
+            raise
+        raise named from exc
 
 
 class Staged:

@@ -28,6 +28,7 @@ starts a scheduler and workers on 127.0.0.1, to try a cluster run on one machine
 from __future__ import annotations
 
 import asyncio
+import codecs
 import contextlib
 import hashlib
 import json
@@ -50,7 +51,7 @@ from typing import Any
 
 from rollcan import __version__
 from rollcan.estimation.signals import WarningLevel
-from rollcan.files import Staged, write_atomic
+from rollcan.files import Staged, UnsafeFile, naming, read_regular, write_atomic
 from rollcan.gateway.config import load_config
 from rollcan.gateway.step import StepResult
 from rollcan.offline.logfile import FORMATS, LogError, TolerantGzip
@@ -165,18 +166,26 @@ def _scan_dir(folder: Path, out: str | None, inputs: FleetInputs) -> None:
     inputs.logs += sorted(found)
 
 
+_LIST_LIMIT = 64 << 20
+"""Bytes an @LIST may hold: a million paths of 60 characters."""
+
+
 def _read_list(arg: str, inputs: FleetInputs) -> None:
     """@LIST: one path or URL a line (blank lines and # comments skipped); a relative path
     is relative to the list's folder."""
     if not arg[1:]:
         raise FleetError("@: give the list's file name after @ (@LIST)")
     listing = Path(arg[1:])
-    if not listing.is_file():
-        raise FleetError(f"{listing}: no such list of logs")
     try:
-        text = listing.read_bytes()
+        text = read_regular(listing, _LIST_LIMIT)
+    except FileNotFoundError:
+        raise FleetError(f"{listing}: no such list of logs") from None
+    except UnsafeFile as exc:  # a FIFO, a device, a directory, a huge file
+        raise FleetError(f"{exc}: not a list of logs") from None
     except OSError as exc:
         raise FleetError(f"{listing}: cannot read the list: {exc.strerror or exc}") from None
+    if text.startswith(codecs.BOM_UTF8):  # UTF-8 all the same (Windows editors write it)
+        text = text[len(codecs.BOM_UTF8) :]
     for number, raw in enumerate(text.splitlines(), 1):
         try:
             line = raw.decode("utf-8").strip()
@@ -777,9 +786,11 @@ def write_tables(pa: Any, summary: dict, out: Path) -> None:
     )
     with Staged() as staged:
         table = pa.Table.from_pylist(summary["table"])
-        pq.write_table(table, staged.path(out / "fleet.parquet"))
+        with naming(out / "fleet.parquet"):  # pyarrow's EFBIG names no file
+            pq.write_table(table, staged.path(out / "fleet.parquet"))
         episodes = pa.Table.from_pylist(episodes_of(summary), schema=schema)
-        pq.write_table(episodes, staged.path(out / "episodes.parquet"))
+        with naming(out / "episodes.parquet"):
+            pq.write_table(episodes, staged.path(out / "episodes.parquet"))
         staged.commit()
 
 

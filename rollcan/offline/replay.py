@@ -40,7 +40,7 @@ from can.typechecking import Channel
 
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
-from rollcan.files import Staged
+from rollcan.files import Staged, named_error, naming
 from rollcan.gateway.adapted_state import StateFile
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.log_time import LogClock, gap_limit
@@ -311,9 +311,10 @@ def output_names(log: Path, estimates: str = "csv", output_format: str | None = 
 
 def _raise_named(exc: OSError, path: Path) -> NoReturn:
     """Raise `exc` with the file it was writing (a full disk or `ulimit -f` names none)."""
-    if exc.filename is not None:
+    named = named_error(exc, path)
+    if named is exc:
         raise exc
-    raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+    raise named from exc
 
 
 def input_channel(log: Path, only: frozenset[tuple[int, bool]]) -> Channel | None:
@@ -428,9 +429,9 @@ def replay(
         out_dir.mkdir(parents=True, exist_ok=True)
         estimates_path = out_dir / estimates_name
         with (
-            _named(output_path),
+            naming(output_path),
             can.Logger(staged.path(output_path)) as writer,
-            _named(estimates_path),
+            naming(estimates_path),
             _estimates(staged.path(estimates_path), estimates) as rows,
         ):
             if isinstance(writer, can.TRCWriter):  # its header names the file: the final one
@@ -463,21 +464,12 @@ def replay(
             learnt = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
             summary.roll_model["state_saved"] = state.save(learnt)
         summary_path = out_dir / summary_name
-        with _named(summary_path):
+        with naming(summary_path):
             staged.path(summary_path).write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
         # The old summary.json goes first: while the files are renamed, DIR holds no
         # summary.json beside a mixed set; the new one comes last.
         staged.commit(first_removed=[summary_path])
     return summary
-
-
-@contextlib.contextmanager
-def _named(path: Path) -> Iterator[None]:
-    """An OSError without a file name (EFBIG, ENOSPC on a write) gets `path`'s."""
-    try:
-        yield
-    except OSError as exc:
-        _raise_named(exc, path)
 
 
 def roll_model_dict(bank: object, state_loaded: bool = False) -> dict[str, Any]:

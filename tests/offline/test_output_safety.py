@@ -8,6 +8,7 @@ take other work for its own, one run per OUT, no path outside it, OUT never read
 
 from __future__ import annotations
 
+import codecs
 import gzip
 import json
 import os
@@ -470,6 +471,45 @@ def test_a_list_that_is_not_utf8_is_one_line_naming_it(tmp_path):
     assert done.returncode == 2
     line = _one_error_line(done.stderr)
     assert str(listing) in line and "line 1" in line
+
+
+def test_a_list_that_begins_with_a_utf8_bom_is_utf8(drives, tmp_path):
+    """Windows editors save "UTF-8" with a byte-order mark: it is no part of the first path."""
+    listing = tmp_path / "fleet.txt"
+    listing.write_bytes(codecs.BOM_UTF8 + f"{drives[0]}\r\n{drives[1]}\r\n".encode())
+    done = rollcan_cmd("replay", f"@{listing}", "-o", str(tmp_path / "out"), "--workers", "1")
+    assert done.returncode == 0, done.stderr
+    logs = json.loads((tmp_path / "out" / "fleet.json").read_text())["logs"]
+    assert [(e["log"], e["status"]) for e in logs] == [(str(d), "ok") for d in drives[:2]]
+
+
+@pytest.mark.parametrize("kind", ["FIFO", "directory"])
+def test_a_list_that_is_not_a_file_is_one_line_saying_what_it_is(tmp_path, kind):
+    listing = tmp_path / "fleet.txt"
+    if kind == "FIFO":
+        os.mkfifo(listing)  # opened for reading, it would wait for a writer for ever
+    else:
+        listing.mkdir()
+    done = rollcan_cmd("replay", f"@{listing}", "-o", str(tmp_path / "out"))
+    assert done.returncode == 2
+    line = _one_error_line(done.stderr)
+    assert line == f"error: {listing}: not a regular file but a {kind}: not a list of logs"
+
+
+def test_a_fleet_whose_tables_hit_the_file_size_limit_names_the_table(drives, tmp_path):
+    """pyarrow's write error names no file (`Error writing bytes to file. Detail: [errno
+    27] File too large`); every other output's did."""
+    out = tmp_path / "out"
+    done = rollcan_cmd(
+        "replay", str(drives[0]), str(drives[1]), "-o", str(out), "--workers", "1", fsize=2000
+    )
+    assert done.returncode == 2
+    errors = [line for line in done.stderr.splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "File too large" in errors[0], done.stderr
+    assert errors[0].endswith(f"'{out / 'fleet.parquet'}'")
+    for name in ("s0", "s1"):  # each log's own failure names its file
+        assert f"{name}: failed: [Errno 27] File too large: '{out.resolve() / name}/" in done.stderr
+    assert not (out / "fleet.json").exists() and not _temporaries(out)
 
 
 def test_an_at_sign_alone_is_not_the_current_folder(tmp_path):
