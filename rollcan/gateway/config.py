@@ -334,23 +334,21 @@ def _same_bus(bus: BusConfig, other: BusConfig | None) -> bool:
     )
 
 
-def output_ids(output: OutputConfig, output_db: Database) -> list[tuple[str, str, int, bool]]:
-    """(key, message name, arbitration ID, extended) of the state and warning frames, as
-    rollcan.gateway.output_encoder sends them (J1939 keys applied)."""
-    from rollcan.gateway.output_encoder import j1939_id  # it imports this module
+def output_ids(output: OutputConfig, output_db: Database) -> list[tuple[str, int, bool]]:
+    """(what, arbitration ID, extended) of every frame rollcan sends: the state and warning
+    frames and, where the output DBC has it, the road frame, with the IDs
+    rollcan.gateway.output_encoder gives them (J1939 keys applied)."""
+    from rollcan.gateway.counts import Counts  # the encoder imports this module
+    from rollcan.gateway.output_encoder import OutputEncoder
 
-    ids = []
-    for key, name, pgn in (
-        ("state_message", output.state_message, output.state_pgn),
-        ("warning_message", output.warning_message, output.warning_pgn),
-    ):
-        message = output_db.get_message_by_name(name)
-        frame_id, extended = message.frame_id, bool(message.is_extended_frame)
-        if output.j1939:
-            frame_id = j1939_id(frame_id, pgn, output.source_address, output.priority)
-            extended = True
-        ids.append((key, name, frame_id, extended))
-    return ids
+    encoder = OutputEncoder(output_db, output, Counts())
+    outs = [
+        (f"output.state_message = {output.state_message!r}", encoder.state),
+        (f"output.warning_message = {output.warning_message!r}", encoder.warning),
+    ]
+    if encoder.road is not None:
+        outs.append((f"output.dbc's {encoder.road.message.name}", encoder.road))
+    return [(what, out.frame_id, bool(out.is_extended_id)) for what, out in outs]
 
 
 def _check_own_frames(
@@ -373,7 +371,7 @@ def _check_own_frames(
     where = "no [output_bus]: the outputs go on [bus]"
     if output_bus is not None:
         where = f"[output_bus] is [bus] ({bus.interface} channel {bus.channel})"
-    for key, name, frame_id, extended in output_ids(output, output_db):
+    for sent, frame_id, extended in output_ids(output, output_db):
         for m in inputs:
             message = db.get_message_by_name(m.message)
             if m.j1939:
@@ -389,7 +387,7 @@ def _check_own_frames(
                 what = f"ID 0x{message.frame_id:X}"
             if hit:
                 raise ConfigError(
-                    f"{source}: output.{key} = {name!r} (ID 0x{frame_id:X}) collides with "
+                    f"{source}: {sent} (ID 0x{frame_id:X}) collides with "
                     f"inputs.{m.name}.message = {m.message!r} ({what}) "
                     f"on the same bus ({where}): the gateway would decode its own frames "
                     "as input; give the output message another ID, or send it on an "

@@ -19,18 +19,21 @@ from tests.gateway.features_car import DBC, MAPPING
 ROOT = Path(__file__).parents[2]
 
 
-def _output_dbc(folder: Path, state_id: int) -> Path:
-    """The project DBC's two output messages alone, ROLLCAN_STATE at `state_id`."""
+def _output_dbc(folder: Path, state_id: int, message: str = "ROLLCAN_STATE") -> Path:
+    """The project DBC's output messages alone, `message` (ROLLCAN_STATE's ID 928,
+    ROLLCAN_ROAD's 930) at `state_id`."""
     text = project_dbc_path().read_text()
     head = text[: text.index("BO_ ")]
     body = text[text.index("BO_ 928 ROLLCAN_STATE") : text.index("\n\n\nCM_")]
+    old = {"ROLLCAN_STATE": 928, "ROLLCAN_ROAD": 930}[message]
+    assert f"BO_ {old} {message}:" in body
     path = folder / "out.dbc"
-    path.write_text(head + body.replace("BO_ 928 ", f"BO_ {state_id} ") + "\n")
+    path.write_text(head + body.replace(f"BO_ {old} ", f"BO_ {state_id} ") + "\n")
     return path
 
 
-def _config(folder: Path, state_id: int, *extra: str) -> Path:
-    _output_dbc(folder, state_id)
+def _config(folder: Path, state_id: int, *extra: str, message: str = "ROLLCAN_STATE") -> Path:
+    _output_dbc(folder, state_id, message)
     path = folder / "gw.toml"
     lines = ["[bus]", 'interface = "virtual"', 'channel = "car"', *extra]
     path.write_text("\n".join([*lines, "[output]", 'dbc = "out.dbc"']) + "\n")
@@ -60,6 +63,14 @@ def test_check_config_refuses_an_output_id_that_is_a_mapped_input(
     assert "message = 'IMU_YAW_ACCEL' (ID 0x130)" in err
     assert where in err
     assert "would decode its own frames as input" in err
+
+
+def test_the_road_frame_is_checked_as_the_others(tmp_path, capsys) -> None:
+    """ROLLCAN_ROAD goes out where the output DBC has it: its ID is rollcan's too."""
+    assert main(["check-config", str(_config(tmp_path, 194, message="ROLLCAN_ROAD"))]) == 2
+    err = capsys.readouterr().err
+    assert "output.dbc's ROLLCAN_ROAD (ID 0xC2) collides with inputs.delta_f.message" in err
+    assert "'STEERING' (ID 0xC2)" in err
 
 
 def test_an_output_bus_of_its_own_takes_any_id(tmp_path, capsys) -> None:
