@@ -27,6 +27,8 @@ starts a scheduler and workers on 127.0.0.1, to try a cluster run on one machine
 
 from __future__ import annotations
 
+import asyncio
+import codecs
 import contextlib
 import hashlib
 import json
@@ -41,7 +43,7 @@ import tempfile
 import time
 import zlib
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,7 +51,7 @@ from typing import Any
 
 from rollcan import __version__
 from rollcan.estimation.signals import WarningLevel
-from rollcan.files import Staged, write_atomic
+from rollcan.files import Staged, UnsafeFile, naming, read_regular, write_atomic
 from rollcan.gateway.config import load_config
 from rollcan.gateway.step import StepResult
 from rollcan.offline.logfile import FORMATS, LogError, TolerantGzip
@@ -164,18 +166,26 @@ def _scan_dir(folder: Path, out: str | None, inputs: FleetInputs) -> None:
     inputs.logs += sorted(found)
 
 
+_LIST_LIMIT = 64 << 20
+"""Bytes an @LIST may hold: a million paths of 60 characters."""
+
+
 def _read_list(arg: str, inputs: FleetInputs) -> None:
     """@LIST: one path or URL a line (blank lines and # comments skipped); a relative path
     is relative to the list's folder."""
     if not arg[1:]:
         raise FleetError("@: give the list's file name after @ (@LIST)")
     listing = Path(arg[1:])
-    if not listing.is_file():
-        raise FleetError(f"{listing}: no such list of logs")
     try:
-        text = listing.read_bytes()
+        text = read_regular(listing, _LIST_LIMIT)
+    except FileNotFoundError:
+        raise FleetError(f"{listing}: no such list of logs") from None
+    except UnsafeFile as exc:  # a FIFO, a device, a directory, a huge file
+        raise FleetError(f"{exc}: not a list of logs") from None
     except OSError as exc:
         raise FleetError(f"{listing}: cannot read the list: {exc.strerror or exc}") from None
+    if text.startswith(codecs.BOM_UTF8):  # UTF-8 all the same (Windows editors write it)
+        text = text[len(codecs.BOM_UTF8) :]
     for number, raw in enumerate(text.splitlines(), 1):
         try:
             line = raw.decode("utf-8").strip()
@@ -492,6 +502,7 @@ def run_fleet(
         except LockedError as exc:
             raise FleetError(str(exc)) from None
         _refuse_inputs(out, tasks, config_path, estimates)
+        client = None if scheduler is None else held.enter_context(dask_client(scheduler))
         # A fleet.json left by an earlier run would claim logs this run may replace.
         for f in FLEET_FILES:
             (out / f).unlink(missing_ok=True)
@@ -503,8 +514,8 @@ def run_fleet(
                 on_entry(entry)
 
         args = (str(out.resolve()), config_path, key, estimates)
-        if scheduler is not None:
-            _on_dask(scheduler, tasks, args, done)
+        if client is not None:
+            _on_dask(client, tasks, args, done)
         else:
             _on_pool(min(workers or os.cpu_count() or 1, len(tasks)), tasks, args, done)
         summary = fleet_summary([e for e in entries if e is not None], key)
@@ -514,18 +525,66 @@ def run_fleet(
         return summary
 
 
+def connect_timeout() -> float:
+    """Dask's `distributed.comm.timeouts.connect` (30 s unless set, as by
+    DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=60s), in s."""
+    import dask.config
+    import dask.utils
+
+    value = dask.config.get("distributed.comm.timeouts.connect")
+    return float(dask.utils.parse_timedelta(value, default="s") or 0.0)
+
+
+def dask_client(address: str) -> Any:
+    """A `distributed.Client` of the scheduler at `address` (a context manager), or
+    FleetError within Dask's connect timeout (`connect_timeout`).
+
+    distributed's Client bounds the TCP connection by that timeout, but then waits for
+    the scheduler's handshake without one: a port that accepts and never speaks (not a
+    scheduler, a stalled one, a proxy with nothing behind it) hung the command for good.
+    So the handshake is made first, under the same timeout, by `distributed.comm.connect`,
+    in an event loop of its own (a thread: the caller may be running one).
+    """
+    distributed = needs("distributed")
+    timeout = connect_timeout()
+    args = distributed.Security().get_connection_args("client")
+
+    async def handshake() -> None:
+        comm = await distributed.comm.connect(address, timeout=timeout, **args)
+        await comm.close()
+
+    def probe() -> None:
+        asyncio.run(asyncio.wait_for(handshake(), timeout + 1.0))
+
+    try:
+        with ThreadPoolExecutor(1, thread_name_prefix="rollcan-dask-probe") as pool:
+            pool.submit(probe).result()
+    except TimeoutError:  # asyncio.wait_for's (the built-in, since Python 3.11)
+        raise FleetError(
+            f"the Dask scheduler at {address} did not answer within {timeout:g} s: something "
+            "accepts connections there but does not speak Dask's protocol (the wait is "
+            "Dask's distributed.comm.timeouts.connect, as "
+            "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT=60s)"
+        ) from None
+    except (OSError, ValueError) as exc:  # refused, unresolvable, a bad address
+        raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    try:
+        return distributed.Client(address, timeout=timeout)
+    except (OSError, ValueError) as exc:
+        raise FleetError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+
+
 def _on_dask(
-    scheduler: str, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
+    client: Any, tasks: list[tuple[str, str]], args: tuple, done: Callable[[int, dict], None]
 ) -> None:
     distributed = needs("distributed")
-    with distributed.Client(scheduler) as client:
-        futures = {
-            client.submit(replay_one, log, name, *args, pure=False): i
-            for i, (log, name) in enumerate(tasks)
-        }
-        for future in distributed.as_completed(futures):
-            i = futures[future]
-            done(i, _result(future, *tasks[i]))
+    futures = {
+        client.submit(replay_one, log, name, *args, pure=False): i
+        for i, (log, name) in enumerate(tasks)
+    }
+    for future in distributed.as_completed(futures):
+        i = futures[future]
+        done(i, _result(future, *tasks[i]))
 
 
 _started: Any = None
@@ -727,9 +786,11 @@ def write_tables(pa: Any, summary: dict, out: Path) -> None:
     )
     with Staged() as staged:
         table = pa.Table.from_pylist(summary["table"])
-        pq.write_table(table, staged.path(out / "fleet.parquet"))
+        with naming(out / "fleet.parquet"):  # pyarrow's EFBIG names no file
+            pq.write_table(table, staged.path(out / "fleet.parquet"))
         episodes = pa.Table.from_pylist(episodes_of(summary), schema=schema)
-        pq.write_table(episodes, staged.path(out / "episodes.parquet"))
+        with naming(out / "episodes.parquet"):
+            pq.write_table(episodes, staged.path(out / "episodes.parquet"))
         staged.commit()
 
 
