@@ -302,8 +302,9 @@ class EstimatorBank:
             self.straight_bias.add(ay, dt)  # type: ignore[arg-type]
         self._guard_1dof()
         if self.adaptation is not None:
-            # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics
-            consistent = self.kinematics.step(ay, r_m, last.vx, last.phi, dt)
+            # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics;
+            # judged on the gyro as it reads (the bias estimate would take up a fault)
+            consistent = self.kinematics.step(ay, r_raw, last.vx, last.phi, dt)
             # the gyro as it reads: the road's rate is what the gyro shows beyond the roll
             # model, and would carry the model's own error into what it learns
             self.adaptation.step(ay, p_gyro, dt, kinematics_ok=consistent)
