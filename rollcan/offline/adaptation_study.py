@@ -28,6 +28,7 @@ import numpy as np
 
 from rollcan.estimation.adaptation import BANDS, roll_parameters
 from rollcan.estimation.bank import EstimatorBank
+from rollcan.files import write_atomic
 from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.gateway.step import Gateway
 from rollcan.offline.evaluate import evaluate, read_columns
@@ -512,5 +513,5 @@ def write_docs(results: list[VehicleAdaptation], docs_dir: Path) -> list[Path]:
     if start < 0 or end < start:
         raise ValueError(f"{page}: no results markers")
     body = adaptation_markdown(results, "figures/adaptation.png")
-    page.write_text(text[: start + len(RESULTS_START)] + "\n" + body + text[end:])
+    write_atomic(page, text[: start + len(RESULTS_START)] + "\n" + body + text[end:])
     return [png, page]

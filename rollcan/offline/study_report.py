@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rollcan.files import write_atomic
 from rollcan.offline.evaluate import format_table
 from rollcan.offline.study import (
     CALIBRATION_SCENARIO,
@@ -207,7 +208,7 @@ def write_results(study: Study, docs_dir: Path, data_dir: Path | None = None) ->
             png = figures / f"{scenario}-paper.png"
             written.append(plot_run(row.estimates, truth, png, f"{title}: the paper's estimators"))
     results = docs_dir / "results.md"
-    results.write_text(results_markdown(study))
+    write_atomic(results, results_markdown(study))
     written.append(results)
     if data_dir is not None:
         written += write_calibrated_vehicles(study, data_dir)
