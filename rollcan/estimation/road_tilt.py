@@ -228,14 +228,22 @@ class RoadRollRate:
     0.15 deg/s but lets the mountain road's roll reach 0.12 deg; 0.2 s gives 0.056 and 0.17.
     """
 
-    def __init__(self, tau: float = 0.2, decay: float = 0.5) -> None:
+    def __init__(
+        self, tau: float = 0.2, decay: float = 0.5, max_rate: float = math.radians(5.0)
+    ) -> None:
         self._follow = LowPass(tau)
         self._decay = LowPass(decay)
+        self.max_rate = max_rate
         self.rate = 0.0
 
     def step(self, gyro: float, model_rate: float, settled: bool, dt: float) -> float:
-        """Update with the gyro's p_m and the model's roll rate (rad/s); returns the rate."""
-        if settled:
+        """Update with the gyro's p_m and the model's roll rate (rad/s); returns the rate.
+
+        A difference beyond `max_rate` is the body's, not the road's (a bank of 7 deg
+        ramped in over 50 m at 25 m/s is 3.5 deg/s): a manoeuvre that starts while the
+        steady flag still stands (it falls a step after the steering moves; at 10 Hz that
+        step is 0.1 s of a fishhook) must not be taken for the road."""
+        if settled and abs(gyro - model_rate) <= self.max_rate:
             self._follow.y = self.rate
             self.rate = self._follow.step(gyro - model_rate, dt)
         else:
