@@ -222,10 +222,11 @@ class RoadRollRate:
     from the bank estimate's own derivative instead, the rate is too late and too noisy
     (0.13-0.17 deg of roll RMS on the cross slope and the banked curve, against 0.03 so).
     The gyro's bias is taken out with it in quasi-steady driving. `tau` trades the two
-    roads (measured on the Ford Escort): 0.1 s follows a bank's ramp best (mountain road
-    roll 0.046 deg RMS) but passes the model's noise into the roll rate on a level
-    straight (0.20 deg/s, against 0.14 with the gyro alone); 1 s keeps the straight's
-    0.15 deg/s but lets the mountain road's roll reach 0.12 deg; 0.2 s gives 0.056 and 0.17.
+    roads: 0.1 s follows a bank's ramp best (the Ford Escort's mountain road roll
+    0.046 deg RMS) but passes the model's noise into the roll rate on its level straight
+    (0.20 deg/s, against 0.14 with the gyro alone); 1 s keeps the straight's 0.15 deg/s but
+    lets the mountain road's roll reach 0.12 deg (measured on the BMW 320i); 0.2 s gives
+    0.056 and 0.17 (Ford Escort).
     """
 
     def __init__(

@@ -80,7 +80,9 @@ class VehicleAdaptation:
     """(K, w_n, zeta) of the 'data sheet' and the 'calibrated' vehicle files."""
 
 
-def _write_log(path: Path, truth, sensors, seed: int, edit=None) -> Path:
+def write_sim_log(path: Path, truth, sensors, seed: int, edit=None) -> Path:
+    """A CAN log at `path` of `truth` measured by `sensors` (noise seed `seed`), the
+    samples changed by `edit` first if given (a sensor fault)."""
     from rollcan.sim.canlog import encode_frames, write_log
     from rollcan.sim.sensors import sample
 
@@ -103,7 +105,8 @@ def _roll_rms(estimates: Path, truth_csv: Path, start: float, end: float = math.
     return math.degrees(float(np.sqrt(np.mean((est["phi"][keep] - ref) ** 2))))
 
 
-def _truth_csv(truth, path: Path) -> Path:
+def write_truth(truth, path: Path) -> Path:
+    """The truth CSV of a simulated run at `path`."""
     from rollcan.sim.truth import write_truth_csv
 
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -202,8 +205,8 @@ def run_vehicle(vehicle: int, out: Path, log: Callable[[str], None] = print) -> 
 
     log(f"{name}: linear from the data sheet ...")
     truth = _truth_run("linear", vehicle)
-    truth_csv = _truth_csv(truth, folder / "linear" / "truth.csv")
-    lin = _write_log(folder / "linear" / "linear.log", truth, sensors, EVALUATION_SEED)
+    truth_csv = write_truth(truth, folder / "linear" / "truth.csv")
+    lin = write_sim_log(folder / "linear" / "linear.log", truth, sensors, EVALUATION_SEED)
     state = folder / "adapted.toml"
     state.unlink(missing_ok=True)
     runs = {
@@ -217,8 +220,8 @@ def run_vehicle(vehicle: int, out: Path, log: Callable[[str], None] = print) -> 
     for scenario in WARM_SCENARIOS:
         log(f"{name}: {scenario} from the warmed state ...")
         truth = _truth_run(scenario, vehicle)
-        truth_csv = _truth_csv(truth, folder / scenario / "truth.csv")
-        path = _write_log(folder / scenario / "s.log", truth, sensors, EVALUATION_SEED)
+        truth_csv = write_truth(truth, folder / scenario / "truth.csv")
+        path = write_sim_log(folder / scenario / "s.log", truth, sensors, EVALUATION_SEED)
         warm = folder / scenario / "warm.toml"
         warm.write_bytes(state.read_bytes())  # each scenario from the linear drive's state
         warmed = _replay(path, folder / scenario / "warmed", with_sheet, warm)
@@ -243,15 +246,15 @@ def _load_case(vehicle, load, folder: Path, calibrated: VehicleParams, base, sen
 
     with_cal = replace(base, vehicle=calibrated)
     warm_truth = _truth_run("gentle-linear", vehicle, load)
-    warm_log = _write_log(folder / "warm.log", warm_truth, sensors, 1)
+    warm_log = write_sim_log(folder / "warm.log", warm_truth, sensors, 1)
     state = folder / "adapted.toml"
     state.unlink(missing_ok=True)
     _replay(warm_log, folder / "warm", with_cal, state)
     cal_truth = _truth_run("gentle-multisine", vehicle, load)
-    cal_log = _write_log(folder / "calibration.log", cal_truth, sensors, 1)
+    cal_log = write_sim_log(folder / "calibration.log", cal_truth, sensors, 1)
     loaded_cal = calibrate(cal_log, base, base_vehicle=calibrated).vehicle
-    eval_csv = _truth_csv(warm_truth, folder / "eval" / "truth.csv")
-    eval_log = _write_log(folder / "eval" / "eval.log", warm_truth, sensors, EVALUATION_SEED)
+    eval_csv = write_truth(warm_truth, folder / "eval" / "truth.csv")
+    eval_log = write_sim_log(folder / "eval" / "eval.log", warm_truth, sensors, EVALUATION_SEED)
     out: dict[str, float | None] = {}
     warm_copy = folder / "eval-state.toml"
     warm_copy.write_bytes(state.read_bytes())
@@ -267,8 +270,8 @@ def _load_case(vehicle, load, folder: Path, calibrated: VehicleParams, base, sen
         estimates = _replay(eval_log, folder / "eval" / _slug(label), config, st)
         out[label] = _roll_rms(estimates, eval_csv, 50.0)
     rollover = _truth_run("rollover", vehicle, load)
-    rollover_csv = _truth_csv(rollover, folder / "rollover" / "truth.csv")
-    rollover_log = _write_log(folder / "rollover" / "r.log", rollover, sensors, EVALUATION_SEED)
+    rollover_csv = write_truth(rollover, folder / "rollover" / "truth.csv")
+    rollover_log = write_sim_log(folder / "rollover" / "r.log", rollover, sensors, EVALUATION_SEED)
     warm_copy.write_bytes(state.read_bytes())
     adapted = _replay(rollover_log, folder / "rollover" / "adapted", with_cal, warm_copy)
     unloaded = replace(with_cal, estimator=replace(base.estimator, adapt=False))
@@ -285,10 +288,10 @@ def _fault_case(vehicle: int, fault: str, folder: Path, config: GatewayConfig) -
     from rollcan.sim.sensors import SensorModel
 
     truth = _doubled(_truth_run("linear", vehicle))
-    truth_csv = _truth_csv(truth, folder / "truth.csv")
+    truth_csv = write_truth(truth, folder / "truth.csv")
     sensors = SensorModel()
-    clean = _write_log(folder / "clean.log", truth, sensors, EVALUATION_SEED)
-    faulty = _write_log(
+    clean = write_sim_log(folder / "clean.log", truth, sensors, EVALUATION_SEED)
+    faulty = write_sim_log(
         folder / "faulty.log",
         truth,
         sensors,

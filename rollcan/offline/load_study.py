@@ -35,7 +35,7 @@ from rollcan.estimation.bank import EstimatorBank
 from rollcan.estimation.signals import WarningLevel
 from rollcan.gateway.adapted_state import read_state
 from rollcan.gateway.config import GatewayConfig, default_config
-from rollcan.offline.adaptation_study import LOAD_ABOVE_ROOF, LOAD_KG
+from rollcan.offline.adaptation_study import LOAD_ABOVE_ROOF, LOAD_KG, write_sim_log, write_truth
 from rollcan.offline.evaluate import evaluate, read_columns, true_ltr
 from rollcan.offline.replay import replay
 from rollcan.offline.study import EVALUATION_SEED, VEHICLE_NAMES, VEHICLES, data_sheet_vehicle
@@ -77,13 +77,12 @@ class LoadCase:
 
 def _sim_log(name: str, vehicle: int, load, folder: Path, seed: int) -> tuple[Path, Path]:
     """(log, truth CSV) of a scenario, written under `folder`."""
-    from rollcan.offline.adaptation_study import _truth_csv, _write_log
     from rollcan.offline.study import simulated
     from rollcan.sim.sensors import SensorModel
 
     truth = simulated(name, vehicle, load).truth
-    csv = _truth_csv(truth, folder / "truth.csv")
-    return _write_log(folder / f"seed{seed}.log", truth, SensorModel(), seed), csv
+    csv = write_truth(truth, folder / "truth.csv")
+    return write_sim_log(folder / f"seed{seed}.log", truth, SensorModel(), seed), csv
 
 
 def unfounded_levels(estimates: Path, truth_csv: Path) -> dict[str, int]:
