@@ -163,6 +163,9 @@ class RollAdaptation:
         # R: sum of phi phi' (packed 3x3), r: sum of phi y, yy: sum of y^2, weight: sum of 1
         self.sums = [0.0] * 10 + [0.0]
         self._carried = False  # restored from a run that had learnt long enough
+        # (carried sums, their weight) while they may still be dropped, and their decay since
+        self._carry: tuple[list[float], float] | None = None
+        self._carry_decay = 1.0
         self.dt = 0.01
         """s, the step the sums were taken at (their noise terms depend on it)."""
         self.frozen: str | None = "starting"
@@ -236,6 +239,7 @@ class RollAdaptation:
         s[9] = lam * s[9] + ddp_f * ddp_f
         s[10] = lam * s[10] + 1.0
         self.dt = dt
+        self._carry_decay *= lam
 
     def _make_per_step(
         self, dt: float
@@ -286,10 +290,47 @@ class RollAdaptation:
         return self._Rn, self._rn
 
     def estimate(self) -> RollEstimate | None:
-        """The model the sums determine, None while they do not."""
-        s, dt = self.sums, self.dt
-        n = s[10]
-        if n * dt < MIN_LEARNT and not self._carried:
+        """The model the sums determine, None while they do not.
+
+        Evidence carried over from an earlier drive is dropped once this drive's own shows
+        another car (`REFUTED` combined standard errors apart in any parameter): a load put
+        on since, which the carried evidence would otherwise pull the estimate away from.
+        """
+        if self._carry is not None:
+            self._check_carried()
+        if self.sums[10] * self.dt < MIN_LEARNT and not self._carried:
+            return None
+        return self._solve(self.sums)
+
+    def _check_carried(self) -> None:
+        carried, weight = self._carry  # type: ignore[misc]
+        decay = self._carry_decay
+        own = [s - decay * c for s, c in zip(self.sums, carried, strict=True)]
+        if own[10] * self.dt < MIN_LEARNT:
+            return
+        now, before = self._solve(own), self._solve(carried)
+        if now is None or before is None:
+            return
+        # the carried evidence as it was known (its weight only widens today's estimate)
+        before_rel = [r * math.sqrt(weight) for r in before.rel_std]
+        apart = any(
+            abs(math.log(a / b)) > REFUTED * math.hypot(ra, rb, m, m)
+            for a, b, ra, rb, m in zip(
+                (now.gain, now.w_n, now.zeta),
+                (before.gain, before.w_n, before.zeta),
+                now.rel_std,
+                before_rel,
+                MODEL_ERROR,
+                strict=True,
+            )
+        )
+        if apart:
+            self.sums, self._carried, self._carry = own, False, None
+
+    def _solve(self, s: list[float]) -> RollEstimate | None:
+        """The bias-compensated least-squares model of sums `s` (None: not determined)."""
+        dt, n = self.dt, s[10]
+        if n <= 0:
             return None
         R = np.array([[s[0], s[1], s[2]], [s[1], s[3], s[4]], [s[2], s[4], s[5]]])
         r = np.array(s[6:9])
@@ -343,6 +384,9 @@ class RollAdaptation:
         self.dt = float(dt)
         self._carried = float(sums[10]) * self.dt >= MIN_LEARNT
         self.sums = [weight * float(v) for v in sums]
+        # kept apart while it decays, to be dropped if this drive shows another car
+        self._carry = (list(self.sums), weight) if self._carried and weight < 1 else None
+        self._carry_decay = 1.0
 
 
 MODEL_ERROR = (0.01, 0.06, 0.10)
@@ -417,6 +461,12 @@ LOAD_DEAD_BAND = 0.10
 estimates of one car from drive to drive scatter by a few per cent."""
 
 
+DATA_SHEET_TOLERANCE = 1.4
+"""A data sheet's roll gain is taken to be within this factor of the car's unloaded one (a
+roll stiffness 25 % off gives 1.3): a gain first learnt further above it is a load on the
+data sheet's car (a roof box gives 1.8-2.2 on the reference cars)."""
+
+
 class UnloadedGain:
     """The roll gain of the car with nothing on it, rad/(m/s^2): what a load is judged by.
 
@@ -425,12 +475,18 @@ class UnloadedGain:
     known well (relative standard error <= `UNLOADED_REL_STD`) stands for the unloaded car,
     seeded by a calibrated vehicle file's (a calibration drive is made unloaded) and kept in
     the state file. A gain learnt later above it by more than `LOAD_DEAD_BAND` is a load;
-    the same gain learnt from the first drive on is the vehicle file's error, not a load.
+    the same gain learnt from the first drive on is the vehicle file's error, not a load,
+    unless it is more than `DATA_SHEET_TOLERANCE` times a data sheet's: the data sheet's
+    gain is then assumed for the unloaded car (`assumed`, kept as such in the state file),
+    until a drive within the tolerance shows the car unloaded.
     """
 
-    def __init__(self, calibrated_gain: float | None) -> None:
+    def __init__(self, calibrated_gain: float | None, sheet_gain: float | None = None) -> None:
         self.gain = calibrated_gain
         """rad/(m/s^2); None: not yet known (a data sheet, nothing learnt)."""
+        self.assumed = False
+        """The gain is the data sheet's, assumed for a car first learnt loaded."""
+        self._sheet = sheet_gain
         self._recent: deque[float] = deque(maxlen=UNLOADED_STEADY[0])
 
     def observe(self, estimate: RollEstimate | None) -> None:
@@ -443,8 +499,11 @@ class UnloadedGain:
         count, spread = UNLOADED_STEADY
         if len(self._recent) < count or max(self._recent) > (1.0 + spread) * min(self._recent):
             return
-        if self.gain is None or estimate.gain < self.gain:
-            self.gain = estimate.gain
+        plausible = self._sheet is None or estimate.gain <= DATA_SHEET_TOLERANCE * self._sheet
+        if self.gain is None and not plausible:
+            self.gain, self.assumed = self._sheet, True
+        elif self.gain is None or estimate.gain < self.gain or (self.assumed and plausible):
+            self.gain, self.assumed = estimate.gain, False
 
     def load_ratio(self, gain: float) -> float:
         """`gain` over the unloaded car's where that shows a load (beyond the dead band);

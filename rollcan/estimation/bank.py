@@ -126,7 +126,8 @@ class EstimatorBank:
         self._road_tilt = c.road_tilt
         self.roll_choice = RollChoice(roll, (False, False, False))
         # a calibration is made on the car unloaded; a data sheet's gain may be off
-        self.unloaded = UnloadedGain(roll.roll_gain if vehicle.roll is not None else None)
+        calibrated = vehicle.roll is not None
+        self.unloaded = UnloadedGain(roll.roll_gain if calibrated else None, roll.roll_gain)
         self._since_choice = 0.0
         self._last = States()
         self._vx_wheels = 0.0  # last usable un-driven wheel speed, m/s (old method, eq. 7)
@@ -134,8 +135,9 @@ class EstimatorBank:
 
     def reset(self) -> None:
         """Forget all state, as at start-up, but what the adaptation has learnt."""
-        learnt = self.adaptation_state()
+        learnt, unloaded = self.adaptation_state(), self.unloaded
         self._start()
+        self.unloaded = unloaded  # with what it assumes, which the state leaves out
         self._restore(learnt)  # its own state: not checked (and never refused mid-drive)
 
     @property
@@ -165,6 +167,8 @@ class EstimatorBank:
             state["roll"] = self.adaptation.state()
         if self.unloaded.gain is not None:
             state["unloaded_gain"] = self.unloaded.gain
+            if self.unloaded.assumed:
+                state["unloaded_assumed"] = True
         return state
 
     def restore_adaptation(self, state: dict[str, object], new_drive: bool = True) -> None:
@@ -203,6 +207,8 @@ class EstimatorBank:
                     f"adaptation state: unloaded_gain = {unloaded!r} is not this car's roll "
                     f"gain: outside {lo:g}-{hi:g} x the vehicle file's {gain:.4g} rad/(m/s^2)"
                 )
+        if not isinstance(state.get("unloaded_assumed", False), bool):
+            raise ValueError("adaptation state: unloaded_assumed must be true or false")
         self._restore(state, self.config.adapt_carry_over if new_drive else 1.0)
 
     def _restore(self, state: dict[str, object], weight: float = 1.0) -> None:
@@ -215,6 +221,7 @@ class EstimatorBank:
         unloaded = state.get("unloaded_gain")
         if isinstance(unloaded, int | float):
             self.unloaded.gain = float(unloaded)
+            self.unloaded.assumed = state.get("unloaded_assumed") is True
         if math.isfinite(accel_var):
             self.straight_bias.restore(accel, accel_var, self.config)
         self.e5.restore_biases(gyro, gyro_var, accel, accel_var)

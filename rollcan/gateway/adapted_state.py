@@ -83,6 +83,8 @@ def state_to_toml(state: dict[str, Any], vehicle: VehicleParams) -> str:
         lines.append("sums = [" + ", ".join(_float(v) for v in roll["sums"]) + "]")
     if state.get("unloaded_gain") is not None:
         lines += ["", "[load]", f"unloaded_gain = {_float(state['unloaded_gain'])}"]
+        if state.get("unloaded_assumed"):
+            lines.append("unloaded_assumed = true  # the data sheet's, the car first learnt loaded")
     return "\n".join(lines) + "\n"
 
 
@@ -135,8 +137,10 @@ def read_state(path: Path, vehicle: VehicleParams) -> dict[str, Any] | None:
     if isinstance(data.get("roll"), dict):
         state["roll"] = dict(data["roll"])
     load = data.get("load")
-    if isinstance(load, dict) and "unloaded_gain" in load:
-        state["unloaded_gain"] = load["unloaded_gain"]
+    if isinstance(load, dict):
+        for key in ("unloaded_gain", "unloaded_assumed"):
+            if key in load:
+                state[key] = load[key]
     return state
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Inputs, States
 from rollcan.estimation.adaptation import (
+    DATA_SHEET_TOLERANCE,
     KINEMATICS,
     NOISY_ACCELEROMETER,
     STUCK_GYRO,
@@ -242,14 +243,15 @@ def test_a_data_sheet_that_is_off_is_corrected_without_raising_the_cg():
     # then a roof load, put on at a standstill: 1.5 times the roll moment per g
     state = bank.adaptation_state()
     loaded = RollCoefficients(d_r1=TRUE.d_r1 * 1.5 * 0.6, c_r1=TRUE.c_r1, c_r2=TRUE.c_r2 * 0.6)
-    ay_m, p_m, _, phi = drive_with_roll(420.0, seed=1, true=loaded)
+    ay_m, p_m, _, phi = drive_with_roll(40.0, seed=1, true=loaded)
     after = EstimatorBank(sheet, CONFIG)
     after.restore_adaptation(state)
     for a, p, f in zip(ay_m, p_m, phi, strict=True):
         after.step(turning(a, p, f), DT)
     ratio = roll_parameters(after.e5.coefficients)[0] / state["unloaded_gain"]
-    # (the regression forgets the unloaded car over its 120 s memory: 1.29 after 240 s)
-    assert ratio == pytest.approx(1.5, rel=0.06)
+    # the unloaded car's evidence, carried over, is dropped once this drive shows another
+    # car (kept, it pulled the gain to 1.30 after these 40 s, 1.45 after 120 s)
+    assert ratio == pytest.approx(1.5, rel=0.02)
     assert after.unloaded.gain == state["unloaded_gain"]
     assert after.rollover.phi_lift == pytest.approx(_phi_lift(after, ratio))
     assert after.rollover.phi_lift < 0.9 * _phi_lift(after, 1.0)  # the CG raised
@@ -262,3 +264,56 @@ def test_a_calibration_stands_for_the_car_unloaded():
     assert "unloaded_gain" in bank.adaptation_state()
     with pytest.raises(ValueError, match="unloaded_gain"):
         bank.restore_adaptation({**bank.adaptation_state(), "unloaded_gain": 10.0})
+
+
+def test_the_same_car_after_a_standstill_keeps_what_it_carried_over():
+    sheet = VehicleParams(k_phi=0.8 * VehicleParams().k_phi)
+    first = EstimatorBank(sheet, CONFIG)
+    ay_m, p_m, _, phi = drive_with_roll(120.0)
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        first.step(turning(a, p, f), DT)
+    ay_m, p_m, _, phi = drive_with_roll(40.0, seed=1)
+    after, fresh = EstimatorBank(sheet, CONFIG), EstimatorBank(sheet, CONFIG)
+    after.restore_adaptation(first.adaptation_state())
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        after.step(turning(a, p, f), DT)
+        fresh.step(turning(a, p, f), DT)
+    kept, alone = after.adaptation.estimate(), fresh.adaptation.estimate()
+    assert kept.gain == pytest.approx(roll_parameters(TRUE)[0], rel=0.02)
+    assert kept.rel_std[0] < alone.rel_std[0]
+    # the earlier drive still counts: its share, decayed over this drive's 40 s
+    carried = CONFIG.adapt_carry_over * first.adaptation.weight
+    assert after.adaptation.weight - fresh.adaptation.weight > 0.5 * carried
+
+
+def test_a_car_first_learnt_far_above_its_data_sheet_is_taken_as_loaded():
+    """With no drive of the car unloaded on record, a learnt gain more than
+    DATA_SHEET_TOLERANCE times the data sheet's is a load on the data sheet's car."""
+    sheet = VehicleParams(k_phi=1.8 * VehicleParams().k_phi)
+    sheet_gain = sheet.roll_coefficients().roll_gain
+    ay_m, p_m, _, phi = drive_with_roll(120.0)
+    bank = EstimatorBank(sheet, CONFIG)
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        bank.step(turning(a, p, f), DT)
+    ratio = roll_parameters(bank.e5.coefficients)[0] / sheet_gain
+    assert ratio > DATA_SHEET_TOLERANCE
+    assert bank.unloaded.gain == sheet_gain and bank.unloaded.assumed
+    assert bank.rollover.phi_lift == pytest.approx(_phi_lift(bank, ratio))
+    assert bank.rollover.phi_lift < 0.9 * _phi_lift(bank, 1.0)  # the CG raised
+    # kept as assumed, across a restart and in the state file
+    bank.reset()
+    ratio = roll_parameters(bank.e5.coefficients)[0] / sheet_gain
+    assert bank.unloaded.assumed and bank.rollover.phi_lift == pytest.approx(_phi_lift(bank, ratio))
+    state = bank.adaptation_state()
+    assert state["unloaded_gain"] == sheet_gain and state["unloaded_assumed"] is True
+    # then a drive of the car unloaded (its gain within the tolerance): that is the car
+    unloaded = RollCoefficients(d_r1=1.3 * sheet_gain * TRUE.c_r2, c_r1=TRUE.c_r1, c_r2=TRUE.c_r2)
+    ay_m, p_m, _, phi = drive_with_roll(120.0, seed=1, true=unloaded)
+    after = EstimatorBank(sheet, CONFIG)
+    after.restore_adaptation(state)
+    assert after.unloaded.assumed
+    for a, p, f in zip(ay_m, p_m, phi, strict=True):
+        after.step(turning(a, p, f), DT)
+    assert not after.unloaded.assumed
+    assert after.unloaded.gain == pytest.approx(1.3 * sheet_gain, rel=0.03)
+    assert after.rollover.phi_lift == pytest.approx(_phi_lift(after, 1.0))

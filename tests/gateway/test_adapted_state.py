@@ -72,7 +72,16 @@ def test_the_unloaded_cars_roll_gain_is_kept_in_the_state_file(tmp_path):
     assert state is not None and state["unloaded_gain"] == 0.0105
     fresh = EstimatorBank(vehicle)
     fresh.restore_adaptation(state)
-    assert fresh.unloaded.gain == 0.0105
+    assert fresh.unloaded.gain == 0.0105 and not fresh.unloaded.assumed
+    # a car first learnt loaded: the data sheet's gain, kept as only assumed
+    bank.unloaded.assumed = True
+    assert save_state(path, bank.adaptation_state(), vehicle)
+    assert "unloaded_assumed = true" in path.read_text()
+    fresh = EstimatorBank(vehicle)
+    fresh.restore_adaptation(load_state(path, vehicle))
+    assert fresh.unloaded.gain == 0.0105 and fresh.unloaded.assumed
+    with pytest.raises(ValueError, match="unloaded_assumed"):
+        fresh.restore_adaptation({**state, "unloaded_assumed": "yes"})
 
 
 def test_the_config_key_and_the_systemd_default(tmp_path, monkeypatch):

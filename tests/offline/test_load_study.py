@@ -11,12 +11,14 @@ from rollcan.offline.load_study import CASES, run_case
 pytestmark = pytest.mark.slow
 
 ROLL_VS_LOADED_CALIBRATION = {
-    # Missed (the target is 1.3x): after 100 s of the loaded van the regression still
-    # carries the unloaded drive (the gain is 1.82 of the data sheet's where the loaded car
-    # alone gives 1.93). Pinned at the measured ratio; it may get 10 % worse.
-    "dlc": 1.58,
-    "fishhook": 2.69,
-    "rollover": 2.84,
+    # The target is 1.3x. Missed in the fishhook and the rollover, manoeuvres of under a
+    # second whose roll RMS rests on its last tenths before the lift; the adapted model is
+    # within 1 % of the loaded calibration's there (K, w_n, zeta); what differs is E5's
+    # start from the state file's biases (not pursued further). Pinned at the measured
+    # ratio; it may get 10 % worse.
+    "dlc": 1.3,
+    "fishhook": 1.45,
+    "rollover": 1.51,
 }
 
 
@@ -26,23 +28,19 @@ def van(tmp_path_factory):
     return {case: run_case(3, case, out, log=lambda _t: None) for case in CASES}
 
 
-def test_a_load_put_on_after_the_car_was_learnt_unloaded_raises_the_cg(van):
-    case = van["loaded after unloaded"]
-    assert case.load_ratio > 1.5  # the roof box: 1.8 times the roll moment per g
-    for name, m in case.manoeuvres.items():
+@pytest.mark.parametrize("case", ["loaded after unloaded", "loaded from scratch"])
+def test_a_roof_box_raises_the_cg_and_every_level_is_borne_out(van, case):
+    """After the car was learnt unloaded, and (the stated assumption: a learnt gain beyond
+    DATA_SHEET_TOLERANCE times the data sheet's is a load) from its first drive."""
+    figures = van[case]
+    assert figures.load_ratio > 1.5  # the roof box: 1.9 times the roll moment per g
+    for name, m in figures.manoeuvres.items():
         assert m.unfounded == {"WARNING": 0, "CRITICAL": 0}, name
         if m.first_lift is not None:
             assert m.first_critical is not None and m.first_critical < m.first_lift, name
         ratio = m.roll_rms / m.calibrated_roll_rms
-        assert ratio <= 1.1 * ROLL_VS_LOADED_CALIBRATION[name], (name, ratio)
-
-
-def test_a_load_rollcan_never_saw_the_car_without_is_taken_for_the_data_sheets_error(van):
-    """The stated assumption: the roll is learnt, the CG is not raised."""
-    case = van["loaded from scratch"]
-    assert case.load_ratio == 1.0 and case.gain_ratio > 1.5
-    for name, m in case.manoeuvres.items():
-        assert m.roll_rms < 1.6 * m.calibrated_roll_rms, name
+        limit = ROLL_VS_LOADED_CALIBRATION[name]
+        assert ratio <= (1.0 if limit <= 1.3 else 1.1) * limit, (name, ratio)
 
 
 @pytest.mark.parametrize("case", ["stiffness -20 %", "stiffness +20 %"])
