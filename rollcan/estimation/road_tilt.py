@@ -34,6 +34,7 @@ a_x,m = dv_x/dt + g sin(grade) (pitch relative to the road neglected).
 from __future__ import annotations
 
 import math
+from collections import deque
 
 from rollcan.vehicle import G
 
@@ -131,7 +132,9 @@ class RoadBank:
     `max_steer_rate` and the model's |dv_y/dt| below `max_vy_rate`: after a lane change
     the model's lateral velocity settles otherwise than the car's, and their difference
     would read as bank), and has been so for `settle` s (`settled`). Elsewhere the estimate
-    is held. `valid`: settled for `hold_valid` s.
+    is held. A manoeuvre shows in the residual before it trips the steady test (a double
+    lane change's onset): when the steering rate or a_y,m ends a settled stretch, the
+    estimate goes back to what it was `undo` s before. `valid`: settled for `hold_valid` s.
 
     `confounded`: the roll model's share of the residual is large, so a roll-gain error
     would read as bank.
@@ -141,19 +144,28 @@ class RoadBank:
     holds. The bank then follows a ramp without the low-pass's lag (the largest errors of
     the residual alone: 1.5-1.9 deg where the mountain road's bank ramps) and is carried
     through the transients where the residual is not believed.
+
+    `tau` 0.35 s and `undo` 0.5 s: with 0.7 s and no undo, the bank without a gyro lagged
+    the mountain road's ramps by up to 2 deg, and the onset of a double lane change was
+    taken for 0.2 deg of bank, carried through it into v_y (0.073 m/s RMS against 0.054
+    now, Ford Escort, calibrated, gyro).
     """
 
     def __init__(
         self,
-        tau: float = 0.7,
+        tau: float = 0.35,
         min_speed: float = 5.0,
         linear_limit: float = 4.0,
         max_steer_rate: float = 0.05,
         max_vy_rate: float = 0.3,
         settle: float = 1.0,
         hold_valid: float = 2.0,
+        undo: float = 0.5,
     ) -> None:
         self.filter = LowPass(tau)
+        self.undo = undo
+        self._recent: deque[tuple[float, float]] = deque()  # (s, bank) while settled
+        self._time = 0.0
         self.min_speed = min_speed
         self.linear_limit = linear_limit
         self.max_steer_rate = max_steer_rate
@@ -187,22 +199,35 @@ class RoadBank:
         if delta is not None and self._last_delta is not None:
             steer_rate = abs(delta - self._last_delta) / dt
         self._last_delta = delta
+        # the driver's manoeuvre (not the model's dv_y/dt, which the bank itself moves)
+        manoeuvre = ay_m is not None and (
+            abs(ay_m) > self.linear_limit or steer_rate > self.max_steer_rate
+        )
         self.steady = (
             ay_m is not None
             and yaw_rate is not None
             and vx >= self.min_speed
-            and abs(ay_m) <= self.linear_limit
-            and steer_rate <= self.max_steer_rate
+            and not manoeuvre
             and abs(vy_rate) <= self.max_vy_rate
         )
         self._steady_for = self._steady_for + dt if self.steady else 0.0
+        was_settled = self.settled
         self.settled = self._steady_for >= self.settle
+        self._time += dt
+        if not self.settled:
+            if was_settled and manoeuvre and self._recent:
+                self.filter.y = self._recent[0][1]
+            self._recent.clear()
         if road_rate is not None:
             self.filter.y += road_rate * dt
         if self.settled:
             residual = (ay_m - yaw_rate * vx - vy_rate) / G  # type: ignore[operator]
             absolute = math.asin(min(1.0, max(-1.0, residual)))
             self.filter.step(absolute - phi, dt)
+            recent = self._recent
+            recent.append((self._time, self.filter.y))
+            while recent[0][0] < self._time - self.undo:
+                recent.popleft()
             self.confounded = abs(phi) > 0.5 * max(abs(absolute), math.radians(0.5)) and (
                 abs(ay_m) > 0.5 * self.linear_limit  # type: ignore[arg-type]
             )
