@@ -560,7 +560,6 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("-o", "--output", metavar="DIR", default="rollcan-demo", help="output dir")
     p.add_argument("--scenario", default="fishhook", help="scenario (rollcan simulate --list)")
-    p.add_argument("--speed", type=_positive, default=1.0, help="playback speed, x real time (> 0)")
     p.add_argument(
         "--vehicle",
         choices=("calibrated", "nominal"),
@@ -578,7 +577,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         raise UsageError(
             f"--scenario {args.scenario!r}: no such scenario; known: {', '.join(SCENARIOS)}"
         )
-    run_demo(output_dir(args.output), args.scenario, args.speed, vehicle=args.vehicle)
+    run_demo(output_dir(args.output), args.scenario, vehicle=args.vehicle)
     return 0
 
 

@@ -23,8 +23,6 @@ ROOT = Path(__file__).parents[1]
     [
         ["evaluate", "run", "truth.csv", "--skip", "-5"],
         ["evaluate", "run", "truth.csv", "--skip", "nan"],
-        ["demo", "--speed", "0"],
-        ["demo", "--speed", "-1"],
         ["monitor", "--duration", "0"],
     ],
 )

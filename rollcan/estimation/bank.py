@@ -393,7 +393,7 @@ class EstimatorBank:
         out.phi_abs = out.phi + out.bank
         # a_x,m is not in `usable` (only the grade uses it; the fault bits stay as they were)
         ax = float(inputs.ax_m) if inputs.usable_bits() & _AX else None
-        out.grade = self.road_grade.step(ax, vx_m, dt)
+        out.grade = self.road_grade.step(ax, vx_m, dt, self.road_bank.steady)
         out.grade_valid = self.road_grade.valid
 
     def _straight(

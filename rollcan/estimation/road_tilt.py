@@ -281,7 +281,10 @@ class RoadRollRate:
 class RoadGrade:
     """The road's grade, rad (+ uphill): asin(LP(a_x,m - dv_x/dt) / g), dv_x/dt from the
     un-driven wheels' speed (unfiltered: the low-pass `tau` s acts on both terms alike, so
-    neither lags the other); held and not valid below `min_speed` or without a_x,m."""
+    neither lags the other); held and not valid below `min_speed`, without a_x,m, and
+    outside quasi-steady driving (`RoadBank.steady`): in a limit manoeuvre the body's
+    a_x,m and the wheels' speed part by metres per second squared (the sine with dwell
+    read as 12.6 deg of grade RMS, 22 at worst, on a level road)."""
 
     def __init__(self, tau: float = 0.5, min_speed: float = 3.0) -> None:
         self.filter = LowPass(tau)
@@ -293,10 +296,11 @@ class RoadGrade:
     def grade(self) -> float:
         return math.asin(min(1.0, max(-1.0, self.filter.y / G)))
 
-    def step(self, ax_m: float | None, vx: float | None, dt: float) -> float:
-        """Update with a_x,m (m/s^2) and the wheel speeds' v_x (m/s, None: none)."""
+    def step(self, ax_m: float | None, vx: float | None, dt: float, steady: bool = True) -> float:
+        """Update with a_x,m (m/s^2), the wheel speeds' v_x (m/s, None: none) and whether
+        the car drives quasi-steady."""
         last, self._last_vx = self._last_vx, vx
-        self.valid = ax_m is not None and vx is not None and last is not None
+        self.valid = steady and ax_m is not None and vx is not None and last is not None
         self.valid = self.valid and vx >= self.min_speed  # type: ignore[operator]
         if self.valid:
             self.filter.step(ax_m - (vx - last) / dt, dt)  # type: ignore[operator]

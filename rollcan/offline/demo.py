@@ -25,6 +25,7 @@ from typing import TextIO
 import can
 import numpy as np
 
+from rollcan.estimation.config import EstimatorConfig
 from rollcan.gateway.config import (
     GatewayConfig,
     decode_numbers,
@@ -62,24 +63,26 @@ def demo_vehicle(choice: str) -> tuple[VehicleParams, str]:
 
 @dataclass
 class LiveSample:
-    """One ROLLCAN_STATE/WARNING pair as the listener decoded it; t in s of log time."""
+    """One ROLLCAN_STATE/WARNING pair as the listener decoded it: t in s of log time (the
+    state frame's send stamp against the player's start), the rollover index."""
 
     t: float
     roll_deg: float
     roll_rate_dps: float
     vy: float
     level: int
+    index: float = 0.0
 
 
-def play(bus: can.BusABC, log: Path, speed: float, start: float, stop: threading.Event) -> None:
-    """Send the frames of `log` onto `bus` at their own timing / speed from `start`
-    (python-can's MessageSync, no pause skipped), until `stop` is set.
+def play(bus: can.BusABC, log: Path, start: float, stop: threading.Event) -> None:
+    """Send the frames of `log` onto `bus` in real time from `start` (python-can's
+    MessageSync, no pause skipped), until `stop` is set. Real time only: the daemon steps
+    on the wall clock, so a log played faster would give each step more than its dt of
+    driving.
 
     `start` is a time.monotonic() value; the first frame goes out then.
     """
     frames = list(can.LogReader(log))
-    for msg in frames:
-        msg.timestamp /= speed  # MessageSync plays the stamps' own spacing
     if stop.wait(max(start - time.monotonic(), 0.0)):
         return
     for msg in can.MessageSync(frames, timestamps=True, skip=0):
@@ -100,7 +103,6 @@ def _live_line(sample: LiveSample, width: int = 30) -> str:
 def run_demo(
     out_dir: str | Path = "rollcan-demo",
     scenario: str = "fishhook",
-    speed: float = 1.0,
     stream: TextIO | None = None,
     seed: int = 1,
     vehicle: str = "calibrated",
@@ -140,12 +142,15 @@ def run_demo(
         file=stream,
     )
     t_play = time.monotonic() + 0.1
+    # the virtual bus stamps a frame with time.time() when it is sent: the step's instant
+    t_play_wall = time.time() + (t_play - time.monotonic())
     player_thread = threading.Thread(
-        target=play, args=(player, files.log, speed, t_play, stop), daemon=True
+        target=play, args=(player, files.log, t_play, stop), daemon=True
     )
     player_thread.start()
     samples: list[LiveSample] = []
     last_state: dict[str, float] | None = None
+    state_stamp = 0.0
     tty = stream.isatty()
     last_print = 0.0
     tail_until: float | None = None
@@ -159,16 +164,17 @@ def run_demo(
             message = state_message if msg.arbitration_id == state_id else warning_message
             decoded = decode_numbers(message, msg.data)
             if msg.arbitration_id == state_id:
-                last_state = decoded
+                last_state, state_stamp = decoded, msg.timestamp
                 continue
             if last_state is None:
                 continue
             sample = LiveSample(
-                t=(time.monotonic() - t_play) * speed,
+                t=state_stamp - t_play_wall,
                 roll_deg=float(last_state["RollAngle"]),
                 roll_rate_dps=float(last_state["RollRate"]),
                 vy=float(last_state["LatVelocity"]),
                 level=int(decoded["WarningLevel"]),
+                index=float(decoded["RolloverIndex"]),
             )
             samples.append(sample)
             now = time.monotonic()
@@ -209,6 +215,21 @@ def run_demo(
     result = evaluate(replay_dir / "estimates.csv", files.truth, skip=0.5, config=config.estimator)
     print("\noffline replay of the same log, every estimator against truth:\n", file=stream)
     print(format_table(result, scenario), file=stream)
+    estimates = read_columns(replay_dir / "estimates.csv")
+    offline_level = int(estimates["warning_level"].max())
+    offline_peak = float(np.abs(estimates["rollover_index"]).max())
+    print(
+        "\n"
+        + levels_line(
+            max(s.level for s in samples),
+            max(abs(s.index) for s in samples),
+            offline_level,
+            offline_peak,
+            config.estimator,
+        ),
+        file=stream,
+    )
+    figures["offline_level"] = _LEVEL_NAMES[offline_level]
     try:
         from rollcan.offline.plots import plot_primary
 
@@ -227,6 +248,33 @@ def run_demo(
     figures["samples"] = len(samples)
     figures["evaluation"] = result
     return figures
+
+
+def levels_line(
+    live_level: int,
+    live_peak: float,
+    offline_level: int,
+    offline_peak: float,
+    config: EstimatorConfig,
+) -> str:
+    """The highest level live and offline, and where they differ, why: the peak rollover
+    index of each against the threshold between the two levels."""
+    live, offline = _LEVEL_NAMES[live_level], _LEVEL_NAMES[offline_level]
+    if live_level == offline_level:
+        return (
+            f"highest level: {live} live and offline alike (peak rollover index live "
+            f"{live_peak:.3f}, offline {offline_peak:.3f})"
+        )
+    thresholds = (config.ltr_caution, config.ltr_warning, config.ltr_critical)
+    between = max(live_level, offline_level)
+    threshold = thresholds[between - 1]
+    return (
+        f"highest level: {live} live, {offline} offline. The peak rollover index is at "
+        f"{_LEVEL_NAMES[between]}'s threshold {threshold:g} in both (live {live_peak:.3f}, "
+        f"offline {offline_peak:.3f}): a knife-edge. The daemon steps on its own clock, so "
+        "its steps see the log at other instants than the replay's (and a late step skips "
+        "some), and near a threshold that decides the level."
+    )
 
 
 def _live_accuracy(samples: list[LiveSample], truth_csv: Path) -> dict[str, object]:

@@ -1,5 +1,6 @@
-"""The road-bank estimate from the kinematic residual (rollcan.estimation.road_tilt.RoadBank):
-it follows a bank, and a manoeuvre's onset, seen before the steady test trips, is undone."""
+"""The road's bank and grade estimates (rollcan.estimation.road_tilt): the bank follows a
+bank, and a manoeuvre's onset, seen before the steady test trips, is undone; the grade is
+held outside quasi-steady driving."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 
 import pytest
 
-from rollcan.estimation.road_tilt import RoadBank
+from rollcan.estimation.road_tilt import RoadBank, RoadGrade
 from rollcan.vehicle import G
 
 DT = 0.01
@@ -51,3 +52,15 @@ def test_a_stretch_ended_by_the_models_own_settling_is_kept():
     _run(bank, 3.0, G * math.sin(beta))
     held = _run(bank, 0.01, G * math.sin(beta), vy_rate=1.0)
     assert not bank.settled and held[-1] == pytest.approx(beta, rel=0.01)
+
+
+def test_the_grade_is_read_when_steady_and_held_in_a_manoeuvre():
+    grade = RoadGrade()
+    slope = math.radians(5.0)
+    for _ in range(300):  # 3 s at 20 m/s up a 5 deg slope, the speed held
+        grade.step(G * math.sin(slope), VX, DT)
+    assert grade.valid and grade.grade == pytest.approx(slope, rel=0.01)
+    # a limit manoeuvre: a_x,m and the wheels part by 5 m/s^2; held, not valid
+    for _ in range(100):
+        grade.step(G * math.sin(slope) + 5.0, VX, DT, steady=False)
+    assert not grade.valid and grade.grade == pytest.approx(slope, rel=0.01)

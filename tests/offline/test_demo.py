@@ -4,13 +4,14 @@ import io
 
 import pytest
 
-from rollcan.offline.demo import run_demo
+from rollcan.estimation import EstimatorConfig
+from rollcan.offline.demo import levels_line, run_demo
 
 
 @pytest.mark.slow  # the fishhook in real time
 def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path):
     out = io.StringIO()
-    figures = run_demo(tmp_path, "fishhook", speed=1.0, stream=out)
+    figures = run_demo(tmp_path, "fishhook", stream=out)
     text = out.getvalue()
     assert "roll" in text and "warning" in text
     evaluation = figures["evaluation"]
@@ -26,10 +27,10 @@ def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path):
     assert "| roll (deg) | E2_phi |" in text
 
 
-@pytest.mark.slow  # two fishhooks played in real time at 4x
+@pytest.mark.slow  # two fishhooks played in real time
 def test_demo_runs_on_the_calibrated_vehicle_by_default_and_says_so(tmp_path):
     out = io.StringIO()
-    figures = run_demo(tmp_path / "calibrated", "fishhook", speed=4.0, stream=out)
+    figures = run_demo(tmp_path / "calibrated", "fishhook", stream=out)
     text = out.getvalue()
     assert "calibrated by rollcan calibrate" in text
     evaluation = figures["evaluation"]
@@ -37,8 +38,16 @@ def test_demo_runs_on_the_calibrated_vehicle_by_default_and_says_so(tmp_path):
     assert evaluation.warning.false_warnings == 0
     assert evaluation.ltr.rms <= 0.05
     nominal = io.StringIO()
-    figures = run_demo(
-        tmp_path / "nominal", "fishhook", speed=4.0, stream=nominal, vehicle="nominal"
-    )
+    figures = run_demo(tmp_path / "nominal", "fishhook", stream=nominal, vehicle="nominal")
     assert "from its data sheet, uncalibrated" in nominal.getvalue()
     assert figures["evaluation"].figure("phi").rms > evaluation.figure("phi").rms
+
+
+def test_a_level_that_differs_live_and_offline_is_explained_by_its_threshold():
+    config = EstimatorConfig()
+    same = levels_line(2, 0.91, 2, 0.905, config)
+    assert same.startswith("highest level: WARNING live and offline alike")
+    differ = levels_line(3, 0.952, 2, 0.947, config)
+    assert "CRITICAL live, WARNING offline" in differ
+    assert f"CRITICAL's threshold {config.ltr_critical:g}" in differ
+    assert "live 0.952, offline 0.947" in differ and "knife-edge" in differ
