@@ -14,18 +14,9 @@ from rollcan.offline.study import VEHICLES
 pytestmark = pytest.mark.slow
 
 MISSED: dict[tuple[int, str, str, str], float] = {
-    # (vehicle, sensors, scenario, figure): the figure measured when it was pinned.
-    # Without a roll gyro the bank is the kinematic residual's low-pass alone: where the
-    # mountain road's bank ramps by 5 deg it lags by up to 2 deg, and on the banked curve's
-    # 7 deg ramps by about 1.5 (with a gyro: 1.0 and 0.5).
-    (1, "no gyro", "banked-curve", "bank_max"): 1.51,
-    (1, "no gyro", "mountain-road", "bank_max"): 1.93,
-    (2, "no gyro", "banked-curve", "bank_max"): 1.54,
-    (2, "no gyro", "mountain-road", "bank_rms"): 0.521,
-    (2, "no gyro", "mountain-road", "bank_max"): 1.97,
-    (3, "no gyro", "banked-curve", "bank_max"): 1.53,
-    (3, "no gyro", "mountain-road", "bank_rms"): 0.505,
-    (3, "no gyro", "mountain-road", "bank_max"): 1.94,
+    # (vehicle, sensors, scenario, figure): the figure measured when it was pinned. None
+    # now: the bank without a gyro lagged the banked roads' ramps by up to 2 deg until its
+    # low-pass was made faster (0.35 s) and a manoeuvre's onset undone.
 }
 
 
