@@ -515,8 +515,10 @@ class UnloadedGain:
 
 
 class StraightBias:
-    """The accelerometer's bias as straight driving shows it: the mean a_y,m (m/s^2) while
-    there is no side force, over the last `MEMORY` s of straight driving."""
+    """The accelerometer's bias as straight driving shows it: the mean of a_y,m (m/s^2) less
+    v_x r where the yaw gyro's bias is known (a_y,m alone otherwise) while driving
+    straight, over the last `MEMORY` s of it. Without the v_x r the mean was 0.005 m/s^2
+    for a bias of 0.05 on a drive whose a_y only passes through zero (a 0.2 Hz sine)."""
 
     MEMORY = 300.0
     """s of straight driving remembered."""

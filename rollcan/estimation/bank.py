@@ -306,7 +306,14 @@ class EstimatorBank:
         straight = self._straight(delta, r_m, ay, out)
         self.e5.step(ay if ay is not None else 0.0, dt, p_m, straight)
         if straight:
-            self.straight_bias.add(ay, dt)  # type: ignore[arg-type]
+            # less the yaw rate's share where the yaw gyro's bias is known: the samples
+            # that pass the straight test are chosen by their own a_y,m, and where a turn's
+            # a_y only passes through zero they are those nearest zero, not the bias
+            known_yaw = tilt and self.yaw_bias.seconds >= self.yaw_bias.min_evidence
+            self.straight_bias.add(
+                ay - r_m * out.vx if known_yaw else ay,  # type: ignore[operator]
+                dt,
+            )
         self._guard_1dof()
         if self.adaptation is not None:
             # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics;

@@ -317,3 +317,34 @@ def test_a_car_first_learnt_far_above_its_data_sheet_is_taken_as_loaded():
     assert not after.unloaded.assumed
     assert after.unloaded.gain == pytest.approx(1.3 * sheet_gain, rel=0.03)
     assert after.rollover.phi_lift == pytest.approx(_phi_lift(after, 1.0))
+
+
+def test_the_accelerometer_bias_is_learnt_where_turns_only_pass_through_zero():
+    """A 0.2 Hz weave at 20 m/s with no real straight, a_y,m biased by 0.05 m/s^2 and the
+    yaw gyro by 0.3 deg/s: the samples that pass the straight test are the zero
+    crossings, chosen by their own a_y,m; less v_x r, their mean is still the bias."""
+    vehicle = VehicleParams()
+    bank = EstimatorBank(vehicle, CONFIG)
+    rng = np.random.default_rng(0)
+    vx = 20.0
+    for k in range(round(120.0 / DT)):
+        a = 1.5 * math.sin(2 * math.pi * 0.2 * k * DT)
+        r = a / vx
+        half = r * vehicle.track / 2.0
+        bank.step(
+            Inputs(
+                wheel_fl=vx - half,
+                wheel_fr=vx + half,
+                wheel_rl=vx - half,
+                wheel_rr=vx + half,
+                ay_m=a + 0.05 + rng.normal(0.0, 0.02),
+                yaw_rate=r + math.radians(0.3),
+                delta_f=a * (vehicle.a + vehicle.b) / vx**2,
+                roll_rate=0.0,
+                valid=ALL_INPUTS,
+            ),
+            DT,
+        )
+    state = bank.adaptation_state()
+    assert bank.straight_bias.seconds > 10.0  # the zero crossings did count
+    assert state["accel_bias"] == pytest.approx(0.05, abs=0.005)
