@@ -515,10 +515,11 @@ class UnloadedGain:
 
 
 class StraightBias:
-    """The accelerometer's bias as straight driving shows it: the mean of a_y,m (m/s^2) less
-    v_x r where the yaw gyro's bias is known (a_y,m alone otherwise) while driving
-    straight, over the last `MEMORY` s of it. Without the v_x r the mean was 0.005 m/s^2
-    for a bias of 0.05 on a drive whose a_y only passes through zero (a 0.2 Hz sine)."""
+    """The accelerometer's bias as straight driving shows it: the mean of the samples `add`
+    is given (m/s^2: a_y,m less v_x r and g sin(phi) where the yaw gyro's bias is known,
+    a_y,m alone otherwise) while driving straight, over the last `MEMORY` s of it. Of
+    a_y,m alone the mean was 0.005 m/s^2 for a bias of 0.05 on a drive whose a_y only
+    passes through zero (a 0.2 Hz sine)."""
 
     MEMORY = 300.0
     """s of straight driving remembered."""

@@ -310,10 +310,8 @@ class EstimatorBank:
             # that pass the straight test are chosen by their own a_y,m, and where a turn's
             # a_y only passes through zero they are those nearest zero, not the bias
             known_yaw = tilt and self.yaw_bias.seconds >= self.yaw_bias.min_evidence
-            self.straight_bias.add(
-                ay - r_m * out.vx if known_yaw else ay,  # type: ignore[operator]
-                dt,
-            )
+            side = r_m * out.vx + G * math.sin(self.e5.kf.x[0])  # type: ignore[operator]
+            self.straight_bias.add(ay - side if known_yaw else ay, dt)  # type: ignore[operator]
         self._guard_1dof()
         if self.adaptation is not None:
             # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics;
