@@ -305,13 +305,14 @@ class EstimatorBank:
         self.e4.step(ay if ay is not None else 0.0, dt)
         straight = self._straight(delta, r_m, ay, out)
         self.e5.step(ay if ay is not None else 0.0, dt, p_m, straight)
-        if straight:
-            # less the yaw rate's share where the yaw gyro's bias is known: the samples
-            # that pass the straight test are chosen by their own a_y,m, and where a turn's
-            # a_y only passes through zero they are those nearest zero, not the bias
-            known_yaw = tilt and self.yaw_bias.seconds >= self.yaw_bias.min_evidence
-            side = r_m * out.vx + G * math.sin(self.e5.kf.x[0])  # type: ignore[operator]
-            self.straight_bias.add(ay - side if known_yaw else ay, dt)  # type: ignore[operator]
+        if straight and ay is not None and r_m is not None:  # (straight needs both)
+            # less the side force where the yaw gyro's bias is known: the samples that
+            # pass the straight test are chosen by their own a_y,m, and where a turn's a_y
+            # only passes through zero they are those nearest zero, not the bias
+            if tilt and self.yaw_bias.seconds >= self.yaw_bias.min_evidence:
+                self.straight_bias.add(ay - r_m * out.vx - G * math.sin(self.e5.kf.x[0]), dt)
+            else:
+                self.straight_bias.add(ay, dt)
         self._guard_1dof()
         if self.adaptation is not None:
             # the last step's v_x and roll: a biased or stuck yaw gyro upsets the kinematics;
