@@ -194,7 +194,10 @@ def test_a_rerun_after_an_interrupted_run_of_another_config_replays_again(big, t
         "replay", str(big), "-o", str(res), "--workers", "1", "--config", str(config),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
     )  # fmt: skip
-    _interrupt_when_changed(other, res / "big")
+    # Interrupted once it has begun (it removes the fleet files first). Timed by res/big's
+    # first change instead, which can come close to the end, the SIGINT once landed after
+    # the run had finished (in CI: exit status 0).
+    _interrupt_when_changed(other, res)
     assert other.returncode != 0  # interrupted, not finished
     assert _outputs(res / "big") == whole  # the old outputs, never a part of the new
     assert not _temporaries(res)
