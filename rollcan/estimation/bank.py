@@ -137,7 +137,7 @@ class EstimatorBank:
         """Forget all state, as at start-up, but what the adaptation has learnt."""
         learnt, unloaded = self.adaptation_state(), self.unloaded
         self._start()
-        self.unloaded = unloaded  # with what it assumes, which the state leaves out
+        self.unloaded = unloaded  # with its run of steady estimates (the state has no room)
         self._restore(learnt)  # its own state: not checked (and never refused mid-drive)
 
     @property
