@@ -36,6 +36,7 @@ import math
 import os
 import re
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -588,17 +589,49 @@ def _on_dask(
 
 
 _started: Any = None
-"""In a pool's worker: the queue it says which task it starts on."""
+"""In a pool's worker: the queue it says which task it starts on (and its pid)."""
+_in_task = False
+"""In a pool's worker: whether it is replaying a log (a SIGINT then interrupts it)."""
 
 
 def _worker_init(queue: Any) -> None:
     global _started
     _started = queue
+    # An idle worker ignores ^C (it ends when the pool shuts down); a busy one stops its
+    # replay, which removes its temporary files on the way out.
+    signal.signal(signal.SIGINT, _interrupt_task)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held by the parent
+
+
+def _interrupt_task(signum: int, frame: Any) -> None:
+    if _in_task:
+        raise KeyboardInterrupt
 
 
 def _pool_task(i: int, *args: Any) -> dict:
-    _started.put(i)  # a SimpleQueue: written through before the task runs
-    return replay_one(*args)
+    global _in_task
+    _in_task = True
+    try:
+        _started.put((i, os.getpid()))  # a SimpleQueue: written through before the task runs
+        return replay_one(*args)
+    finally:
+        _in_task = False
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[None]:
+    """SIGINT held pending for the block, and raised after it. A ^C that lands while the
+    pool forks its workers is otherwise lost: CPython runs it in an at-fork hook, which
+    reports the KeyboardInterrupt as unraisable, and the run would go on to the end."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
 
 
 def _on_pool(
@@ -651,16 +684,24 @@ def _pool_round(
     """One pool over `batch`: (finished, running when the pool broke, what broke it)."""
     import multiprocessing
 
-    started: multiprocessing.SimpleQueue[int] = multiprocessing.SimpleQueue()
-    ran: set[int] = set()
+    started: multiprocessing.SimpleQueue[tuple[int, int]] = multiprocessing.SimpleQueue()
+    ran: dict[int, int] = {}  # task -> the pid of the worker that started it
+
+    def drain() -> None:  # as it goes: a full pipe would block the workers
+        while not started.empty():
+            i, pid = started.get()
+            ran[i] = pid
+
     finished: set[int] = set()
     broken: BaseException | None = None
     pool = ProcessPoolExecutor(max_workers=size, initializer=_worker_init, initargs=(started,))
     try:
-        futures = {pool.submit(_pool_task, i, tasks[i][0], tasks[i][1], *args): i for i in batch}
+        with _sigint_held():  # the workers start on the first submit
+            futures = {
+                pool.submit(_pool_task, i, tasks[i][0], tasks[i][1], *args): i for i in batch
+            }
         for future in as_completed(futures):
-            while not started.empty():  # drained as it goes: a full pipe would block them
-                ran.add(started.get())
+            drain()
             i = futures[future]
             try:
                 entry = future.result()
@@ -673,13 +714,20 @@ def _pool_round(
                 )
             finished.add(i)
             done(i, entry)
+    except BaseException:
+        # An interrupt (or the caller's error): the tasks not started are dropped and the
+        # running ones are interrupted too, even if the SIGINT came to this process alone.
+        drain()
+        for i, pid in ran.items():
+            if i not in finished:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGINT)
+        raise
     finally:
-        # An interrupt: the tasks not started are dropped, the running ones end first.
         pool.shutdown(wait=True, cancel_futures=True)
-    while not started.empty():
-        ran.add(started.get())
+    drain()
     started.close()
-    return finished, sorted(ran - finished), broken
+    return finished, sorted(set(ran) - finished), broken
 
 
 def _free_port() -> int:

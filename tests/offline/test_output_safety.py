@@ -171,7 +171,8 @@ def _state(folder: Path) -> dict[str, tuple[int, int]]:
 
 
 def _interrupt_when_changed(proc: subprocess.Popen, folder: Path, timeout: float = 60) -> None:
-    """SIGINT to `proc`'s process group (as a terminal's ^C) once `folder` changes."""
+    """SIGINT to `proc`'s process group (as a terminal's ^C) once `folder` changes; then
+    waits for every process holding its pipes (a worker left running would hold them)."""
     before = _state(folder)
     deadline = time.monotonic() + timeout
     while _state(folder) == before:
@@ -182,12 +183,9 @@ def _interrupt_when_changed(proc: subprocess.Popen, folder: Path, timeout: float
     proc.communicate(timeout=120)
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="a SIGINT to a fleet replay is not always honoured on a loaded machine: the run "
-    "went on to exit 0 (CI twice, locally 1 of 3) or did not end within 120 s of it "
-    "(locally 1 of 4); not yet explained (the pool's workers get the SIGINT too)",
-)
+# A ^C once went unheeded (the run finished, status 0) when it landed while the pool
+# forked its worker: CPython ran it in an at-fork hook and dropped it. Here the ^C is
+# sent as soon as the run touches OUT, which often lands there.
 def test_a_rerun_after_an_interrupted_run_of_another_config_replays_again(big, tmp_path):
     res = tmp_path / "res"
     full = rollcan_cmd("replay", str(big), "-o", str(res), "--workers", "1")
@@ -200,17 +198,39 @@ def test_a_rerun_after_an_interrupted_run_of_another_config_replays_again(big, t
         "replay", str(big), "-o", str(res), "--workers", "1", "--config", str(config),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
     )  # fmt: skip
-    # Interrupted once it has begun (it removes the fleet files first). Timed by res/big's
-    # first change instead, which can come close to the end, the SIGINT once landed after
-    # the run had finished (in CI: exit status 0).
+    # Interrupted once it has begun (its lock, then the fleet files removed). Timed by
+    # res/big's first change instead, the SIGINT could land after the run had finished.
     _interrupt_when_changed(other, res)
-    assert other.returncode != 0  # interrupted, not finished
+    assert other.returncode == 130  # interrupted, not finished
     assert _outputs(res / "big") == whole  # the old outputs, never a part of the new
     assert not _temporaries(res)
     again = rollcan_cmd("replay", str(big), "-o", str(res), "--workers", "1")
     assert again.returncode == 0, again.stderr
     assert _outputs(res / "big") == whole
     assert json.loads((res / "fleet.json").read_text()) == claimed
+
+
+def test_a_sigint_to_the_fleet_process_alone_stops_its_workers_too(big, tmp_path):
+    """`kill -INT` to the run, not its group: the running replay is interrupted as well
+    (not left to finish, or to hold the run's pipes), and leaves nothing behind."""
+    res = tmp_path / "res"
+    res.mkdir()
+    run = rollcan_cmd(
+        "replay", str(big), "-o", str(res), "--workers", "1",
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (res / "big").exists():  # the worker has begun the replay
+        assert run.poll() is None and time.monotonic() < deadline
+        time.sleep(0.005)
+    os.kill(run.pid, signal.SIGINT)
+    start = time.monotonic()
+    run.communicate(timeout=120)  # every process holding the run's pipes has ended
+    print(f"ended {time.monotonic() - start:.2f} s after the SIGINT")
+    assert run.returncode == 130
+    assert not (res / "fleet.json").exists()
+    assert not (res / "big" / "fleet-entry.json").exists()
+    assert not _temporaries(res)
 
 
 def test_a_rerun_after_a_full_disk_does_not_take_a_truncated_output(big, tmp_path):
