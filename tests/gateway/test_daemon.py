@@ -163,9 +163,9 @@ def _live_equals_offline(project_config, channel, log, p90, roll_tolerance):
     #    left turn 0.01 deg). Check 2 is the exact one. `wall` maps monotonic to log time.
     #    Measured here (6 runs): median miss 0; 90th percentile up to 0.16 deg on the
     #    DLC, 0.01 on the left turn; maximum up to 0.48 deg on the DLC, 0.04 on the left
-    #    turn, and 1.6 deg on the DLC right after a 150 ms stall. The drain holds back
-    #    frames stamped after the step's deadline: else a late wake-up lets a step use
-    #    frames a replay gives to the next step.
+    #    turn, and 1.6 deg on the DLC right after a 150 ms stall (2.29 in CI). The drain
+    #    holds back frames stamped after the step's deadline: else a late wake-up lets a
+    #    step use frames a replay gives to the next step.
     #    The recorder's frames carry their send time (the virtual bus stamps each frame
     #    with time.time() as it is sent, which in one process is its arrival time); not
     #    the daemon's on_frame times, which are the deadlines of the steps that drained
@@ -220,7 +220,9 @@ def test_end_to_end_on_a_simulated_scenario_log(project_config, channel, tmp_pat
     # straight run-out, skipped to keep the test short. Played at the log's own speed.
     log = [m for m in can.LogReader(files.log) if m.timestamp < 7.5]
     # p90: 0.34 deg seen once on an idle machine after a loop stall (limit 0.3 then failed).
-    *_, off_state = _live_equals_offline(project_config, channel, log, p90=0.6, roll_tolerance=2.0)
+    # Maximum: 2.29 deg seen in CI after a stall; the roll peaks at 5.3 deg either way, so
+    # a sign error misses by up to 10 deg and a unit by far more.
+    *_, off_state = _live_equals_offline(project_config, channel, log, p90=0.6, roll_tolerance=3.0)
     rolls = [d["RollAngle"] for d in off_state]
     assert max(rolls) > 2.0 and min(rolls) < -2.0  # deg: it rolled both ways
 
