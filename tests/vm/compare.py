@@ -8,7 +8,9 @@ those steps by the largest change between two of them (one step of phase) plus a
 allowance for sampling noisy sensors at another phase (JITTER). The allowances are
 3-7x the largest excess seen in the VM (LatVelocity 0.03 m/s, RollRate 0.2 deg/s,
 RollAngle 0.07 deg, RolloverIndex 0.015) and far below what a wrong unit, sign, scale or
-lost frames give (degrees, not hundredths).
+lost frames give (degrees, not hundredths). LatVelocity's is twice that: it integrates,
+so a longer step in a starved guest stays in it for a while (CI once saw 0.11 m/s, at
+10 m/s in the fishhook's spin-out, where a sign error would miss by 20).
 
 Warning levels must be among the offline levels of those steps, except one level up or
 down where the offline index came within the index allowance of the boundary between
@@ -40,7 +42,7 @@ from rollcan.gateway.step import Gateway, run_frames
 STATE_ID, WARNING_ID = 0x3A0, 0x3A1
 REACH = 2
 """Steps of tolerance either side."""
-STATE_SIGNALS = {"RollAngle": 0.2, "RollRate": 1.0, "LatVelocity": 0.1, "LongVelocity": 0.2}
+STATE_SIGNALS = {"RollAngle": 0.2, "RollRate": 1.0, "LatVelocity": 0.2, "LongVelocity": 0.2}
 """ROLLCAN_STATE signals compared -> JITTER allowance (deg, deg/s, m/s, m/s)."""
 WARNING_SIGNALS = {"RolloverIndex": 0.05}
 SKIP_GAP = 1.8
