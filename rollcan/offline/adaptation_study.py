@@ -19,6 +19,7 @@ For each CommonRoad vehicle, with the default configuration (adaptation on):
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -40,6 +41,7 @@ from rollcan.offline.study import (
     data_sheet_vehicle,
     simulated,
 )
+from rollcan.offline.study_pool import map_parts, portable_log
 from rollcan.resources import package_data
 from rollcan.vehicle import VehicleParams, load_vehicle
 
@@ -332,9 +334,12 @@ def run_adaptation_study(
     out_dir: str | Path,
     vehicles: tuple[int, ...] = tuple(VEHICLES),
     log: Callable[[str], None] = print,
+    workers: int | None = None,
 ) -> list[VehicleAdaptation]:
-    """The study for each vehicle, into `out_dir`."""
-    return [run_vehicle(v, Path(out_dir), log) for v in vehicles]
+    """The study for each vehicle, into `out_dir`; the vehicles on up to `workers`
+    processes (default: the cores)."""
+    part = functools.partial(run_vehicle, out=Path(out_dir), log=portable_log(log))
+    return map_parts(part, vehicles, workers)
 
 
 def plot_convergence(results: list[VehicleAdaptation], out_png: Path) -> Path:

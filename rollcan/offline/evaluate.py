@@ -5,10 +5,11 @@ share its clock, so any estimator lag shows as error. Errors are reported in the
 display units: roll deg, roll rate deg/s, v_y m/s, yaw rate deg/s; the load-transfer ratio
 LTR (-) against the truth's, (F_z,right - F_z,left) / (F_z,right + F_z,left) of the tyres.
 
-Warnings are judged by the true load transfer: an entry into a level is false when the
-true |LTR| stays below that level's threshold less the hysteresis for the whole of
-+/- `JUDGE_WINDOW` s around it (the index may anticipate the load transfer by its
-lookahead, and the hysteresis is the margin the level itself allows).
+Warnings are judged by the true load transfer (`unfounded_entries`, the one judge of every
+study): an entry into a level is without cause when the true |LTR| stays below that
+level's threshold for the whole of +/- `JUDGE_WINDOW` s around it and no wheel lifts
+within `LIFT_WINDOW` s after it (a warning may lead the load transfer a little, and a
+lift bears out any level).
 """
 
 from __future__ import annotations
@@ -41,6 +42,8 @@ STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
 
 JUDGE_WINDOW = 0.2
 """s either side of a level's entry in which the true LTR must reach the level."""
+LIFT_WINDOW = 0.5
+"""s after a level's entry in which a wheel lift bears it out too."""
 
 
 def true_ltr(truth: dict[str, np.ndarray]) -> np.ndarray:
@@ -90,9 +93,12 @@ class WarningFigures:
     lead_critical: float | None
     max_level: str
     false_warnings: int
-    """Entries into any level that the true LTR does not bear out (module docs)."""
+    """Entries into any level that the truth does not bear out (module docs): levels
+    without cause."""
     false_by_level: dict[str, int]
-    """The false entries per level name."""
+    """The entries without cause per level name."""
+    entries_by_level: dict[str, int]
+    """Every entry into each level (borne out = these less those without cause)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -251,6 +257,37 @@ def evaluate(
     return Evaluation(errors, warning, float(t[-1] - t[0]), ltr)
 
 
+def _entries(level: np.ndarray, wl: WarningLevel) -> np.ndarray:
+    """Indices of the steps at which `level` enters `wl` (or above) from below it."""
+    return np.flatnonzero((level >= wl) & (np.r_[0, level[:-1]] < wl))
+
+
+def unfounded_entries(
+    est: dict[str, np.ndarray], truth: dict[str, np.ndarray], config: EstimatorConfig
+) -> dict[str, int]:
+    """Entries into each level (CAUTION, WARNING, CRITICAL) that the truth does not bear
+    out: the true |LTR| below the level's threshold within +/- `JUDGE_WINDOW` s, and no
+    wheel lift within `LIFT_WINDOW` s after."""
+    t, level = est["t"], est["warning_level"].astype(int)
+    thresholds = {
+        WarningLevel.CAUTION: config.ltr_caution,
+        WarningLevel.WARNING: config.ltr_warning,
+        WarningLevel.CRITICAL: config.ltr_critical,
+    }
+    ltr_t, ltr = truth["t"], np.abs(true_ltr(truth))
+    lifts = ltr_t[truth.get("wheel_lift", np.zeros(ltr_t.shape)) > 0]
+    out = {}
+    for wl, threshold in thresholds.items():
+        entries = _entries(level, wl)
+        out[wl.name] = sum(
+            1
+            for i in entries
+            if not np.any(ltr[np.abs(ltr_t - t[i]) <= JUDGE_WINDOW + 1e-9] >= threshold)
+            and not np.any((lifts >= t[i] - 1e-9) & (lifts <= t[i] + LIFT_WINDOW + 1e-9))
+        )
+    return out
+
+
 def _warning_figures(
     est: dict[str, np.ndarray], truth: dict[str, np.ndarray], config: EstimatorConfig
 ) -> WarningFigures:
@@ -270,21 +307,9 @@ def _warning_figures(
             return None
         return first_lift - level_t
 
-    thresholds = {
-        WarningLevel.CAUTION: config.ltr_caution,
-        WarningLevel.WARNING: config.ltr_warning,
-        WarningLevel.CRITICAL: config.ltr_critical,
-    }
-    ltr_t, ltr = truth["t"], np.abs(true_ltr(truth))
-    false_by_level = {}
-    for wl, threshold in thresholds.items():
-        entries = np.flatnonzero((level >= wl) & (np.r_[0, level[:-1]] < wl))
-        bar = threshold - config.warning_hysteresis
-        false_by_level[wl.name] = sum(
-            1
-            for i in entries
-            if not np.any(ltr[np.abs(ltr_t - t[i]) <= JUDGE_WINDOW + 1e-9] >= bar)
-        )
+    false_by_level = unfounded_entries(est, truth, config)
+    levels = [wl for wl in WarningLevel if wl is not WarningLevel.NONE]
+    entered = {wl.name: len(_entries(level, wl)) for wl in levels}
     return WarningFigures(
         first_level_t=first,
         first_lift_t=first_lift,
@@ -293,6 +318,7 @@ def _warning_figures(
         max_level=WarningLevel(int(level.max())).name if level.size else "NONE",
         false_warnings=sum(false_by_level.values()),
         false_by_level=false_by_level,
+        entries_by_level=entered,
     )
 
 
@@ -319,7 +345,8 @@ def format_table(evaluation: Evaluation, title: str = "") -> str:
         + ", ".join(f"first {k}: {fmt(v)}" for k, v in w.first_level_t.items()),
         f"lead of WARNING before lift: {fmt(w.lead_warning)}; of CRITICAL: "
         f"{fmt(w.lead_critical)}; highest level: {w.max_level}; "
-        f"false warnings (by the true LTR): {w.false_warnings}",
+        f"levels without cause (by the true LTR): {w.false_warnings} of "
+        f"{sum(w.entries_by_level.values())} entered",
     ]
     if evaluation.ltr is not None:
         ltr = evaluation.ltr

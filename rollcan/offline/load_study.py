@@ -17,38 +17,32 @@ From each warmed state file the limit manoeuvres (`MANOEUVRES`, loaded or not as
 is) are replayed. Measured: the CG raise the rollover index assumes (the load ratio),
 the primary roll RMS (loaded cases: against a calibration made on the loaded car, its
 gentle multisine drive; from the start: the loaded fishhook rolls the van over within 0.9 s),
-and every WARNING and CRITICAL entry judged by the true LTR
-(>= 0.8 / >= 0.95 within +/-0.2 s, or a wheel lifting within 0.5 s), with the first
-CRITICAL against the first lift.
+and every WARNING and CRITICAL entry judged by the true LTR as every study judges it
+(rollcan.offline.evaluate: >= the level's threshold, 0.8 / 0.95, within +/-0.2 s, or a
+wheel lifting within 0.5 s), with the first CRITICAL against the first lift.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
-
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.bank import EstimatorBank
-from rollcan.estimation.signals import WarningLevel
 from rollcan.gateway.adapted_state import read_state
 from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.offline.adaptation_study import LOAD_ABOVE_ROOF, LOAD_KG, write_sim_log, write_truth
-from rollcan.offline.evaluate import evaluate, read_columns, true_ltr
+from rollcan.offline.evaluate import evaluate
 from rollcan.offline.replay import replay
 from rollcan.offline.study import EVALUATION_SEED, VEHICLE_NAMES, VEHICLES, data_sheet_vehicle
+from rollcan.offline.study_pool import map_parts, portable_log
 from rollcan.vehicle import VehicleParams
 
 MANOEUVRES = ("dlc", "fishhook", "rollover")
 CASES = ("loaded after unloaded", "loaded from scratch", "stiffness -20 %", "stiffness +20 %")
 WARM_SEED = 1
-BORNE_OUT = {WarningLevel.WARNING: 0.8, WarningLevel.CRITICAL: 0.95}
-"""A level's entry is borne out by a true |LTR| at least this within `WINDOW` s."""
-WINDOW = 0.2
-LIFT_WINDOW = 0.5
-"""s: or by a wheel lifting this soon after the entry."""
 
 
 @dataclass
@@ -83,24 +77,6 @@ def _sim_log(name: str, vehicle: int, load, folder: Path, seed: int) -> tuple[Pa
     truth = simulated(name, vehicle, load).truth
     csv = write_truth(truth, folder / "truth.csv")
     return write_sim_log(folder / f"seed{seed}.log", truth, SensorModel(), seed), csv
-
-
-def unfounded_levels(estimates: Path, truth_csv: Path) -> dict[str, int]:
-    """WARNING and CRITICAL entries the true LTR does not bear out (`BORNE_OUT`)."""
-    est, truth = read_columns(estimates), read_columns(truth_csv)
-    t, level = est["t"], est["warning_level"].astype(int)
-    ltr_t, ltr = truth["t"], np.abs(true_ltr(truth))
-    lifts = truth["t"][truth["wheel_lift"] > 0]
-    out = {}
-    for wl, bar in BORNE_OUT.items():
-        entries = np.flatnonzero((level >= wl) & (np.r_[0, level[:-1]] < wl))
-        out[wl.name] = sum(
-            1
-            for i in entries
-            if not np.any(ltr[np.abs(ltr_t - t[i]) <= WINDOW + 1e-9] >= bar)
-            and not np.any((lifts >= t[i]) & (lifts <= t[i] + LIFT_WINDOW))
-        )
-    return out
 
 
 def _ratios(state: Path, vehicle: VehicleParams, config: GatewayConfig) -> tuple[float, float]:
@@ -158,7 +134,7 @@ def run_case(vehicle: int, case: str, out: Path, log: Callable[[str], None] = pr
         result.manoeuvres[name] = ManoeuvreFigures(
             roll_rms=ev.figure("phi").rms,
             calibrated_roll_rms=calibrated_rms,
-            unfounded=unfounded_levels(estimates / "estimates.csv", truth_csv),
+            unfounded={k: ev.warning.false_by_level[k] for k in ("WARNING", "CRITICAL")},
             first_critical=ev.warning.first_level_t["CRITICAL"],
             first_lift=ev.warning.first_lift_t,
         )
@@ -170,9 +146,20 @@ def run_load_study(
     vehicles: Iterable[int] = tuple(VEHICLES),
     cases: Iterable[str] = CASES,
     log: Callable[[str], None] = print,
+    workers: int | None = None,
 ) -> list[LoadCase]:
-    out = Path(out_dir)
-    return [run_case(v, c, out, log) for v in vehicles for c in cases]
+    """Every case on every vehicle, into `out_dir`; the vehicles on up to `workers`
+    processes (default: the cores)."""
+    part = functools.partial(
+        _vehicle_cases, cases=tuple(cases), out=Path(out_dir), log=portable_log(log)
+    )
+    return [c for cases_of in map_parts(part, vehicles, workers) for c in cases_of]
+
+
+def _vehicle_cases(
+    vehicle: int, cases: tuple[str, ...], out: Path, log: Callable[[str], None]
+) -> list[LoadCase]:
+    return [run_case(vehicle, c, out, log) for c in cases]
 
 
 def _s(value: float | None) -> str:

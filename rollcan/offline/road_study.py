@@ -11,6 +11,7 @@ is simulated once per CommonRoad vehicle, measured with and without a roll-rate 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,6 +22,7 @@ from rollcan.gateway.config import default_config
 from rollcan.offline.evaluate import Evaluation, evaluate, read_columns, true_ltr
 from rollcan.offline.replay import replay
 from rollcan.offline.study import VEHICLE_NAMES, VEHICLES, sensor_model, simulated
+from rollcan.offline.study_pool import map_parts, portable_log
 from rollcan.resources import package_data
 from rollcan.vehicle import load_vehicle
 
@@ -97,44 +99,62 @@ def run_road_study(
     vehicle_files: Iterable[str] = tuple(VEHICLE_FILES),
     sensor_sets: Iterable[str] = SENSOR_SETS,
     log: Callable[[str], None] = print,
+    workers: int | None = None,
 ) -> list[RoadRow]:
-    """Simulate, replay and evaluate into `out_dir`; one RoadRow per replay."""
+    """Simulate, replay and evaluate into `out_dir`; one RoadRow per replay, in the order
+    of vehicles, scenarios, sensor sets and vehicle files. Each vehicle on each road on
+    up to `workers` processes (default: the cores)."""
+    part = functools.partial(
+        _road,
+        out=Path(out_dir),
+        vehicle_files=tuple(vehicle_files),
+        sensor_sets=tuple(sensor_sets),
+        log=portable_log(log),
+    )
+    roads = [(v, s) for v in vehicles for s in scenarios]
+    return [row for rows in map_parts(part, roads, workers) for row in rows]
+
+
+def _road(
+    road: tuple[int, str],
+    out: Path,
+    vehicle_files: tuple[str, ...],
+    sensor_sets: tuple[str, ...],
+    log: Callable[[str], None],
+) -> list[RoadRow]:
+    """One vehicle on one road scenario: its replays' rows."""
     from rollcan.sim.canlog import encode_frames, write_log
     from rollcan.sim.sensors import sample
     from rollcan.sim.truth import write_truth_csv
 
-    out = Path(out_dir)
+    vehicle, scenario = road
+    slug = VEHICLES[vehicle]
     base = default_config()
+    log(f"{VEHICLE_NAMES[vehicle]}: {scenario} ...")
+    folder = out / slug / scenario
+    folder.mkdir(parents=True, exist_ok=True)
+    run = simulated(scenario, vehicle)
+    truth = folder / "truth.csv"
+    write_truth_csv(truth, run.truth)
+    columns = read_columns(truth)
+    ltr_peak = float(np.max(np.abs(true_ltr(columns))))
+    after = columns["t"] >= columns["t"][0] + SKIP
+    bank_rms = float(np.degrees(np.sqrt(np.mean(columns["bank"][after] ** 2))))
     rows: list[RoadRow] = []
-    for vehicle in vehicles:
-        slug = VEHICLES[vehicle]
-        for scenario in scenarios:
-            log(f"{VEHICLE_NAMES[vehicle]}: {scenario} ...")
-            folder = out / slug / scenario
-            folder.mkdir(parents=True, exist_ok=True)
-            run = simulated(scenario, vehicle)
-            truth = folder / "truth.csv"
-            write_truth_csv(truth, run.truth)
-            columns = read_columns(truth)
-            ltr_peak = float(np.max(np.abs(true_ltr(columns))))
-            after = columns["t"] >= columns["t"][0] + SKIP
-            bank_rms = float(np.degrees(np.sqrt(np.mean(columns["bank"][after] ** 2))))
-            for sensors in sensor_sets:
-                tag = sensors.replace(" ", "-")
-                log_path = folder / f"{tag}.log"
-                write_log(log_path, encode_frames(sample(run.truth, sensor_model(sensors), SEED)))
-                for vehicle_file in vehicle_files:
-                    path = (
-                        package_data() / "vehicles" / VEHICLE_FILES[vehicle_file].format(slug=slug)
-                    )
-                    config = replace(base, vehicle=load_vehicle(path))
-                    replay_dir = folder / f"replay-{vehicle_file.replace(' ', '-')}-{tag}"
-                    replay(log_path, replay_dir, config, progress=None)
-                    estimates = replay_dir / "estimates.csv"
-                    ev = evaluate(estimates, truth, skip=SKIP, config=base.estimator)
-                    level = int(read_columns(estimates)["warning_level"].max())
-                    figures = (ev, level, ltr_peak, bank_rms)
-                    rows.append(_row(vehicle, vehicle_file, sensors, scenario, *figures))
+    for sensors in sensor_sets:
+        tag = sensors.replace(" ", "-")
+        log_path = folder / f"{tag}.log"
+        write_log(log_path, encode_frames(sample(run.truth, sensor_model(sensors), SEED)))
+        for vehicle_file in vehicle_files:
+            path = package_data() / "vehicles" / VEHICLE_FILES[vehicle_file].format(slug=slug)
+            config = replace(base, vehicle=load_vehicle(path))
+            replay_dir = folder / f"replay-{vehicle_file.replace(' ', '-')}-{tag}"
+            replay(log_path, replay_dir, config, progress=None)
+            estimates = replay_dir / "estimates.csv"
+            ev = evaluate(estimates, truth, skip=SKIP, config=base.estimator)
+            level = int(read_columns(estimates)["warning_level"].max())
+            figures = (ev, level, ltr_peak, bank_rms)
+            rows.append(_row(vehicle, vehicle_file, sensors, scenario, *figures))
     return rows
 
 

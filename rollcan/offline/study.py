@@ -167,50 +167,57 @@ def run_study(
     vehicles: tuple[int, ...] = tuple(VEHICLES),
     scenarios: tuple[str, ...] = SCENARIOS,
     log: Callable[[str], None] = print,
+    workers: int | None = None,
 ) -> Study:
-    """Run the study into `out_dir` (logs, truths, replays); returns every figure."""
-    out = Path(out_dir)
+    """Run the study into `out_dir` (logs, truths, replays); returns every figure. The
+    vehicles on up to `workers` processes (default: the cores)."""
+    from rollcan.offline.study_pool import map_parts, portable_log
+
+    part = functools.partial(
+        _vehicle_study, out=Path(out_dir), scenarios=scenarios, log=portable_log(log)
+    )
+    parts = map_parts(part, vehicles, workers)
+    return Study(
+        [row for one in parts for row in one.rows],
+        {v: text for one in parts for v, text in one.calibration_reports.items()},
+        {key: params for one in parts for key, params in one.vehicles.items()},
+        {name: s for one in parts for name, s in one.seconds.items()},
+    )
+
+
+def _vehicle_study(
+    vehicle: int, out: Path, scenarios: tuple[str, ...], log: Callable[[str], None]
+) -> Study:
+    """One vehicle's part of the study: its calibration and every scenario's replays."""
     base = default_config()
     rows: list[Row] = []
-    reports: dict[int, str] = {}
     files: dict[tuple[int, str], VehicleParams] = {}
-    seconds: dict[str, float] = {}
-    for vehicle in vehicles:
-        name = VEHICLE_NAMES[vehicle]
-        start = time.perf_counter()
-        log(f"{name}: calibrating on {CALIBRATION_SCENARIO} (sensor seed {CALIBRATION_SEED}) ...")
-        calibrated, reports[vehicle] = calibrated_vehicle(
-            vehicle, out / VEHICLES[vehicle] / "calibration", base
-        )
-        files[(vehicle, "calibrated")] = calibrated
-        files[(vehicle, "data sheet")] = data_sheet_vehicle(vehicle)
-        for scenario in scenarios:
-            log(f"{name}: {scenario} ...")
-            folder = out / VEHICLES[vehicle] / scenario
-            logs = {s: (EVALUATION_SEED, sensor_model(s)) for s in SENSOR_SETS}
-            truth = _simulate(scenario, vehicle, folder, {_tag(s): v for s, v in logs.items()})
-            spin_out = _sideslip_peak(truth) > SPIN_OUT_SIDESLIP
-            for vehicle_file in VEHICLE_FILES:
-                config = replace(base, vehicle=files[(vehicle, vehicle_file)])
-                for sensors in SENSOR_SETS:
-                    replay_dir = folder / f"replay-{_tag(vehicle_file)}-{_tag(sensors)}"
-                    replay(folder / f"{_tag(sensors)}.log", replay_dir, config, progress=None)
-                    estimates = replay_dir / "estimates.csv"
-                    evaluation = evaluate(estimates, truth, skip=SKIP, config=base.estimator)
-                    rows.append(
-                        Row(
-                            vehicle,
-                            vehicle_file,
-                            sensors,
-                            scenario,
-                            evaluation,
-                            evaluation.warning.first_lift_t is not None,
-                            spin_out,
-                            estimates,
-                        )
-                    )
-        seconds[name] = time.perf_counter() - start
-    return Study(rows, reports, files, seconds)
+    name = VEHICLE_NAMES[vehicle]
+    start = time.perf_counter()
+    log(f"{name}: calibrating on {CALIBRATION_SCENARIO} (sensor seed {CALIBRATION_SEED}) ...")
+    calibrated, report = calibrated_vehicle(vehicle, out / VEHICLES[vehicle] / "calibration", base)
+    files[(vehicle, "calibrated")] = calibrated
+    files[(vehicle, "data sheet")] = data_sheet_vehicle(vehicle)
+    for scenario in scenarios:
+        log(f"{name}: {scenario} ...")
+        folder = out / VEHICLES[vehicle] / scenario
+        logs = {s: (EVALUATION_SEED, sensor_model(s)) for s in SENSOR_SETS}
+        truth = _simulate(scenario, vehicle, folder, {_tag(s): v for s, v in logs.items()})
+        spin_out = _sideslip_peak(truth) > SPIN_OUT_SIDESLIP
+        for vehicle_file in VEHICLE_FILES:
+            config = replace(base, vehicle=files[(vehicle, vehicle_file)])
+            for sensors in SENSOR_SETS:
+                replay_dir = folder / f"replay-{_tag(vehicle_file)}-{_tag(sensors)}"
+                replay(folder / f"{_tag(sensors)}.log", replay_dir, config, progress=None)
+                estimates = replay_dir / "estimates.csv"
+                evaluation = evaluate(estimates, truth, skip=SKIP, config=base.estimator)
+                lifted = evaluation.warning.first_lift_t is not None
+                row = Row(
+                    vehicle, vehicle_file, sensors, scenario, evaluation, lifted, spin_out,
+                    estimates,
+                )  # fmt: skip
+                rows.append(row)
+    return Study(rows, {vehicle: report}, files, {name: time.perf_counter() - start})
 
 
 def write_calibrated_vehicles(study: Study, folder: Path) -> list[Path]:

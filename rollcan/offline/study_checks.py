@@ -114,7 +114,7 @@ def targets(study: Study) -> list[Target]:
                 )
                 false = {r.scenario: r.evaluation.warning.false_warnings for r in rows}
                 add(
-                    f"{tag}: no false warning (by the true LTR) in any scenario",
+                    f"{tag}: no level without cause (by the true LTR) in any scenario",
                     sum(false.values()),
                     0,
                     ", ".join(f"{s} {n}" for s, n in false.items() if n) or "none",

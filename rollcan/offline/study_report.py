@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rollcan.estimation.config import EstimatorConfig
 from rollcan.files import write_atomic
-from rollcan.offline.evaluate import format_table
+from rollcan.offline.evaluate import JUDGE_WINDOW, LIFT_WINDOW, format_table
 from rollcan.offline.study import (
     CALIBRATION_SCENARIO,
     CALIBRATION_SEED,
@@ -44,6 +45,13 @@ What limits the targets the study misses (measured while building it):
   the lift. The LTR error is mostly in the last 0.3 s of the run (0.10 RMS there against
   0.035 before), where the tyres leave their linear range; the Vanagon's data-sheet runs
   without a gyro show the same (0.055-0.056).
+- **WARNING without cause on the Ford Escort** (11 of the study's 67 WARNING entries,
+  none of its 6 CRITICAL or 100 CAUTION ones). Its fishhook, double lane change, j-turn
+  and rollover's first turn peak at a true |LTR| of 0.76-0.79 within 0.2 s of a WARNING
+  entered at an index of 0.80-0.81: knife-edges inside the estimated LTR's 0.03 error.
+  The judge is the level's own threshold (the judge before this one, the threshold less
+  the hysteresis, counted none of them); a higher WARNING threshold would only make the
+  warnings later, which they already are in the fastest rollovers.
 """
 
 
@@ -53,10 +61,11 @@ def _worst(rows: list[Row], column: str) -> Row:
 
 def headline_table(study: Study) -> str:
     """Per vehicle, vehicle file and sensor set: the linear drive, the worst limit
-    manoeuvre, the worst LTR error, the false warnings and the rollover warning's lead."""
+    manoeuvre, the worst LTR error, the levels entered without cause (of all entered, in
+    every scenario) and the rollover warning's lead."""
     lines = [
         "| vehicle | vehicle file | sensors | linear: roll / rate / v_y "
-        "| limit manoeuvres, worst: roll / rate / v_y | LTR RMS, worst | false warnings "
+        "| limit manoeuvres, worst: roll / rate / v_y | LTR RMS, worst | levels without cause "
         "| WARNING before lift |",
         "|---|---|---|---|---|---:|---:|---:|",
     ]
@@ -69,6 +78,7 @@ def headline_table(study: Study) -> str:
                 roll, rate, vy = (_worst(limit, c) for c in ("phi", "p", "vy"))
                 ltr = max(every, key=lambda r: r.ltr.rms)
                 false = sum(r.evaluation.warning.false_warnings for r in every)
+                entered = sum(sum(r.evaluation.warning.entries_by_level.values()) for r in every)
                 rollover = study.row(v, vehicle_file, sensors, "rollover")
                 lead = rollover.evaluation.warning.lead_warning
                 lead_text = "no lift" if not rollover.lifted else _seconds(lead)
@@ -77,9 +87,14 @@ def headline_table(study: Study) -> str:
                     f"| {lin.rms('phi'):.3f} / {lin.rms('p'):.2f} / {lin.rms('vy'):.3f} "
                     f"| {roll.rms('phi'):.3f} ({roll.scenario}) / {rate.rms('p'):.2f} "
                     f"({rate.scenario}) / {vy.rms('vy'):.2f} ({vy.scenario}) "
-                    f"| {ltr.ltr.rms:.3f} ({ltr.scenario}) | {false} | {lead_text} |"
+                    f"| {ltr.ltr.rms:.3f} ({ltr.scenario}) | {false} of {entered} | {lead_text} |"
                 )
     return "\n".join(lines)
+
+
+def _thresholds() -> str:
+    c = EstimatorConfig()
+    return f"CAUTION {c.ltr_caution:g}, WARNING {c.ltr_warning:g}, CRITICAL {c.ltr_critical:g}"
 
 
 def _seconds(x: float | None) -> str:
@@ -90,7 +105,7 @@ def vehicle_table(study: Study, vehicle: int, sensors: str) -> str:
     """One vehicle and sensor set: every scenario with both vehicle files."""
     lines = [
         "| scenario | vehicle file | roll (deg) | roll rate (deg/s) | v_y (m/s) | LTR RMS "
-        "| LTR error at true peak | highest level | false | WARNING before lift |",
+        "| LTR error at true peak | highest level | without cause | WARNING before lift |",
         "|---|---|---:|---:|---:|---:|---:|---|---:|---:|",
     ]
     for scenario in SCENARIOS:
@@ -101,7 +116,7 @@ def vehicle_table(study: Study, vehicle: int, sensors: str) -> str:
             lines.append(
                 f"| {scenario}{spin} | {vehicle_file} | {r.rms('phi'):.3f} | {r.rms('p'):.3f} "
                 f"| {r.rms('vy'):.3f} | {ltr.rms:.3f} | {ltr.error_at_peak:+.3f} "
-                f"| {w.max_level} | {w.false_warnings} "
+                f"| {w.max_level} | {w.false_warnings} of {sum(w.entries_by_level.values())} "
                 f"| {_seconds(w.lead_warning) if r.lifted else '-'} |"
             )
     return "\n".join(lines)
@@ -130,7 +145,9 @@ def results_markdown(study: Study) -> str:
         "configuration (primary outputs E5 roll and E6 v_y) and compared with the truth on "
         f"the log's clock, so loop latency counts; the first {SKIP:g} s of each log are left "
         "out. Warnings are judged by the tyres' true load-transfer ratio "
-        "(`rollcan evaluate`).",
+        "(`rollcan evaluate`): an entry into a level is without cause when the true |LTR| "
+        f"stays below the level's threshold ({_thresholds()}) within +/-{JUDGE_WINDOW:g} s "
+        f"of it and no wheel lifts within {LIFT_WINDOW:g} s after it.",
         "",
         "## Headline",
         "",

@@ -24,7 +24,7 @@ from rollcan.gateway.step import Gateway
 from rollcan.offline.columnar import ColumnarRun
 from rollcan.offline.replay import replay
 from rollcan.resources import checkout_root
-from rollcan.sim.scenarios import SCENARIOS, generate
+from rollcan.sim.scenarios import SCENARIOS
 
 CRC = crc_function("crc8_sae_j1850")
 _VARIES = {"wall_seconds", "times_real_time"}
@@ -62,8 +62,8 @@ def assert_same_outputs(a: Path, b: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def fishhook(tmp_path_factory):
-    return generate("fishhook", tmp_path_factory.mktemp("fishhook"), seed=3, fmt="log")
+def fishhook(scenario_files):
+    return scenario_files("fishhook", seed=3)
 
 
 # The two long calibration drives take half a minute each to simulate.
@@ -73,8 +73,8 @@ LONG = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine"}
 @pytest.mark.parametrize(
     "name", [pytest.param(n, marks=pytest.mark.slow) if n in LONG else n for n in SCENARIOS]
 )
-def test_every_scenario_gives_the_same_files(name, tmp_path) -> None:
-    files = generate(name, tmp_path / "sim", seed=1, fmt="log")
+def test_every_scenario_gives_the_same_files(name, tmp_path, scenario_files) -> None:
+    files = scenario_files(name, seed=1)  # simulated once a session (tests/sim use them too)
     summary = assert_same_outputs(*replay_both(files.log, tmp_path))
     assert summary["frames_decoded"] > 0
 

@@ -44,7 +44,7 @@ from hypothesis import Phase, example, given, seed, settings
 from hypothesis import strategies as st
 
 import rollcan
-from rollcan.sim.scenarios import generate
+from rollcan.sim.scenarios import write_scenario
 
 SOURCE = str(Path(rollcan.__file__).parents[1])
 VOLATILE = {"wall_seconds", "times_real_time"}
@@ -265,13 +265,13 @@ def _fleet_folders(target: Target) -> list[str]:
 
 
 @pytest.fixture(scope="session")
-def targets(tmp_path_factory) -> dict[str, Target]:
+def targets(tmp_path_factory, plant_run) -> dict[str, Target]:
     """The rollover scenario (1.6 s of log, 551 frames) with three noise seeds: one log
     alone, and the three as a fleet on 2 workers; each run complete once per config."""
     root = tmp_path_factory.mktemp("crash")
     logs = []
     for k in range(3):
-        log = generate("rollover", root / f"sim{k}", seed=k, fmt="log").log
+        log = write_scenario(plant_run("rollover"), root / f"sim{k}", seed=k).log
         logs.append(log.rename(root / f"r{k}.log"))
     other = root / "other.toml"
     other.write_text("rate_hz = 50.0\n")

@@ -43,15 +43,15 @@ def test_true_ltr_is_right_minus_left_over_the_total():
     assert true_ltr({k: np.array([v]) for k, v in truth.items()})[0] == pytest.approx(0.2)
 
 
-def test_a_level_is_false_only_where_the_true_ltr_never_comes_near_it(tmp_path):
+def test_a_level_is_without_cause_only_where_the_true_ltr_never_reaches_it(tmp_path):
     config = EstimatorConfig()
     n = 300
     true = np.zeros(n)
-    true[100:120] = 0.88  # reaches CRITICAL's bar (0.95 - 0.1): borne out
-    true[200:220] = 0.80  # WARNING's bar (0.7) but not CRITICAL's
+    true[100:120] = 0.96  # reaches CRITICAL's threshold (0.95): borne out
+    true[200:220] = 0.90  # WARNING's (0.8) but not CRITICAL's
     level = np.zeros(n, dtype=int)
     level[85:125] = 3  # entered 0.15 s early: within the 0.2 s window
-    level[195:230] = 3  # CRITICAL where the tyres never pass 0.85: false
+    level[195:230] = 3  # CRITICAL where the tyres never pass 0.90: without cause
     _truth(tmp_path / "truth.csv", true)
     _estimates(tmp_path / "est.csv", level, true + 0.01)
     evaluation = evaluate(tmp_path / "est.csv", tmp_path / "truth.csv", config=config)
@@ -59,10 +59,39 @@ def test_a_level_is_false_only_where_the_true_ltr_never_comes_near_it(tmp_path):
     assert w.false_by_level == {"CAUTION": 0, "WARNING": 0, "CRITICAL": 1}
     assert w.false_warnings == 1
     assert evaluation.ltr.rms == pytest.approx(0.01, rel=1e-6)
-    assert evaluation.ltr.truth_peak == pytest.approx(0.88)
-    # entered 0.3 s before the tyres get there: outside the window, false too
+    assert evaluation.ltr.truth_peak == pytest.approx(0.96)
+    # entered 0.3 s before the tyres get there: outside the window, without cause too
     level[:] = 0
     level[70:125] = 3
     _estimates(tmp_path / "est.csv", level, true)
     warnings = evaluate(tmp_path / "est.csv", tmp_path / "truth.csv", config=config).warning
     assert warnings.false_by_level["CRITICAL"] == 1
+    # the threshold less the hysteresis is not enough: 0.90 does not bear out CRITICAL
+    true[100:120] = 0.90
+    level[:] = 0
+    level[95:125] = 3
+    _truth(tmp_path / "truth.csv", true)
+    _estimates(tmp_path / "est.csv", level, true)
+    warnings = evaluate(tmp_path / "est.csv", tmp_path / "truth.csv", config=config).warning
+    assert warnings.false_by_level == {"CAUTION": 0, "WARNING": 0, "CRITICAL": 1}
+
+
+def test_a_wheel_lifting_within_half_a_second_bears_out_any_level(tmp_path):
+    config = EstimatorConfig()
+    n = 300
+    true = np.full(n, 0.5)  # the tyres' load transfer never nears a level here
+    level = np.zeros(n, dtype=int)
+    level[100:150] = 3
+    # a wheel up for 50 ms from 0.45 s after the entry, from 0.55 s after, or before it
+    for lift_at, unfounded in ((145, 0), (155, 3), (90, 3)):
+        _truth(tmp_path / "truth.csv", true)
+        with (tmp_path / "truth.csv").open() as f:
+            rows = list(csv.reader(f))
+        column = rows[0].index("wheel_lift")
+        for row in rows[1 + lift_at : 6 + lift_at]:
+            row[column] = "1"
+        with (tmp_path / "truth.csv").open("w", newline="") as f:
+            csv.writer(f).writerows(rows)
+        _estimates(tmp_path / "est.csv", level, true)
+        w = evaluate(tmp_path / "est.csv", tmp_path / "truth.csv", config=config).warning
+        assert w.false_warnings == unfounded, lift_at

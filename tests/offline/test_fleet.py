@@ -21,17 +21,17 @@ import pytest
 
 from rollcan.cli import main
 from rollcan.offline.fleet import ENTRY_FILE, dask_processes, expand, names
-from rollcan.sim.scenarios import generate
+from rollcan.sim.scenarios import write_scenario
 
 ROOT = Path(__file__).parents[2]
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory) -> list[Path]:
+def logs(tmp_path_factory, plant_run) -> list[Path]:
     """Two drives (one gzip-compressed, one in a sub-folder) and one log that cannot be read."""
     root = tmp_path_factory.mktemp("fleet-logs")
-    fishhook = generate("rollover", root / "sim1", seed=2, fmt="log").log
-    straight = generate("straight", root / "sim2", seed=4, fmt="asc").log
+    fishhook = write_scenario(plant_run("rollover"), root / "sim1", seed=2).log
+    straight = write_scenario(plant_run("straight"), root / "sim2", seed=4, fmt="asc").log
     logs = root / "logs"
     (logs / "day2").mkdir(parents=True)
     (logs / "rollover.log.gz").write_bytes(gzip.compress(fishhook.read_bytes()))

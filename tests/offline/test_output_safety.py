@@ -26,7 +26,7 @@ import pytest
 
 import rollcan
 from rollcan.cli import main
-from rollcan.sim.scenarios import generate
+from rollcan.sim.scenarios import write_scenario
 
 SOURCE = str(Path(rollcan.__file__).parents[1])
 """The rollcan these tests import: the one the `rollcan` processes must run too."""
@@ -60,12 +60,12 @@ def _shifted(src: Path, dst: Path, copies: int) -> Path:
 
 
 @pytest.fixture(scope="module")
-def drives(tmp_path_factory) -> list[Path]:
+def drives(tmp_path_factory, plant_run) -> list[Path]:
     """Three straight drives of 20 s with different noise (different contents)."""
     root = tmp_path_factory.mktemp("drives")
     drives = []
     for seed in (0, 1, 2):
-        log = generate("straight", root / "sim", seed=seed, fmt="log").log
+        log = write_scenario(plant_run("straight"), root / "sim", seed=seed).log
         drives.append(log.rename(root / f"s{seed}.log"))  # named s0, s1, s2 in a fleet
     return drives
 

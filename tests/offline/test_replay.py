@@ -18,14 +18,13 @@ from rollcan.gateway.e2e import compute_crc, crc_function
 from rollcan.gateway.step import Gateway, run_frames
 from rollcan.offline.evaluate import evaluate, format_table
 from rollcan.offline.replay import ESTIMATE_COLUMNS, estimate_line, replay
-from rollcan.sim.scenarios import generate
 
 CRC = crc_function("crc8_sae_j1850")
 
 
 @pytest.fixture(scope="module")
-def fishhook(tmp_path_factory):
-    return generate("fishhook", tmp_path_factory.mktemp("fishhook"), seed=3, fmt="log")
+def fishhook(scenario_files):
+    return scenario_files("fishhook", seed=3)
 
 
 def read_estimates(path):

@@ -54,6 +54,17 @@ MISSED = {
     (2, "data sheet, no gyro: WARNING >= 0.3 s before the first wheel lift"): 0.26,
     (2, "data sheet, production: LTR RMS <= 0.05 in every scenario"): 0.067,
     (2, "data sheet, production: WARNING >= 0.3 s before the first wheel lift"): 0.27,
+    # Levels without cause, by the judge of every study (the level's own threshold within
+    # +/-0.2 s, or a lift within 0.5 s): the Ford Escort's fishhook, double lane change,
+    # j-turn and rollover first turn peak at a true |LTR| of 0.76-0.79 within 0.2 s of a
+    # WARNING entered at an index of 0.80-0.81: knife-edges inside the LTR's 0.03 error.
+    # (The judge before, the threshold less the hysteresis, counted none.)
+    (1, "calibrated, gyro: no level without cause (by the true LTR) in any scenario"): 3,
+    (1, "calibrated, no gyro: no level without cause (by the true LTR) in any scenario"): 2,
+    (1, "calibrated, production: no level without cause (by the true LTR) in any scenario"): 2,
+    (1, "data sheet, gyro: no level without cause (by the true LTR) in any scenario"): 1,
+    (1, "data sheet, no gyro: no level without cause (by the true LTR) in any scenario"): 1,
+    (1, "data sheet, production: no level without cause (by the true LTR) in any scenario"): 2,
     # The same LTR error near lift-off on the van without a gyro (0.07 RMS in the last
     # 0.3 s, 0.033 before).
     (3, "data sheet, no gyro: LTR RMS <= 0.05 in every scenario"): 0.055,
