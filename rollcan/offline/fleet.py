@@ -590,13 +590,15 @@ def _on_dask(
 
 _started: Any = None
 """In a pool's worker: the queue it says which task it starts on (and its pid)."""
+_stopped: Any = None
+"""In a pool's worker: the pool's event set once the run is interrupted."""
 _in_task = False
 """In a pool's worker: whether it is replaying a log (a SIGINT then interrupts it)."""
 
 
-def _worker_init(queue: Any) -> None:
-    global _started
-    _started = queue
+def _worker_init(queue: Any, stopped: Any) -> None:
+    global _started, _stopped
+    _started, _stopped = queue, stopped
     # An idle worker ignores ^C (it ends when the pool shuts down); a busy one stops its
     # replay, which removes its temporary files on the way out.
     signal.signal(signal.SIGINT, _interrupt_task)
@@ -611,8 +613,10 @@ def _interrupt_task(signum: int, frame: Any) -> None:
 
 def _pool_task(i: int, *args: Any) -> dict:
     global _in_task
-    _in_task = True
+    _in_task = True  # first: a SIGINT from here on interrupts the task
     try:
+        if _stopped.is_set():  # interrupted before this task began (its SIGINT ignored)
+            raise KeyboardInterrupt
         _started.put((i, os.getpid()))  # a SimpleQueue: written through before the task runs
         return replay_one(*args)
     finally:
@@ -694,7 +698,10 @@ def _pool_round(
 
     finished: set[int] = set()
     broken: BaseException | None = None
-    pool = ProcessPoolExecutor(max_workers=size, initializer=_worker_init, initargs=(started,))
+    stopped = multiprocessing.Event()
+    pool = ProcessPoolExecutor(
+        max_workers=size, initializer=_worker_init, initargs=(started, stopped)
+    )
     try:
         with _sigint_held():  # the workers start on the first submit
             futures = {
@@ -715,13 +722,16 @@ def _pool_round(
             finished.add(i)
             done(i, entry)
     except BaseException:
-        # An interrupt (or the caller's error): the tasks not started are dropped and the
-        # running ones are interrupted too, even if the SIGINT came to this process alone.
+        # An interrupt (or the caller's error): every worker stops, even if the SIGINT came
+        # to this process alone or before a worker was forked. The event stops the tasks
+        # not begun (the pool has already queued some); the signal, the ones replaying.
+        stopped.set()
         drain()
-        for i, pid in ran.items():
-            if i not in finished:
-                with contextlib.suppress(ProcessLookupError):
-                    os.kill(pid, signal.SIGINT)
+        workers = {pid for i, pid in ran.items() if i not in finished}
+        workers |= set(getattr(pool, "_processes", None) or ())  # the pool's, by pid
+        for pid in workers:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGINT)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
