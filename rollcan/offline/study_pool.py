@@ -1,9 +1,10 @@
 """The studies' independent parts (a vehicle, a vehicle on one road) on local processes.
 
 Each part simulates and replays on its own and returns its figures, so the parts of a
-study run side by side on the machine's cores and give exactly what they give one after
-the other: the plant, the sensors and the replays are deterministic and share nothing
-but the files each part writes into its own folder.
+study run side by side on the machine's cores and give what they give one after the
+other: the plant, the sensors and the replays are deterministic and share nothing but the
+files each part writes into its own folder. (A calibration's fit in a worker was seen to
+differ from one in this process at about 1e-10 relative; every study figure was the same.)
 """
 
 from __future__ import annotations
