@@ -36,6 +36,7 @@ from rollcan.estimation.adaptation import (
 )
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.frozen import FrozenInputs
+from rollcan.estimation.lateral_rise import LateralAccelRise
 from rollcan.estimation.lateral_velocity import (
     AnchoredIntegrator,
     HeldFlag,
@@ -112,6 +113,7 @@ class EstimatorBank:
         self._vy_old_flag, self._vy_new_flag = HeldFlag(c.vy_flag_hold), HeldFlag(c.vy_flag_hold)
         self._rollcan_primary = c.primary == "rollcan"
         self.rollover = RolloverMonitor(vehicle, c)
+        self.ay_rise = LateralAccelRise(c.lookahead)
         # Online adaptation of the roll model: learns from a_y,m and p_m; its model is used
         # where it beats the vehicle file's (rollcan.estimation.adaptation.choose).
         self.adaptation = RollAdaptation(roll, c) if c.adapt else None
@@ -370,7 +372,8 @@ class EstimatorBank:
             ay_index = G * math.sin(out.phi)
         if ay is not None and out.phi_source is Estimator.E5:
             ay_index -= out.e5_accel_bias
-        risk = self.rollover.assess(ay_index, out.phi, out.p, dt)
+        rise = self.ay_rise.step(ay_index if ay is not None else None, delta, dt)
+        risk = self.rollover.assess(ay_index, out.phi, out.p, dt, rise)
         out.ltr, out.time_to_rollover = risk.ltr, risk.time_to_rollover
         out.rollover_index, out.warning_level = risk.index, risk.level
         out.wheel_lift = risk.wheel_lift

@@ -34,6 +34,10 @@ until a rollover threshold is crossed): the first time within `TTR_HORIZON` at w
 predicted |LTR| reaches 1, else infinite; predicted only once the load transfer is past
 `ltr_caution` (before that no rollover is near, and the prediction costs the step time).
 
+While the driver steers fast into a turn, a_y,m is not held but rises over the lookahead
+by what rollcan.estimation.lateral_rise says is still to come (a first-order hold through
+the same roll model): the steering leads a_y, a_y leads the roll and the load transfer.
+
 The rollover index is the larger of |LTR| now and the |LTR| predicted `lookahead` seconds
 ahead, at most 1; it carries the sign of the roll (+ = left turn).
 """
@@ -43,9 +47,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
+import numpy as np
+from scipy.linalg import expm
+
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
 from rollcan.estimation.kalman import flat
+from rollcan.estimation.lateral_rise import AY_LIMIT
 from rollcan.estimation.roll_1dof import roll_matrices
 from rollcan.estimation.signals import WarningLevel
 from rollcan.vehicle import G, RollCoefficients, VehicleParams
@@ -67,6 +75,17 @@ class RolloverAssessment:
     index: float
     level: WarningLevel
     wheel_lift: bool = False
+
+
+def ramp_response(A: np.ndarray, B: np.ndarray, horizon: float) -> tuple[float, ...]:
+    """The state `horizon` s on per unit of an input that ramps from 0 to 1 over it (the
+    first-order-hold part; the held part is zoh's Bd), from the augmented exponential."""
+    n = A.shape[0]
+    augmented = np.zeros((n + 2, n + 2))
+    augmented[:n, :n] = A
+    augmented[:n, n : n + 1] = B
+    augmented[n, n + 1] = 1.0 / horizon
+    return flat(expm(augmented * horizon)[:n, n + 1])
 
 
 def loaded_vehicle(
@@ -114,6 +133,7 @@ class RolloverMonitor:
             return flat(Ad) + flat(Bd)
 
         self._ahead = transition(config.lookahead) if config.lookahead > 0 else None
+        self._ramp = ramp_response(A, B, config.lookahead) if config.lookahead > 0 else None
         steps = round(TTR_HORIZON / TTR_STEP)
         self._horizon = tuple((k * TTR_STEP, transition(k * TTR_STEP)) for k in range(1, steps + 1))
         self._thresholds = (config.ltr_caution, config.ltr_warning, config.ltr_critical)
@@ -141,6 +161,20 @@ class RolloverMonitor:
         p_h = a10 * phi + a11 * p + b1 * ay_m
         return self.ltr(ay_m - G * math.sin(phi_h), phi_h, self.roll_accel(ay_m, phi_h, p_h))
 
+    def rising_ltr(self, ay_m: float, phi: float, p: float, rise: float) -> float:
+        """The LTR `lookahead` s ahead while a_y,m rises linearly by `rise` m/s^2 on the
+        way (rollcan.estimation.lateral_rise), the true a_y it reaches bounded by AY_LIMIT
+        (m/s^2, rad, rad/s)."""
+        a00, a01, a10, a11, b0, b1 = self._ahead  # type: ignore[misc]
+        r0, r1 = self._ramp  # type: ignore[misc]
+        ay_now = ay_m - G * math.sin(phi)
+        ay_end = ay_now + rise
+        ay_end = AY_LIMIT if ay_end > AY_LIMIT else -AY_LIMIT if ay_end < -AY_LIMIT else ay_end
+        rise = ay_end - ay_now
+        phi_h = a00 * phi + a01 * p + b0 * ay_m + r0 * rise
+        p_h = a10 * phi + a11 * p + b1 * ay_m + r1 * rise
+        return self.ltr(ay_end, phi_h, self.roll_accel(ay_m + rise, phi_h, p_h))
+
     def time_to_rollover(self, ay_m: float, phi: float, p: float, ltr_now: float) -> float:
         """Seconds until the predicted |LTR| reaches 1 (a_y,m held); inf if not within
         TTR_HORIZON; 0 if it is there now."""
@@ -151,10 +185,13 @@ class RolloverMonitor:
                 return h
         return TTR_NOT_PREDICTED
 
-    def assess(self, ay_m: float, phi: float, p: float, dt: float) -> RolloverAssessment:
+    def assess(
+        self, ay_m: float, phi: float, p: float, dt: float, rise: float = 0.0
+    ) -> RolloverAssessment:
         """Index and level for this step from a_y,m (m/s^2, accelerometer bias removed),
-        phi (rad) and p (rad/s). The LTR and the index are bounded to +-1: where the
-        moment balance goes beyond, the inner wheels are off the ground (`wheel_lift`)
+        phi (rad), p (rad/s) and the rise of a_y,m still to come over the lookahead (m/s^2,
+        rollcan.estimation.lateral_rise). The LTR and the index are bounded to +-1: where
+        the moment balance goes beyond, the inner wheels are off the ground (`wheel_lift`)
         and the time to rollover is 0."""
         self._time += dt
         balance = self.ltr(ay_m - G * math.sin(phi), phi, self.roll_accel(ay_m, phi, p))
@@ -163,7 +200,11 @@ class RolloverMonitor:
         ltr_now = 1.0 if balance > 1.0 else -1.0 if balance < -1.0 else balance
         magnitude = abs(ltr_now)
         if self._ahead is not None and not lifted:
-            magnitude = max(magnitude, abs(self.predicted_ltr(ay_m, phi, p, self._ahead)))
+            if rise:
+                ahead = self.rising_ltr(ay_m, phi, p, rise)
+            else:
+                ahead = self.predicted_ltr(ay_m, phi, p, self._ahead)
+            magnitude = max(magnitude, abs(ahead))
         if magnitude > 1.0:
             magnitude = 1.0
         sign = 1.0 if (phi if abs(phi) > 1e-6 else ltr_now) >= 0 else -1.0

@@ -99,6 +99,16 @@ class WarningFigures:
     """The entries without cause per level name."""
     entries_by_level: dict[str, int]
     """Every entry into each level (borne out = these less those without cause)."""
+    steer_start_t: float | None = None
+    """The start of the steering movement that led to the first lift (`steer_start`)."""
+
+    @property
+    def warning_after_steer(self) -> float | None:
+        """Seconds from `steer_start_t` to the first WARNING (None: no lift or no WARNING)."""
+        warning = self.first_level_t.get("WARNING")
+        if self.steer_start_t is None or warning is None:
+            return None
+        return warning - self.steer_start_t
 
 
 @dataclass(frozen=True, slots=True)
@@ -288,6 +298,21 @@ def unfounded_entries(
     return out
 
 
+STEER_MOVING = 0.02
+"""rad/s of road-wheel angle: the truth's steering moves faster than this in a steer."""
+
+
+def steer_start(truth: dict[str, np.ndarray], before: float) -> float | None:
+    """The start (s) of the last steering movement begun before `before` s: the latest time
+    at which the road-wheel angle began to move (faster than STEER_MOVING) in one sense,
+    from rest or from the other sense. None if it never moved."""
+    t, delta = truth["t"], truth["delta_f"]
+    rate = np.gradient(delta, t)
+    sense = np.where(rate > STEER_MOVING, 1, np.where(rate < -STEER_MOVING, -1, 0))
+    begins = np.flatnonzero((sense != 0) & (sense != np.r_[0, sense[:-1]]) & (t <= before))
+    return float(t[begins[-1]]) if begins.size else None
+
+
 def _warning_figures(
     est: dict[str, np.ndarray], truth: dict[str, np.ndarray], config: EstimatorConfig
 ) -> WarningFigures:
@@ -319,6 +344,7 @@ def _warning_figures(
         false_warnings=sum(false_by_level.values()),
         false_by_level=false_by_level,
         entries_by_level=entered,
+        steer_start_t=None if first_lift is None else steer_start(truth, first_lift),
     )
 
 
@@ -341,7 +367,7 @@ def format_table(evaluation: Evaluation, title: str = "") -> str:
 
     lines += [
         "",
-        f"first wheel lift: {fmt(w.first_lift_t)}; "
+        f"first wheel lift: {fmt(w.first_lift_t)} (steering from {fmt(w.steer_start_t)}); "
         + ", ".join(f"first {k}: {fmt(v)}" for k, v in w.first_level_t.items()),
         f"lead of WARNING before lift: {fmt(w.lead_warning)}; of CRITICAL: "
         f"{fmt(w.lead_critical)}; highest level: {w.max_level}; "

@@ -39,7 +39,9 @@ if TYPE_CHECKING:
 VEHICLES = {1: "ford-escort", 2: "bmw-320i", 3: "vw-vanagon"}
 """CommonRoad parameter set -> the stem of its shipped vehicle files."""
 VEHICLE_NAMES = {1: "Ford Escort", 2: "BMW 320i", 3: "VW Vanagon"}
-SCENARIOS = ("linear", "fishhook", "rollover", "dlc", "sine-dwell", "j-turn", "straight")
+SCENARIOS = (
+    "linear", "fishhook", "rollover", "fast-rollover", "dlc", "sine-dwell", "j-turn", "straight"
+)  # fmt: skip
 LIMIT_SCENARIOS = ("fishhook", "dlc", "sine-dwell", "j-turn")
 """The limit manoeuvres of the targets (rollover ends at lift-off and is judged by its
 warning)."""

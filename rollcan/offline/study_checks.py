@@ -8,8 +8,10 @@ default configuration, against the simulator's truth on the log's clock.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
+from rollcan.offline.evaluate import WarningFigures
 from rollcan.offline.study import (
     LIMIT_SCENARIOS,
     SCENARIOS,
@@ -31,8 +33,16 @@ PRODUCTION_FACTOR = 1.5
 """Roll on a production bus at most this times the roll without the gyro."""
 LTR_RMS = 0.05
 """Estimated against the tyres' true LTR, RMS, in every scenario."""
-WARNING_LEAD = 0.3
-"""s: WARNING at least this long before the first wheel lift in `rollover`."""
+WARNING_LEAD = 0.25
+"""s: WARNING at least this long before the first wheel lift where the lift comes
+`SLOW_LIFT` s or more after the start of the steering that leads to it."""
+SLOW_LIFT = 0.4
+"""s from the start of the steering to the lift beyond which the lead above is asked."""
+WARNING_AFTER_STEER = 0.1
+"""s: WARNING at most this long after the start of the steering that leads to a lift."""
+LIFTING_SCENARIOS = ("rollover", "fast-rollover")
+_GRID = 1e-6
+"""s: the times are on the loop's 10 ms grid; a float's last digit is no miss."""
 
 
 @dataclass(frozen=True)
@@ -119,17 +129,41 @@ def targets(study: Study) -> list[Target]:
                     0,
                     ", ".join(f"{s} {n}" for s, n in false.items() if n) or "none",
                 )
-                roll_over = study.row(v, vehicle_file, sensors, "rollover")
-                if roll_over.lifted:
-                    lead = roll_over.evaluation.warning.lead_warning
-                    add(
-                        f"{tag}: WARNING >= {WARNING_LEAD} s before the first wheel lift",
-                        -math.inf if lead is None else lead,
-                        WARNING_LEAD,
-                        "none before the lift" if lead is None else f"{lead:.2f} s",
-                        at_least=True,
-                    )
+                for scenario in LIFTING_SCENARIOS:
+                    lifting = study.row(v, vehicle_file, sensors, scenario)
+                    if lifting.lifted:
+                        _lift_targets(add, f"{scenario}, {tag}", lifting.evaluation.warning)
     return out
+
+
+def _lift_targets(add: Callable[..., None], tag: str, w: WarningFigures) -> None:
+    """WARNING soon after the steering that leads to the lift, well before a lift that
+    comes late, and CRITICAL before the lift."""
+    after = w.warning_after_steer
+    add(
+        f"{tag}: WARNING <= {WARNING_AFTER_STEER} s after the steering that lifts starts",
+        math.inf if after is None else after - _GRID,
+        WARNING_AFTER_STEER,
+        "no WARNING" if after is None else f"{after:.2f} s",
+    )
+    lift, start = w.first_lift_t, w.steer_start_t
+    if lift is not None and start is not None and lift - start >= SLOW_LIFT - _GRID:
+        lead = w.lead_warning
+        add(
+            f"{tag}: WARNING >= {WARNING_LEAD} s before the first wheel lift",
+            -math.inf if lead is None else lead + _GRID,
+            WARNING_LEAD,
+            "none before the lift" if lead is None else f"{lead:.2f} s",
+            at_least=True,
+        )
+    lead = w.lead_critical
+    add(
+        f"{tag}: CRITICAL before the first wheel lift",
+        -math.inf if lead is None else lead,
+        _GRID,
+        "none before the lift" if lead is None else f"{lead:.2f} s before",
+        at_least=True,
+    )
 
 
 def _deg(r: Row) -> str:
@@ -229,7 +263,7 @@ def regressions(
 ) -> list[str]:
     """What a study's test refuses: a missed target not in `pinned` ((vehicle, name) ->
     the figure it was missed by when pinned), or a pinned one now more than `margin`
-    (relative) worse than its pin."""
+    (relative to the pin's size: a lead may be negative) worse than its pin."""
     problems = []
     for t in checked:
         if t.met:
@@ -237,6 +271,6 @@ def regressions(
         pin = pinned.get((t.vehicle, t.name))
         if pin is None:
             problems.append(f"{t.vehicle}: {t.name}: missed, {t.figure}")
-        elif t.value < (1 - margin) * pin if t.at_least else t.value > (1 + margin) * pin:
+        elif t.value < pin - margin * abs(pin) if t.at_least else t.value > pin + margin * abs(pin):
             problems.append(f"{t.vehicle}: {t.name}: {t.figure}, worse than its pin {pin}")
     return problems

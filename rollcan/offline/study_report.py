@@ -38,11 +38,22 @@ What limits the targets the study misses (measured while building it):
 - **The double lane change without a roll gyro** (1.52-1.73x the roll error with it,
   against 1.5x). Without the gyro E5 is the 1-DOF model with its bias removed, and the
   model's phase error in the quick reversals is what remains.
-- **The BMW 320i's rollover warning and LTR** (0.26-0.28 s of lead against 0.3 s; LTR
-  0.052-0.067 against 0.05). Its first turn peaks at a true LTR of 0.79, just under
-  WARNING's 0.8: only with the gyro and the calibrated vehicle does the estimate reach 0.80
-  there (0.80 s of lead); otherwise WARNING comes in the counter-steer, 0.26-0.28 s before
-  the lift. The LTR error is mostly in the last 0.3 s of the run (0.10 RMS there against
+- **The rollover's warning after its counter-steer, and its CRITICAL** (the BMW 320i's
+  WARNING 0.52-0.54 s after the counter-steer starts against 0.1 s, though 0.26-0.28 s
+  before the lift; CRITICAL after the lift or not before the run ends on the BMW and the
+  Vanagon). Its first turn peaks at a true LTR of 0.79 on the BMW, just under WARNING's
+  0.8: only with the gyro and the calibrated vehicle does the estimate reach 0.80 there.
+  The lift comes in the counter-steer, while a_y,m still falls through zero from the
+  first turn: the rise of a_y (rollcan.estimation.lateral_rise) is predicted only while
+  a_y,m grows away from zero, and by then the steering is held. Seeing the second turn
+  coming needs the a_y the new steering leads to, which the linear 3-DOF model does not
+  give near the tyres' limit (docs/paper.md).
+- **The fast rollover's WARNING on the BMW 320i with the data sheet** (0.11 s after the
+  steering starts against 0.1 s; lift 0.25 s after it). The rise's gain is the
+  first-order lag's, not fitted: more of it brings this in and puts CRITICAL without cause
+  into the Vanagon's double lane change (true |LTR| 0.92).
+- **LTR near lift-off** (0.052-0.067 against 0.05 on the BMW 320i and the Vanagon). The
+  LTR error is mostly in the last 0.3 s of the run (0.10 RMS there against
   0.035 before), where the tyres leave their linear range; the Vanagon's data-sheet runs
   without a gyro show the same (0.055-0.056).
 - **WARNING without cause on the Ford Escort** (11 of the study's 67 WARNING entries,
@@ -62,12 +73,13 @@ def _worst(rows: list[Row], column: str) -> Row:
 def headline_table(study: Study) -> str:
     """Per vehicle, vehicle file and sensor set: the linear drive, the worst limit
     manoeuvre, the worst LTR error, the levels entered without cause (of all entered, in
-    every scenario) and the rollover warning's lead."""
+    every scenario), the rollover warning's lead, and the fast rollover's warning after its
+    steering starts and its CRITICAL's lead."""
     lines = [
         "| vehicle | vehicle file | sensors | linear: roll / rate / v_y "
         "| limit manoeuvres, worst: roll / rate / v_y | LTR RMS, worst | levels without cause "
-        "| WARNING before lift |",
-        "|---|---|---|---|---|---:|---:|---:|",
+        "| WARNING before lift | fast rollover: WARNING after steer / CRITICAL before lift |",
+        "|---|---|---|---|---|---:|---:|---:|---:|",
     ]
     for v in sorted({r.vehicle for r in study.rows}):
         for vehicle_file in VEHICLE_FILES:
@@ -82,12 +94,19 @@ def headline_table(study: Study) -> str:
                 rollover = study.row(v, vehicle_file, sensors, "rollover")
                 lead = rollover.evaluation.warning.lead_warning
                 lead_text = "no lift" if not rollover.lifted else _seconds(lead)
+                fast = study.row(v, vehicle_file, sensors, "fast-rollover").evaluation.warning
+                fast_text = (
+                    f"{_seconds(fast.warning_after_steer)} / {_seconds(fast.lead_critical)}"
+                    if fast.first_lift_t is not None
+                    else "no lift"
+                )
                 lines.append(
                     f"| {VEHICLE_NAMES[v]} | {vehicle_file} | {sensors} "
                     f"| {lin.rms('phi'):.3f} / {lin.rms('p'):.2f} / {lin.rms('vy'):.3f} "
                     f"| {roll.rms('phi'):.3f} ({roll.scenario}) / {rate.rms('p'):.2f} "
                     f"({rate.scenario}) / {vy.rms('vy'):.2f} ({vy.scenario}) "
-                    f"| {ltr.ltr.rms:.3f} ({ltr.scenario}) | {false} of {entered} | {lead_text} |"
+                    f"| {ltr.ltr.rms:.3f} ({ltr.scenario}) | {false} of {entered} | {lead_text} "
+                    f"| {fast_text} |"
                 )
     return "\n".join(lines)
 

@@ -270,12 +270,13 @@ def fishhook(
     friction_scale: float = 0.65,
     name: str = "fishhook",
     end_at_lift_off: bool = False,
+    start: float = 0.5,
 ) -> Manoeuvre:
-    """NHTSA fishhook 1a: throttle off, handwheel to +scale A at 720 deg/s, 250 ms dwell,
-    to -scale A at 720 deg/s, hold 3 s, back to zero."""
+    """NHTSA fishhook 1a: throttle off, handwheel to +scale A at 720 deg/s from `start` s,
+    250 ms dwell, to -scale A at 720 deg/s, hold 3 s, back to zero."""
     a = scale * angle_for_03g(v, wheelbase)
     rate = math.radians(720.0) / steering_ratio
-    ts, ys = _ramp_sequence(0.5, [(a, 0.25), (-a, 3.0), (0.0, 0.0)], rate)
+    ts, ys = _ramp_sequence(start, [(a, 0.25), (-a, 3.0), (0.0, 0.0)], rate)
     return _at_speed(
         name,
         f"NHTSA fishhook 1a at {v / MPH:.0f} mph, {scale} A, friction x{friction_scale}",
@@ -283,7 +284,7 @@ def fishhook(
         ts,
         ys,
         v,
-        coast_from=0.5,
+        coast_from=start,
         friction_scale=friction_scale,
         end_at_lift_off=end_at_lift_off,
     )

@@ -57,6 +57,13 @@ SCENARIOS: dict[str, tuple[str, ManoeuvreFactory]] = {
             wb, sr, scale=3.5, friction_scale=1.0, name="rollover", end_at_lift_off=True
         ),
     ),
+    "fast-rollover": (
+        "NHTSA fishhook (6.5 A) on stock friction from 2 s: lifts wheels about 0.2 s into "
+        "the first steer, ends there",
+        lambda wb, sr: m.fishhook(
+            wb, sr, friction_scale=1.0, name="fast-rollover", end_at_lift_off=True, start=2.0
+        ),
+    ),
     "dlc": ("ISO 3888-1 double lane change at 60 km/h", lambda wb, _sr: m.double_lane_change(wb)),
     "sine-dwell": (
         "FMVSS 126 sine with dwell at 80 km/h, friction x0.55: spin-out",

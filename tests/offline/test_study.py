@@ -4,6 +4,8 @@ so they cannot get worse unnoticed, and listed in docs/results.md)."""
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from rollcan.offline.study import SCENARIOS, VEHICLES, run_study
@@ -45,26 +47,66 @@ MISSED = {
     # before the run ends (0.10 RMS there, 0.035 before), where the tyres leave the
     # linear range; the rollover log has only 0.7 s after the skipped first second.
     (2, "calibrated, no gyro: LTR RMS <= 0.05 in every scenario"): 0.062,
-    (2, "calibrated, no gyro: WARNING >= 0.3 s before the first wheel lift"): 0.27,
     (2, "calibrated, production: LTR RMS <= 0.05 in every scenario"): 0.062,
-    (2, "calibrated, production: WARNING >= 0.3 s before the first wheel lift"): 0.27,
     (2, "data sheet, gyro: LTR RMS <= 0.05 in every scenario"): 0.052,
-    (2, "data sheet, gyro: WARNING >= 0.3 s before the first wheel lift"): 0.28,
     (2, "data sheet, no gyro: LTR RMS <= 0.05 in every scenario"): 0.067,
-    (2, "data sheet, no gyro: WARNING >= 0.3 s before the first wheel lift"): 0.26,
     (2, "data sheet, production: LTR RMS <= 0.05 in every scenario"): 0.067,
-    (2, "data sheet, production: WARNING >= 0.3 s before the first wheel lift"): 0.27,
+    # ... and so its WARNING comes 0.52-0.54 s after the counter-steer that lifts it starts
+    # (0.26-0.28 s before the lift): the rise of a_y is predicted only while a_y,m grows
+    # away from zero, and it is still falling from the first turn while the driver
+    # counter-steers. Its CRITICAL comes at the lift or not before the run ends; the
+    # Vanagon's 0.07-0.08 s after it.
+    **{
+        (2, f"rollover, {f}, {s}: WARNING <= 0.1 s after the steering that lifts starts"): x
+        for f, s, x in (
+            ("calibrated", "no gyro", 0.53),
+            ("calibrated", "production", 0.53),
+            ("data sheet", "gyro", 0.52),
+            ("data sheet", "no gyro", 0.54),
+            ("data sheet", "production", 0.54),
+        )
+    },
+    **{
+        (2, f"rollover, {f}, {s}: CRITICAL before the first wheel lift"): -math.inf
+        for f in ("calibrated", "data sheet")
+        for s in ("gyro", "no gyro", "production")
+    },
+    **{
+        (3, f"rollover, {f}, {s}: CRITICAL before the first wheel lift"): x
+        for f, s, x in (
+            ("calibrated", "gyro", -0.08),
+            ("calibrated", "no gyro", -0.08),
+            ("calibrated", "production", -0.07),
+            ("data sheet", "gyro", -0.08),
+            ("data sheet", "no gyro", -0.07),
+            ("data sheet", "production", -0.07),
+        )
+    },
+    # The fast rollover on the BMW 320i: WARNING 0.11 s after the steering starts (lift at
+    # 0.25 s), with the data sheet and with the calibrated vehicle and the gyro.
+    **{
+        (2, f"fast-rollover, {f}, {s}: WARNING <= 0.1 s after the steering that lifts starts"): 0.11
+        for f, s in (
+            ("calibrated", "gyro"),
+            ("data sheet", "gyro"),
+            ("data sheet", "no gyro"),
+            ("data sheet", "production"),
+        )
+    },
+    # The Vanagon's LTR just before the fast rollover's lift, with the gyro and the
+    # calibrated vehicle.
+    (3, "calibrated, gyro: LTR RMS <= 0.05 in every scenario"): 0.054,
     # Levels without cause, by the judge of every study (the level's own threshold within
     # +/-0.2 s, or a lift within 0.5 s): the Ford Escort's fishhook, double lane change,
     # j-turn and rollover first turn peak at a true |LTR| of 0.76-0.79 within 0.2 s of a
     # WARNING entered at an index of 0.80-0.81: knife-edges inside the LTR's 0.03 error.
     # (The judge before, the threshold less the hysteresis, counted none.)
     (1, "calibrated, gyro: no level without cause (by the true LTR) in any scenario"): 3,
-    (1, "calibrated, no gyro: no level without cause (by the true LTR) in any scenario"): 2,
-    (1, "calibrated, production: no level without cause (by the true LTR) in any scenario"): 2,
+    (1, "calibrated, no gyro: no level without cause (by the true LTR) in any scenario"): 1,
+    (1, "calibrated, production: no level without cause (by the true LTR) in any scenario"): 1,
     (1, "data sheet, gyro: no level without cause (by the true LTR) in any scenario"): 1,
     (1, "data sheet, no gyro: no level without cause (by the true LTR) in any scenario"): 1,
-    (1, "data sheet, production: no level without cause (by the true LTR) in any scenario"): 2,
+    (1, "data sheet, production: no level without cause (by the true LTR) in any scenario"): 1,
     # The same LTR error near lift-off on the van without a gyro (0.07 RMS in the last
     # 0.3 s, 0.033 before).
     (3, "data sheet, no gyro: LTR RMS <= 0.05 in every scenario"): 0.055,

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rollcan.cli import main
+from rollcan.offline.evaluate import steer_start
 from rollcan.sim.scenarios import SCENARIOS
 from rollcan.sim.truth import read_truth_csv
 
@@ -27,7 +28,7 @@ def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
     [
         pytest.param(n, marks=pytest.mark.slow) if n in SLOW_SCENARIOS else n
         for n in SCENARIOS
-        if n != "rollover"
+        if n not in ("rollover", "fast-rollover")
     ],
 )
 def test_no_lift_off_except_in_rollover(scenario_files, name: str) -> None:
@@ -36,6 +37,16 @@ def test_no_lift_off_except_in_rollover(scenario_files, name: str) -> None:
     assert side["lift_off_t_s"] is None
     assert not truth["wheel_lift"].any()
     assert min(truth[k].min() for k in ("fz_fl", "fz_fr", "fz_rl", "fz_rr")) > 50.0
+
+
+def test_the_fast_rollover_lifts_within_a_quarter_second_of_the_steering(scenario_files) -> None:
+    truth, side = _load(scenario_files, "fast-rollover")
+    assert side["ended"] == "lift-off"
+    start = steer_start(truth, side["lift_off_t_s"])
+    assert start == pytest.approx(2.0, abs=0.011)
+    assert 0.1 < side["lift_off_t_s"] - start <= 0.25
+    # the first steer lifts it: the steering has not reversed
+    assert np.all(truth["delta_f"][truth["t"] <= side["lift_off_t_s"]] >= 0)
 
 
 def test_rollover_ends_at_lift_off_and_says_so(scenario_files) -> None:
