@@ -50,11 +50,14 @@ from rollcan.estimation.road_tilt import RoadBank, RoadGrade, RoadRollRate, YawG
 from rollcan.estimation.roll_1dof import OpenLoopRoll, RollRateKF
 from rollcan.estimation.roll_bias_kf import RollBiasKF
 from rollcan.estimation.rollover import RolloverMonitor, loaded_vehicle
+from rollcan.estimation.sample_age import carried_rate
 from rollcan.estimation.signals import ALL_INPUTS, Estimator, Input, Inputs, States, input_set
 from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.estimation.yaw_roll_kf import YawRollDiscretisations, YawRollKF
 from rollcan.vehicle import G, VehicleParams
 
+_FOLLOWS_GYRO = (Estimator.E5, Estimator.E2)
+"""The roll sources whose roll rate follows the roll gyro's samples (and their age)."""
 _USED_BY_BANK = int(ALL_INPUTS & ~Input.LONG_ACCEL)  # a_x,m: only the road's grade uses it
 # Plain-int bits for the hot path: IntFlag operators are slow.
 _AY, _R, _P, _STEER, _AX = (
@@ -355,6 +358,12 @@ class EstimatorBank:
         out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = self.e3.kf.x
 
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
+        if p_m is not None and ay is not None and out.phi_source in _FOLLOWS_GYRO:
+            # the rate follows the gyro's sample: carried to this step's time by its age
+            c = self.roll_choice.coefficients
+            a = ay - out.e5_accel_bias if out.phi_source is Estimator.E5 else ay
+            roll_accel = c.d_r1 * a - c.c_r2 * out.phi - c.c_r1 * out.p
+            out.p = carried_rate(out.p, roll_accel, inputs.roll_rate_age)
         ay_unbiased = ay - out.e5_accel_bias if ay is not None else None
         if tilt:
             self._road(out, ay_unbiased, r_m, vy_rate, delta, vx_m, inputs, usable, dt)

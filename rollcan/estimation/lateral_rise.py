@@ -11,8 +11,9 @@ h is taken as that of a first-order lag whose time constant is h, at a_y,m's pre
 
     delta a_y,m = (1 - e^-1) * da_y,m/dt * h
 
-Both rates are low-passed (`RATE_TAU`). The true a_y the rise leads to is bounded by what
-the tyres can give on a dry road (`AY_LIMIT`): the prediction assumes the road grips. The
+The true a_y the rise leads to is bounded by what
+the tyres can give on a dry road (`AY_LIMIT`): the prediction assumes the road grips.
+Both rates are low-passed (`RATE_TAU`). The
 3-DOF model, run ahead with the steering held, was tried first and rejected: its linear
 tyres answer the steering at once, so from the filter's state it predicted a_y falling
 while it rose, then twice the rise where the road's friction capped it (docs/paper.md).
@@ -32,44 +33,55 @@ from rollcan.vehicle import G
 STEER_RATE = 0.2
 """rad/s of road-wheel angle (some 180 deg/s at the handwheel): steering at least this
 fast is an emergency steer; below it no rise is predicted."""
-RATE_TAU = 0.02
-"""s: the low-pass on both rates (a_y,m's noise differentiated at 100 Hz is metres per
-second cubed; 20 ms makes it a fraction of that while keeping the lead)."""
 RISE_GAIN = 1.0 - math.exp(-1.0)
 """The share of rate x horizon a first-order lag whose time constant is the horizon still
 rises by over it."""
+RATE_TAU = 0.02
+"""s: the low-pass on both rates (a_y,m's noise differentiated at 100 Hz is metres per
+second cubed; 20 ms makes it a fraction of that while keeping the lead)."""
 AY_LIMIT = G
 """m/s^2: the largest true lateral acceleration the rise leads to (friction 1)."""
 
 
 class LateralAccelRise:
     """The rise of a_y,m still to come over `horizon` s, from a_y,m's and the steering's
-    rates; `step` once a loop step."""
+    rates (low-passed, `RATE_TAU`); `step` once a loop step."""
 
     def __init__(self, horizon: float) -> None:
         self.horizon = horizon
-        self._ay: float | None = None
-        self._delta: float | None = None
-        self._ay_rate = 0.0
-        self._delta_rate = 0.0
+        self.ay_rate = LowPassRate()
+        """a_y,m's rate, m/s^3."""
+        self._delta_rate = LowPassRate()
 
     def step(self, ay_m: float | None, delta_f: float | None, dt: float) -> float:
         """m/s^2 a_y,m will still rise by (0 unless the driver steers fast into the turn)
         from a_y,m (m/s^2, None: not usable) and the road-wheel angle (rad) this step."""
-        k = dt / (RATE_TAU + dt)
-        self._ay_rate = _rate(self._ay_rate, self._ay, ay_m, dt, k)
-        self._delta_rate = _rate(self._delta_rate, self._delta, delta_f, dt, k)
-        self._ay, self._delta = ay_m, delta_f
+        ay_rate = self.ay_rate.step(ay_m, dt)
+        delta_rate = self._delta_rate.step(delta_f, dt)
         if ay_m is None or delta_f is None or self.horizon <= 0:
             return 0.0
-        steering_in = self._delta_rate * ay_m > 0 and abs(self._delta_rate) >= STEER_RATE
-        if not steering_in or self._ay_rate * ay_m <= 0:
+        steering_in = delta_rate * ay_m > 0 and abs(delta_rate) >= STEER_RATE
+        if not steering_in or ay_rate * ay_m <= 0:
             return 0.0
-        return RISE_GAIN * self._ay_rate * self.horizon
+        return RISE_GAIN * ay_rate * self.horizon
 
 
-def _rate(rate: float, last: float | None, now: float | None, dt: float, k: float) -> float:
-    """The low-passed rate after this step; restarted at 0 where a value is missing."""
-    if last is None or now is None:
-        return 0.0
-    return rate + k * ((now - last) / dt - rate)
+class LowPassRate:
+    """The rate of change of a sampled value, low-passed (`RATE_TAU`); restarted at 0
+    where a sample is missing."""
+
+    __slots__ = ("_last", "rate")
+
+    def __init__(self) -> None:
+        self._last: float | None = None
+        self.rate = 0.0
+        """The low-passed rate, per second."""
+
+    def step(self, value: float | None, dt: float) -> float:
+        """The rate after this step's sample (None: not usable)."""
+        last, self._last = self._last, value
+        if last is None or value is None:
+            self.rate = 0.0
+        else:
+            self.rate += dt / (RATE_TAU + dt) * ((value - last) / dt - self.rate)
+        return self.rate

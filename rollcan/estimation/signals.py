@@ -53,6 +53,9 @@ class Inputs:
     negative when reversing if the car reports direction. yaw_rate: r_m, rad/s.
     ay_m, ax_m: body-fixed accelerometer, m/s^2 (a_y,m = a_y cos(phi) + g sin(phi)).
     roll_rate: p_m, rad/s (many cars have no roll-rate sensor: leave its bit clear).
+    *_age: how old the yaw rate's, a_y,m's and roll rate's samples are at this snapshot,
+    s (the step's time less the frame's); the bank carries them to the step's time
+    (rollcan.estimation.sample_age). 0: taken now, or not known.
     """
 
     delta_f: float = 0.0
@@ -64,6 +67,9 @@ class Inputs:
     ay_m: float = 0.0
     ax_m: float = 0.0
     roll_rate: float = 0.0
+    yaw_rate_age: float = 0.0
+    ay_m_age: float = 0.0
+    roll_rate_age: float = 0.0
     valid: Input = NO_INPUTS
 
     def usable_set(self) -> Input:
@@ -100,6 +106,8 @@ INPUT_OF_FIELD: dict[str, Input] = {name: flag for flag, (name, _limit) in _FIEL
 """Inputs field name -> its validity bit."""
 PLAUSIBLE_LIMIT: dict[str, float] = {name: limit for name, limit in _FIELDS.values()}
 """Inputs field name -> its largest plausible magnitude, SI units (beyond it: a fault)."""
+AGE_FIELD: dict[str, str] = {name: f"{name}_age" for name in ("yaw_rate", "ay_m", "roll_rate")}
+"""Inputs field name -> the field of its sample's age, for the inputs that have one."""
 
 
 class Estimator(IntEnum):

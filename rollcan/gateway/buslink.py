@@ -49,6 +49,10 @@ left stays queued on the bus for the next drain (nothing is lost; `drains_capped
 such drains).
 """
 
+AGE_WINDOW = 0.1
+"""s; a frame stamped up to this long before a step's deadline arrived at its stamp (its
+samples' age then counts: rollcan.estimation.sample_age); one stamped earlier (it waited
+out a stall) or on another clock arrived at the deadline of the step that drains it."""
 HOLD_MAX = 1.0
 """s; a frame stamped up to this long after a step's deadline waits for a later step.
 
@@ -81,7 +85,11 @@ def open_can_bus(interface: str, channel: str | int, **kwargs: Any) -> can.BusAB
 
 
 class BusLink:
-    """Owns the python-can bus; `drain(now)` (from the loop thread) calls `on_frame(msg, now)`."""
+    """Owns the python-can bus; `drain(now)` (from the loop thread) calls `on_frame(msg, t)`.
+
+    `clock` is the loop's time, `wall` the clock the frames are stamped on (the wall clock;
+    a test's fake loop clock comes with a fake wall clock, on which real stamps are on
+    another clock)."""
 
     def __init__(
         self,
@@ -94,6 +102,7 @@ class BusLink:
         exit_on_error: bool = False,
         send_timeout: float = 0.005,
         clock: Callable[[], float] = time.monotonic,
+        wall: Callable[[], float] = time.time,
     ) -> None:
         self._open_bus = open_bus
         self._on_frame = on_frame
@@ -104,6 +113,7 @@ class BusLink:
         self.exit_on_error = exit_on_error
         self.send_timeout = send_timeout
         self._clock = clock
+        self._wall = wall  # the frames' stamps' clock
         self._lock = threading.Lock()
         self._bus: can.BusABC | None = None
         self._delivered = False  # a frame came since the bus opened (resets the back-off)
@@ -146,26 +156,35 @@ class BusLink:
     def drain(self, now: float) -> int:
         """Hand the frames received up to `now` to on_frame (at most DRAIN_MAX); how many.
 
-        Called by the loop right before each step with the step's deadline as `now`, which
-        is also the arrival time given to every frame of the drain: step k sees the frames
-        received before deadline k, as run_frames gives a replay everything stamped at or
-        before its step time. The loop wakes a little after the deadline, so a frame
-        stamped after it waits for the first step whose deadline is at or after its stamp,
-        and so does every frame behind it (the order is kept: the alive counter checks
-        it), and an input that stops goes stale at most one step later than a replay of
-        the same log shows. Stamps are on the wall clock (the virtual bus's send time, the
-        kernel's receive time); a frame stamped on another clock (behind the wall clock,
-        or more than HOLD_MAX ahead of it) is used by the step that drains it. Between
-        drains the frames wait in the interface's receive queue (docs/performance.md,
-        "Receive buffer": what a stall can fill).
+        Called by the loop right before each step with the step's deadline as `now`: step k
+        sees the frames received before deadline k, as run_frames gives a replay
+        everything stamped at or before its step time. A frame's arrival time is its stamp
+        on the loop's clock, as a replay's is its log time, where that is within
+        AGE_WINDOW before the deadline; else the deadline. The loop wakes a little after
+        the deadline, so a frame stamped after it waits for the first step whose deadline
+        is at or after its stamp, and so does every frame behind it (the order is kept:
+        the alive counter checks it), and an input that stops goes stale at most one step
+        later than a replay of the same log shows. Stamps are on the wall clock (the
+        virtual bus's send time, the kernel's receive time); a frame stamped on another
+        clock (behind the wall clock, or more than HOLD_MAX ahead of it) is used by the
+        step that drains it, at its deadline. Between drains the frames wait in the
+        interface's receive queue (docs/performance.md, "Receive buffer": what a stall can
+        fill).
 
         A receive error closes the bus, marks FaultBus and counts a bus error; the link
         thread reopens it after the back-off (or the link ends if exit_on_error).
         """
         on_frame = self._on_frame
         # The deadline on the frames' (wall) clock, and how far ahead a stamp may be.
-        after = now + (time.time() - self._clock())
+        offset = self._wall() - self._clock()
+        after = now + offset
         ahead = after + HOLD_MAX
+        oldest = after - AGE_WINDOW
+
+        def arrival(msg: can.Message) -> float:
+            stamp = msg.timestamp
+            return stamp - offset if oldest <= stamp <= after else now
+
         handed = 0
         held = self._held
         if held:  # stamped after an earlier deadline
@@ -174,7 +193,7 @@ class BusLink:
                 if after < waiting.timestamp <= ahead:
                     self._held = held[i:]
                     break
-                on_frame(waiting, now)
+                on_frame(waiting, arrival(waiting))
                 handed += 1
         bus = self._bus
         if bus is None:
@@ -201,7 +220,7 @@ class BusLink:
             if hold or after < msg.timestamp <= ahead:
                 hold.append(msg)
             else:
-                on_frame(msg, now)
+                on_frame(msg, arrival(msg))
                 handed += 1
         else:
             self.drains_capped += 1

@@ -89,7 +89,8 @@ class Daemon:
     """The running gateway. `run()` blocks until `stop()` (or a signal); returns the status.
 
     `clock` (s, monotonic) and `sleep` (s) are the loop's time: a test gives a fake pair
-    that advances only when the loop sleeps, and the loop runs deterministically on it.
+    that advances only when the loop sleeps, and the loop runs deterministically on it;
+    `wall` is the clock the frames are stamped on (BusLink), which such a test fakes too.
     """
 
     def __init__(
@@ -105,6 +106,7 @@ class Daemon:
         gateway_factory: Callable[[GatewayConfig, Bank | None], Gateway] = Gateway,
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
+        wall: Callable[[], float] = time.time,
     ) -> None:
         self.config = config
         self.config_path = config_path
@@ -115,6 +117,7 @@ class Daemon:
         self._bank_factory = bank_factory
         self._gateway_factory = gateway_factory
         self._clock = clock
+        self._wall = wall
         self._sleep = sleep
         self._stop = threading.Event()
         self._reload = threading.Event()
@@ -177,6 +180,7 @@ class Daemon:
             exit_on_error=config.bus.exit_on_error,
             send_timeout=config.period / 2,
             clock=self._clock,
+            wall=self._wall,
         )
         self.gateway = gateway
         self.stats = DaemonStats(
@@ -220,6 +224,7 @@ class Daemon:
                 exit_on_error=out.exit_on_error,
                 send_timeout=config.period / 2,
                 clock=self._clock,
+                wall=self._wall,
             )
             self.out_link.start()
 

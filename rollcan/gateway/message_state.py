@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from cantools.database.can import Message
 
-from rollcan.estimation.signals import INPUT_OF_FIELD, PLAUSIBLE_LIMIT, Inputs
+from rollcan.estimation.signals import AGE_FIELD, INPUT_OF_FIELD, PLAUSIBLE_LIMIT, Inputs
 from rollcan.gateway.checksums import bind
 from rollcan.gateway.config import checksum_field, decode_numbers
 from rollcan.gateway.counts import Counts, Reject
@@ -73,11 +73,14 @@ class InputSlot:
     stamp: float = -math.inf
     sensor_valid: bool = False
     stale: bool = True
+    age_field: str | None = None
+    """The Inputs field that takes the value's age at `collect`, if the input has one."""
 
     @classmethod
     def of(cls, mapping: InputMapping) -> InputSlot:
         """An empty slot for `mapping`'s input."""
-        return cls(mapping.name, int(INPUT_OF_FIELD[mapping.name]), mapping.timeout)
+        bit = int(INPUT_OF_FIELD[mapping.name])
+        return cls(mapping.name, bit, mapping.timeout, age_field=AGE_FIELD.get(mapping.name))
 
     def clear(self) -> None:
         """Forget the value (after a reconnect nothing old must count as fresh)."""
@@ -97,6 +100,8 @@ class InputSlot:
         if is_stale:
             return self.bit, 0
         setattr(inputs, self.name, self.value)
+        if self.age_field is not None:
+            setattr(inputs, self.age_field, now - self.stamp)
         if self.sensor_valid and math.isfinite(self.value):
             return 0, self.bit
         return 0, 0

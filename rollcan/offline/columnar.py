@@ -30,7 +30,7 @@ from collections.abc import Iterable, Iterator
 import can
 import numpy as np
 
-from rollcan.estimation.signals import Input, Inputs
+from rollcan.estimation.signals import AGE_FIELD, Input, Inputs
 from rollcan.gateway.log_time import RESTART, SAME, LogClock
 from rollcan.gateway.message_columns import MessageColumns, problem
 from rollcan.gateway.schema import INPUT_FLAGS, InputMapping
@@ -52,6 +52,13 @@ class ColumnStore:
     def __init__(self, mappings: tuple[InputMapping, ...], columnar: set[str], counts) -> None:
         self.fallback = SignalStore(tuple(m for m in mappings if m.name not in columnar), counts)
         self._fallback_names = [m.name for m in mappings if m.name not in columnar]
+        # an input's sample age comes with it, from whichever store holds the input
+        self._from_rows = [
+            (k, name)
+            for k, name in enumerate(_FIELDS)
+            if name not in self._fallback_names
+            and name not in {AGE_FIELD.get(f) for f in self._fallback_names}
+        ]
         self._rows: list = []
         self._valid: list[int] = []
         self._stale: list[int] = []
@@ -79,9 +86,8 @@ class ColumnStore:
         if self._fallback_names:
             inputs, fb_stale = self.fallback.snapshot(now)
             row = self._rows[i]
-            for k, name in enumerate(_FIELDS):
-                if name not in self._fallback_names:
-                    setattr(inputs, name, row[k])
+            for k, name in self._from_rows:
+                setattr(inputs, name, row[k])
             valid |= int(inputs.valid)
             stale |= int(fb_stale)
             inputs.valid = self._flag(valid)
@@ -305,6 +311,10 @@ class ColumnarRun:
             bit = self.bits[name]
             column = _FIELDS.index(name)
             values[:, column] = np.where(stale, _DEFAULTS[column], v_at)
+            age_field = AGE_FIELD.get(name)
+            if age_field is not None:  # as InputSlot.collect: the step's time less the frame's
+                age_column = _FIELDS.index(age_field)
+                values[:, age_column] = np.where(stale, _DEFAULTS[age_column], deadlines - s_at)
             valid |= np.where(~stale & sv_at & np.isfinite(v_at), bit, 0)
             stale_bits |= np.where(stale, bit, 0)
             if n_steps:

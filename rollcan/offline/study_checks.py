@@ -23,7 +23,7 @@ from rollcan.offline.study import (
 
 ROLL_LINEAR_CALIBRATED = (0.05, 0.2, 0.03)
 """deg, deg/s, m/s: roll, roll rate, v_y on the linear drive, calibrated vehicle, gyro."""
-ROLL_LIMIT_CALIBRATED = (0.10, 0.3, 0.5, 1.0)
+ROLL_LIMIT_CALIBRATED = (0.10, 0.25, 0.5, 1.0)
 """The same for the limit manoeuvres; the last is v_y in a spin-out."""
 ROLL_LINEAR_DATA_SHEET = (0.15, 0.3, 0.05)
 """The linear drive with the data-sheet vehicle, gyro."""

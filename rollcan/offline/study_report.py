@@ -26,18 +26,22 @@ from rollcan.offline.study_checks import PAPER_VEHICLE, findings, targets
 LIMITS = """\
 What limits the targets the study misses (measured while building it):
 
-- **Roll rate in the limit manoeuvres** (0.30-0.49 deg/s against 0.3). The gyro sample a
+- **Roll rate in the Escort's fishhook** (0.28 deg/s against 0.25). The gyro sample a
   step uses is on average about 6 ms old (samples and steps are not synchronised), and
-  the error is judged on the log's clock. Shifting E5's roll rate 5 ms earlier in time
-  roughly halves these figures (the Escort's fishhook 0.49 -> 0.19 deg/s), so the sample
-  age, not the filter, is the floor; no latency compensation is built in.
+  the error is judged on the log's clock. The roll rate is carried to the step's time
+  by the sample's age with the roll model's acceleration (rollcan.estimation.sample_age;
+  0.49 -> 0.28 deg/s here, 0.21-0.46 -> 0.18-0.25 in the other limit manoeuvres), but
+  not where that acceleration is within the model's own error: carried there too, the
+  straight and linear drives' roll rate got 10-25 % worse. E5's roll rate before it is
+  carried, shifted by its best-fitting 6 ms, is 0.22 deg/s off here.
 - **Roll in sustained limit turns on the two small cars** (0.107-0.142 deg against 0.10).
   The linear 1-DOF model, calibrated to 0.4 g, reads the roll of a 0.8 g turn 2-3 % low
   (Escort j-turn: 6.02 deg estimated for 6.16 deg true). More process noise beyond the
   linear range helps the j-turn and hurts the rollover and the roll rate; it is not used.
-- **The double lane change without a roll gyro** (1.52-1.73x the roll error with it,
-  against 1.5x). Without the gyro E5 is the 1-DOF model with its bias removed, and the
-  model's phase error in the quick reversals is what remains.
+- **The double lane change without a roll gyro** (1.51-1.64x the roll error with it,
+  against 1.5x, with the calibrated vehicle). Without the gyro E5 is the 1-DOF model
+  with its bias removed, and the model's phase error in the quick reversals is what
+  remains.
 - **The rollover's warning after its counter-steer, and its CRITICAL** (the BMW 320i's
   WARNING 0.52-0.54 s after the counter-steer starts against 0.1 s, though 0.26-0.28 s
   before the lift; CRITICAL after the lift or not before the run ends on the BMW and the
@@ -56,13 +60,12 @@ What limits the targets the study misses (measured while building it):
   LTR error is mostly in the last 0.3 s of the run (0.10 RMS there against
   0.035 before), where the tyres leave their linear range; the Vanagon's data-sheet runs
   without a gyro show the same (0.055-0.056).
-- **WARNING without cause on the Ford Escort** (11 of the study's 67 WARNING entries,
-  none of its 6 CRITICAL or 100 CAUTION ones). Its fishhook, double lane change, j-turn
-  and rollover's first turn peak at a true |LTR| of 0.76-0.79 within 0.2 s of a WARNING
-  entered at an index of 0.80-0.81: knife-edges inside the estimated LTR's 0.03 error.
-  The judge is the level's own threshold (the judge before this one, the threshold less
-  the hysteresis, counted none of them); a higher WARNING threshold would only make the
-  warnings later, which they already are in the fastest rollovers.
+- **WARNING without cause on the Ford Escort** (6 of the study's 84 WARNING entries,
+  none of its 24 CRITICAL or 118 CAUTION ones; 11 of 67 before the rise of a_y and the
+  carried roll rate). Its fishhook peaks at a true |LTR| of 0.76-0.79 within 0.2 s of a
+  WARNING entered at an index of 0.80-0.81: a knife-edge inside the estimated LTR's
+  0.03 error. The judge is the level's own threshold; a higher WARNING threshold would
+  only make the warnings later, which they already are in the fastest rollovers.
 """
 
 

@@ -14,7 +14,7 @@ from rollcan.estimation import (
     Inputs,
     States,
 )
-from rollcan.estimation.signals import INPUT_OF_FIELD
+from rollcan.estimation.signals import AGE_FIELD, INPUT_OF_FIELD
 from rollcan.vehicle import VehicleParams
 
 DT = 0.01
@@ -30,7 +30,8 @@ TURN = Inputs(
     roll_rate=0.0,
     valid=ALL_INPUTS,
 )
-VALUE_FIELDS = [f.name for f in fields(Inputs) if f.name != "valid"]
+VALUE_FIELDS = [f.name for f in fields(Inputs) if f.name in INPUT_OF_FIELD]
+AGE_FIELDS = list(AGE_FIELD.values())
 
 
 def assert_all_finite(s: States) -> None:
@@ -46,6 +47,16 @@ def run(bank, inputs, steps):
         s = bank.step(inputs, DT)
         assert_all_finite(s)
     return s
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, -1.0, 1e300])
+@pytest.mark.parametrize("name", AGE_FIELDS)
+def test_any_sample_age_leaves_the_outputs_finite_and_recovers(name, bad):
+    bank = EstimatorBank(VehicleParams())
+    run(bank, TURN, 50)
+    run(bank, replace(TURN, **{name: bad}), 50)
+    s = run(bank, TURN, 200)
+    assert s.phi_source is Estimator.E5 and s.vy_source is Estimator.E6
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])

@@ -9,7 +9,7 @@ from pathlib import Path
 import can
 import pytest
 
-from rollcan.gateway.buslink import DRAIN_MAX, BusLink
+from rollcan.gateway.buslink import AGE_WINDOW, DRAIN_MAX, BusLink
 from rollcan.gateway.daemon import open_bus_config
 from rollcan.gateway.schema import BusConfig
 from rollcan.gateway.step import Gateway
@@ -83,7 +83,9 @@ def test_a_bounded_drain_loses_nothing(project_config, channel) -> None:
 
 
 def test_drain_hands_over_what_came_before_the_deadline(project_config, channel) -> None:
-    """Frames stamped after the step's deadline wait for the next step; all get its time."""
+    """Frames stamped after the step's deadline wait for the next step; each arrives at
+    its stamp on the loop's clock (its samples' age counts), unless that is on another
+    clock or older than AGE_WINDOW: then at the deadline of the step that takes it."""
     gateway = Gateway(project_config)
     seen: list[tuple[int, float]] = []
     link = BusLink(
@@ -104,14 +106,16 @@ def test_drain_hands_over_what_came_before_the_deadline(project_config, channel)
             time.sleep(0.001)
             player.send(can.Message(arbitration_id=0x130, data=bytes(8)))  # after it
         assert link.drain(deadline) == 3
-        assert seen == [(0x0C2, deadline)] * 3
+        assert [frame_id for frame_id, _ in seen] == [0x0C2] * 3
+        # sent 1 ms and more before the deadline: arrived then, not at the deadline
+        assert all(deadline - AGE_WINDOW < t < deadline - 0.0005 for _, t in seen)
         nxt = deadline + 0.01
         assert link.drain(nxt) == 1
-        assert seen[3:] == [(0x130, nxt)]
+        assert seen[3][0] == 0x130 and deadline < seen[3][1] < nxt
         # A stamp behind the wall clock or far ahead of it is on another clock (an
         # adapter's): used when drained. One slightly ahead waits for its deadline, and
         # the frames after it with it (the order is kept).
-        stamps = [(12.5, 0x131), (2e9, 0x132), (time.time() + 0.5, 0x133), (12.6, 0x134)]
+        stamps = [(12.5, 0x131), (2e9, 0x132), (time.time() + 0.55, 0x133), (12.6, 0x134)]
         with can.Bus(interface="virtual", channel=channel, preserve_timestamps=True) as other:
             for stamp, frame_id in stamps:
                 other.send(can.Message(timestamp=stamp, arbitration_id=frame_id, data=bytes(8)))
@@ -119,7 +123,9 @@ def test_drain_hands_over_what_came_before_the_deadline(project_config, channel)
         assert link.drain(now) == 2
         assert link.drain(now + 0.01) == 0
         assert link.drain(now + 0.6) == 2
-        assert seen[4:] == [(0x131, now), (0x132, now), (0x133, now + 0.6), (0x134, now + 0.6)]
+        assert seen[4:6] == [(0x131, now), (0x132, now)]
+        assert seen[6][0] == 0x133 and seen[6][1] == pytest.approx(now + 0.55, abs=0.02)
+        assert seen[7] == (0x134, now + 0.6)
     finally:
         link.stop()
     assert gateway.counts.bus_errors == 0

@@ -50,6 +50,7 @@ def _run(config, channel: str, late: bool):
         gateway_factory=JournalGateway,
         clock=clock,
         sleep=clock.sleep,
+        wall=clock,  # the bus's real stamps are then on another clock: used at the deadline
     )
     try:
         with recorder(channel) as seen:

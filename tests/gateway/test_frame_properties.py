@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rollcan.estimation import EstimatorBank
-from rollcan.estimation.signals import ALL_INPUTS, PLAUSIBLE_LIMIT, Input, Inputs
+from rollcan.estimation.signals import AGE_FIELD, ALL_INPUTS, PLAUSIBLE_LIMIT, Input, Inputs
 from rollcan.gateway import e2e
 from rollcan.gateway.config import INPUT_FLAGS, config_from_dict, crc_byte_index, load_database
 from rollcan.gateway.counts import Reject
@@ -326,6 +326,9 @@ def test_the_store_marks_valid_only_fresh_finite_sensor_valid_values(
         fresh = now - stamp <= timeouts[name]  # False for NaN
         assert valid == (fresh and sensor_valid and math.isfinite(value))
         assert bool(stale & flag) == (not fresh)
+        if name in AGE_FIELD:  # a fresh sample's age is the snapshot's time less its own
+            age = getattr(inputs, AGE_FIELD[name])
+            assert age == (now - stamp if fresh else 0.0)
 
 
 _input_values = st.one_of(

@@ -18,15 +18,10 @@ pytestmark = pytest.mark.slow
 MISSED = {
     # (vehicle, target): the figure measured when it was pinned (RMS in deg or deg/s, a
     # ratio, or s of warning lead).
-    # Roll rate in the limit manoeuvres: the gyro sample a step uses is on average 6 ms
-    # old, which at a reversal's roll accelerations is about 0.3 deg/s RMS by itself.
-    (1, "fishhook, calibrated, gyro: roll rate <= 0.3 deg/s"): 0.493,
-    (1, "dlc, calibrated, gyro: roll rate <= 0.3 deg/s"): 0.329,
-    (1, "sine-dwell, calibrated, gyro: roll rate <= 0.3 deg/s"): 0.455,
-    (2, "fishhook (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.375,
-    (2, "sine-dwell (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.347,
-    (3, "fishhook (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.315,
-    (3, "sine-dwell (spin-out), calibrated, gyro: roll rate <= 0.3 deg/s"): 0.304,
+    # Roll rate in the limit manoeuvres, carried to the step's time by the gyro sample's
+    # age (rollcan.estimation.sample_age): what remains on the Escort's fishhook is where
+    # the roll acceleration is within the model's own error and is not carried.
+    (1, "fishhook, calibrated, gyro: roll rate <= 0.25 deg/s"): 0.276,
     # Roll beyond 0.7 g on the small cars: the linear 1-DOF model, calibrated to 0.4 g,
     # reads a sustained limit turn's roll 2-3 % low.
     (1, "fishhook, calibrated, gyro: roll <= 0.1 deg"): 0.107,
@@ -36,10 +31,7 @@ MISSED = {
     # The double lane change without a roll gyro: the open-loop model's phase in the quick
     # reversals (E5 without the gyro is the 1-DOF model with its bias removed).
     (1, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.67,
-    (1, "dlc, data sheet: roll without gyro <= 1.5x with"): 1.52,
     (2, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.73,
-    (2, "dlc, data sheet: roll without gyro <= 1.5x with"): 1.55,
-    (3, "dlc, data sheet: roll without gyro <= 1.5x with"): 1.53,
     # The BMW 320i's rollover: its first turn peaks at a true LTR of 0.79, just under
     # WARNING's 0.8. With the gyro and the calibrated vehicle the estimate reaches 0.80
     # there (WARNING 0.80 s before the lift at 1.61 s); otherwise the WARNING comes in the
@@ -83,11 +75,10 @@ MISSED = {
         )
     },
     # The fast rollover on the BMW 320i: WARNING 0.11 s after the steering starts (lift at
-    # 0.25 s), with the data sheet and with the calibrated vehicle and the gyro.
+    # 0.25 s), with the data sheet.
     **{
         (2, f"fast-rollover, {f}, {s}: WARNING <= 0.1 s after the steering that lifts starts"): 0.11
         for f, s in (
-            ("calibrated", "gyro"),
             ("data sheet", "gyro"),
             ("data sheet", "no gyro"),
             ("data sheet", "production"),
@@ -97,11 +88,10 @@ MISSED = {
     # calibrated vehicle.
     (3, "calibrated, gyro: LTR RMS <= 0.05 in every scenario"): 0.054,
     # Levels without cause, by the judge of every study (the level's own threshold within
-    # +/-0.2 s, or a lift within 0.5 s): the Ford Escort's fishhook, double lane change,
-    # j-turn and rollover first turn peak at a true |LTR| of 0.76-0.79 within 0.2 s of a
-    # WARNING entered at an index of 0.80-0.81: knife-edges inside the LTR's 0.03 error.
-    # (The judge before, the threshold less the hysteresis, counted none.)
-    (1, "calibrated, gyro: no level without cause (by the true LTR) in any scenario"): 3,
+    # +/-0.2 s, or a lift within 0.5 s): the Ford Escort's fishhook peaks at a true |LTR|
+    # of 0.76-0.79 within 0.2 s of a WARNING entered at an index of 0.80-0.81: a
+    # knife-edge inside the LTR's 0.03 error.
+    (1, "calibrated, gyro: no level without cause (by the true LTR) in any scenario"): 1,
     (1, "calibrated, no gyro: no level without cause (by the true LTR) in any scenario"): 1,
     (1, "calibrated, production: no level without cause (by the true LTR) in any scenario"): 1,
     (1, "data sheet, gyro: no level without cause (by the true LTR) in any scenario"): 1,
