@@ -77,6 +77,10 @@ class RollCoefficients:
         """Steady-state roll per unit measured lateral acceleration, rad/(m/s^2)."""
         return self.d_r1 / self.c_r2
 
+    def roll_accel(self, ay_m: float, phi: float, p: float) -> float:
+        """phi'' rad/s^2 by eq. (5) at a_y,m m/s^2, phi rad and p rad/s."""
+        return self.d_r1 * ay_m - self.c_r2 * phi - self.c_r1 * p
+
 
 @dataclass(frozen=True, slots=True)
 class VehicleParams:

@@ -360,9 +360,8 @@ class EstimatorBank:
         self._choose_roll(out, ay is not None, p_m is not None, three_dof, last)
         if p_m is not None and ay is not None and out.phi_source in _FOLLOWS_GYRO:
             # the rate follows the gyro's sample: carried to this step's time by its age
-            c = self.roll_choice.coefficients
             a = ay - out.e5_accel_bias if out.phi_source is Estimator.E5 else ay
-            roll_accel = c.d_r1 * a - c.c_r2 * out.phi - c.c_r1 * out.p
+            roll_accel = self.roll_choice.coefficients.roll_accel(a, out.phi, out.p)
             out.p = carried_rate(out.p, roll_accel, inputs.roll_rate_age)
         ay_unbiased = ay - out.e5_accel_bias if ay is not None else None
         if tilt:

@@ -4,16 +4,16 @@ In a quick steer the lateral acceleration lags the steering by the tyres' and th
 build-up; the roll and the load transfer lag the lateral acceleration. While the driver is
 still turning the wheel fast into the turn, a_y,m goes on rising for a while after it is
 measured, and an index that holds a_y,m over its lookahead warns only once the load
-transfer is there (in a fishhook that lifts 0.2 s into the first steer, 0.05 s before the
-lift). So, while the road-wheel angle moves faster than `STEER_RATE` towards the side a_y,m
-points to, and a_y,m itself grows away from zero, the rise still to come over the lookahead
-h is taken as that of a first-order lag whose time constant is h, at a_y,m's present rate:
+transfer is there (in a fishhook that lifts 0.2-0.25 s into the first steer, 0.05-0.10 s
+before the lift). So, while the road-wheel angle moves faster than `STEER_RATE` towards
+the side a_y,m points to, and a_y,m itself grows away from zero, the rise still to come
+over the lookahead h is taken as that of a first-order lag whose time constant is h, at
+a_y,m's present rate:
 
     delta a_y,m = (1 - e^-1) * da_y,m/dt * h
 
-The true a_y the rise leads to is bounded by what
-the tyres can give on a dry road (`AY_LIMIT`): the prediction assumes the road grips.
-Both rates are low-passed (`RATE_TAU`). The
+Both rates are low-passed (`RATE_TAU`). The true a_y the rise leads to is bounded by what
+the tyres can give on a dry road (`AY_LIMIT`): the prediction assumes the road grips. The
 3-DOF model, run ahead with the steering held, was tried first and rejected: its linear
 tyres answer the steering at once, so from the filter's state it predicted a_y falling
 while it rose, then twice the rise where the road's friction capped it (docs/paper.md).

@@ -149,8 +149,7 @@ class RolloverMonitor:
 
     def roll_accel(self, ay_m: float, phi: float, p: float) -> float:
         """phi'' rad/s^2 by the roll model, eq. (5), at a_y,m m/s^2, phi rad, p rad/s."""
-        c = self.coefficients
-        return c.d_r1 * ay_m - c.c_r2 * phi - c.c_r1 * p
+        return self.coefficients.roll_accel(ay_m, phi, p)
 
     def predicted_ltr(
         self, ay_m: float, phi: float, p: float, transition: tuple[float, ...]

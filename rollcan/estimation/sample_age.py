@@ -17,7 +17,7 @@ limit manoeuvres falls by a third or more (the Escort's fishhook 0.49 -> 0.28 de
 linear drive's by a few %. Tried and not used: carrying the samples themselves before the
 filters (the roll rate then leads the roll model's a_y,m input, and E5's roll got 10-60 %
 worse), carrying a_y,m and r_m by their low-passed rates (their noise differentiated: the
-roll up to 2x worse on a production bus), and the roll angle by p * age (it does not lag).
+roll up to 4x worse on a production bus), and the roll angle by p * age (it does not lag).
 """
 
 from __future__ import annotations

@@ -54,8 +54,8 @@ class Inputs:
     ay_m, ax_m: body-fixed accelerometer, m/s^2 (a_y,m = a_y cos(phi) + g sin(phi)).
     roll_rate: p_m, rad/s (many cars have no roll-rate sensor: leave its bit clear).
     *_age: how old the yaw rate's, a_y,m's and roll rate's samples are at this snapshot,
-    s (the step's time less the frame's); the bank carries them to the step's time
-    (rollcan.estimation.sample_age). 0: taken now, or not known.
+    s (the step's time less the frame's); the bank carries the roll rate to the step's
+    time by its sample's age (rollcan.estimation.sample_age). 0: taken now, or not known.
     """
 
     delta_f: float = 0.0
