@@ -124,6 +124,14 @@ BOUNDS: dict[str, Bound] = {
     "e5_sigma_roll_accel": _up_to(10 * _RATE, "rad/s^2", _PER_TENTH),
     "initial_sigma_gyro_bias": _up_to(_RATE, "rad/s", _WHOLE),
     "gyro_bias_walk": _up_to(_RATE, "rad/s", _WALK),
+    "e5_bias_hold_ay_rate": Bound(
+        0.1,
+        10 * _ACCEL,
+        "m/s^3",
+        "below 0.1 m/s^3 the accelerometer's noise alone holds the bias for ever; above "
+        "500 m/s^3 (the largest plausible reading within 0.1 s) it never holds",
+    ),
+    "e5_bias_hold": _up_to(3600.0, "s", "0: the bias is never held; " + _HOLD),
     "initial_sigma_accel_bias": _up_to(_ACCEL, "m/s^2", _WHOLE),
     "accel_bias_walk": _up_to(_ACCEL, "m/s^2", _WALK),
     "straight_ay_sigma": _up_to(_ACCEL, "m/s^2", _WHOLE),
@@ -242,6 +250,12 @@ class EstimatorConfig:
     e5_sigma_roll_accel: float = 0.3  # rad/s^2
     initial_sigma_gyro_bias: float = 0.5 * _DEG  # rad/s
     gyro_bias_walk: float = 0.01 * _DEG  # rad/s per sqrt(s), random walk of the bias
+    # The roll model's errors while a_y changes fast (the tyres' and the unsprung masses'
+    # lags, a sample's age) are not the gyro's bias: the bias is held, and only the roll
+    # and its rate learn from the gyro, while |da_y,m/dt| (low-passed) exceeds this and
+    # for e5_bias_hold s after.
+    e5_bias_hold_ay_rate: float = 5.0  # m/s^3
+    e5_bias_hold: float = 0.5  # s
     initial_sigma_accel_bias: float = 0.2  # m/s^2
     accel_bias_walk: float = 0.002  # m/s^2 per sqrt(s)
     straight_ay_sigma: float = 0.05  # m/s^2, lateral specific force allowed when straight

@@ -165,8 +165,11 @@ class FloatKalmanFilter4:
             m30 * f30 + m31 * f31 + m32 * f32 + m33 * f33 + Q[9],
         )
 
-    def update(self, h: Vec4, z: float, r: float) -> None:
-        """Scalar measurement z = h x + v, v ~ N(0, r)."""
+    def update(self, h: Vec4, z: float, r: float, hold: int = -1) -> None:
+        """Scalar measurement z = h x + v, v ~ N(0, r). `hold` (0..3) names a state whose
+        estimate and variance the update leaves as they were (a Schmidt, "consider",
+        update: its gain is 0, its covariances with the others change as theirs do), for a
+        state the measurement must not teach for now; -1 holds none."""
         h0, h1, h2, h3 = h
         x0, x1, x2, x3 = self.x
         p00, p01, p02, p03, p11, p12, p13, p22, p23, p33 = self.P
@@ -176,9 +179,12 @@ class FloatKalmanFilter4:
         ph3 = p03 * h0 + p13 * h1 + p23 * h2 + p33 * h3
         s = h0 * ph0 + h1 * ph1 + h2 * ph2 + h3 * ph3 + r
         k0, k1, k2, k3 = ph0 / s, ph1 / s, ph2 / s, ph3 / s
+        if hold >= 0:
+            k0, k1, k2, k3 = (0.0 if i == hold else k for i, k in enumerate((k0, k1, k2, k3)))
         y = z - (h0 * x0 + h1 * x1 + h2 * x2 + h3 * x3)
         self.x = (x0 + k0 * y, x1 + k1 * y, x2 + k2 * y, x3 + k3 * y)
-        # Joseph form, as in FloatKalmanFilter2.update.
+        # Joseph form, as in FloatKalmanFilter2.update; it holds for any gain, the held
+        # state's zero included.
         c = s - r
         w0, w1, w2, w3 = ph0 - k0 * c, ph1 - k1 * c, ph2 - k2 * c, ph3 - k3 * c
         self.P = (

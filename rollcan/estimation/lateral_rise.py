@@ -67,13 +67,14 @@ class LateralAccelRise:
 
 
 class LowPassRate:
-    """The rate of change of a sampled value, low-passed (`RATE_TAU`); restarted at 0
-    where a sample is missing."""
+    """The rate of change of a sampled value, low-passed (time constant `tau` s, by
+    default `RATE_TAU`); restarted at 0 where a sample is missing."""
 
-    __slots__ = ("_last", "rate")
+    __slots__ = ("_last", "_tau", "rate")
 
-    def __init__(self) -> None:
+    def __init__(self, tau: float = RATE_TAU) -> None:
         self._last: float | None = None
+        self._tau = tau
         self.rate = 0.0
         """The low-passed rate, per second."""
 
@@ -83,5 +84,5 @@ class LowPassRate:
         if last is None or value is None:
             self.rate = 0.0
         else:
-            self.rate += dt / (RATE_TAU + dt) * ((value - last) / dt - self.rate)
+            self.rate += dt / (self._tau + dt) * ((value - last) / dt - self.rate)
         return self.rate

@@ -15,6 +15,9 @@ allowance is `straight_ay_sigma`, and with `road_tilt` an unknown cross slope of
 `straight_cross_slope` that stays for `straight_cross_slope_time` (so that a straight on a
 cross slope teaches the bias slowly, and the bank estimate takes the slope). Without a
 roll-rate gyro E5 is E4 with the accelerometer bias removed.
+
+While a_y,m changes fast the model's own transient errors would be read as gyro bias: the
+gyro's update then holds the bias (`bias_held`, `e5_bias_hold_ay_rate`, `e5_bias_hold`).
 """
 
 from __future__ import annotations
@@ -26,10 +29,15 @@ import numpy as np
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
 from rollcan.estimation.kalman import FloatKalmanFilter4, StepSizeCache, Sym4, flat, packed4
+from rollcan.estimation.lateral_rise import LowPassRate
 from rollcan.vehicle import G, RollCoefficients
 
 _H_P = (0.0, 1.0, 1.0, 0.0)
 _H_STRAIGHT = (0.0, 0.0, 0.0, 1.0)
+_GYRO_BIAS = 2  # the state index of the gyro's bias
+AY_RATE_TAU = 0.05
+"""s: the low-pass on a_y,m's rate that opens the bias hold (the accelerometer's noise,
+differentiated at 100 Hz, is some 3 m/s^3 through it: below the default threshold)."""
 
 
 class RollBiasKF:
@@ -63,6 +71,9 @@ class RollBiasKF:
         self._P0_packed = packed4(self._P0)
         self.kf = FloatKalmanFilter4((0.0, 0.0, 0.0, 0.0), self._P0_packed)
         self._r_p = k.sigma_roll_rate**2
+        self._ay_rate = LowPassRate(AY_RATE_TAU)
+        self._since_transient = math.inf
+        """s since a_y,m last changed faster than `e5_bias_hold_ay_rate`."""
         self._r_straight = k.sigma_ay**2 + k.straight_ay_sigma**2
         # a cross slope is one error for a second of steps, not a new one each step
         self._r_cross = (
@@ -101,18 +112,32 @@ class RollBiasKF:
         `straight`, with the pseudo-measurement that a_y,m is the accelerometer's bias."""
         Ad, Bd, Q = self.discretisations.get(dt)[1]
         self.kf.predict(Ad, Q, (Bd[0] * ay_m, Bd[1] * ay_m, Bd[2] * ay_m, Bd[3] * ay_m))
+        if abs(self._ay_rate.step(ay_m, dt)) > self.config.e5_bias_hold_ay_rate:
+            self._since_transient = 0.0
+        else:
+            self._since_transient += dt
         if roll_rate is not None:
-            self.kf.update(_H_P, roll_rate, self._r_p)
+            hold = _GYRO_BIAS if self.bias_held else -1
+            self.kf.update(_H_P, roll_rate, self._r_p, hold)
         if straight:
             self.kf.update(_H_STRAIGHT, ay_m, self._r_straight + self._r_cross / dt)
 
+    @property
+    def bias_held(self) -> bool:
+        """True while the gyro's bias is held: a_y,m changed faster than
+        `e5_bias_hold_ay_rate` within the last `e5_bias_hold` s."""
+        return self._since_transient < self.config.e5_bias_hold
+
     def reset(self) -> None:
         self.kf.x, self.kf.P = (0.0, 0.0, 0.0, 0.0), self._P0_packed
+        self._ay_rate = LowPassRate(AY_RATE_TAU)
+        self._since_transient = math.inf
 
     def with_coefficients(self, coefficients: RollCoefficients) -> RollBiasKF:
         """The same state and covariance on another roll model."""
         other = RollBiasKF(coefficients, self.config)
         other.kf.x, other.kf.P = self.kf.x, self.kf.P
+        other._ay_rate, other._since_transient = self._ay_rate, self._since_transient
         return other
 
     def restore_biases(self, gyro: float, gyro_var: float, accel: float, accel_var: float) -> None:

@@ -26,22 +26,20 @@ from rollcan.offline.study_checks import PAPER_VEHICLE, findings, targets
 LIMITS = """\
 What limits the targets the study misses (measured while building it):
 
-- **Roll rate in the Escort's fishhook** (0.28 deg/s against 0.25). The gyro sample a
-  step uses is on average about 6 ms old (samples and steps are not synchronised), and
-  the error is judged on the log's clock. The roll rate is carried to the step's time
-  by the sample's age with the roll model's acceleration (rollcan.estimation.sample_age;
-  0.49 -> 0.28 deg/s here, 0.21-0.46 -> 0.18-0.25 in the other limit manoeuvres), but
-  not where that acceleration is within the model's own error: carried there too, the
-  straight and linear drives' roll rate got 10-25 % worse. E5's roll rate before it is
-  carried, shifted by its best-fitting 6 ms, is 0.22 deg/s off here.
-- **Roll in sustained limit turns on the two small cars** (0.107-0.142 deg against 0.10).
-  The linear 1-DOF model, calibrated to 0.4 g, reads the roll of a 0.8 g turn 2-3 % low
-  (Escort j-turn: 6.02 deg estimated for 6.16 deg true). More process noise beyond the
-  linear range helps the j-turn and hurts the rollover and the roll rate; it is not used.
-- **The double lane change without a roll gyro** (1.51-1.64x the roll error with it,
-  against 1.5x, with the calibrated vehicle). Without the gyro E5 is the 1-DOF model
-  with its bias removed, and the model's phase error in the quick reversals is what
-  remains.
+- **Roll in sustained limit turns on the two small cars** (0.101-0.112 deg against 0.10).
+  The linear 1-DOF model, calibrated to 0.4 g, reads the roll of a 0.8 g turn 1.5-2 % low
+  (Escort j-turn: 6.04 deg estimated for 6.16 deg true), and the gyro cannot hold E5 off
+  the model's equilibrium for the seconds of a turn. Holding the gyro's bias in the
+  turn-in (e5_bias_hold) took these from 0.107-0.129 and the roll rates from 0.18-0.28
+  to 0.17-0.24 deg/s. Tried and dropped: more process noise beyond the linear range
+  (helps the j-turn, hurts the linear drive's roll rate by 9 %) and a roll-gain-error
+  state (held constant; as a random walk it traded off against the gyro's bias in a
+  sustained turn): the j-turns came to 0.03-0.06 deg, but the Escort's fishhook, every
+  double lane change, sine with dwell and rollover and the roll rates got worse.
+- **The double lane change and sine with dwell without a roll gyro** (1.68-1.91x the roll
+  error with it, against 1.5x, with the calibrated vehicle). Without the gyro E5 is the
+  1-DOF model with its bias removed, and the model's phase error in the quick reversals
+  is what remains; the ratios grew when the figures with the gyro fell.
 - **The rollover's warning after its counter-steer, and its CRITICAL** (the BMW 320i's
   WARNING 0.52-0.54 s after the counter-steer starts against 0.1 s, though 0.26-0.28 s
   before the lift; CRITICAL after the lift or not before the run ends on the BMW and the
@@ -56,7 +54,7 @@ What limits the targets the study misses (measured while building it):
   steering starts against 0.1 s; lift 0.25 s after it). The rise's gain is the
   first-order lag's, not fitted: more of it brings this in and puts CRITICAL without cause
   into the Vanagon's double lane change (true |LTR| 0.92).
-- **LTR near lift-off** (0.052-0.067 against 0.05 on the BMW 320i and the Vanagon). The
+- **LTR near lift-off** (0.053-0.067 against 0.05 on the BMW 320i and the Vanagon). The
   LTR error is mostly in the last 0.3 s of the run (0.10 RMS there against
   0.035 before), where the tyres leave their linear range; the Vanagon's data-sheet runs
   without a gyro show the same (0.055-0.056).
@@ -64,8 +62,9 @@ What limits the targets the study misses (measured while building it):
   none of its 24 CRITICAL or 118 CAUTION ones; 11 of 67 before the rise of a_y and the
   carried roll rate). Its fishhook peaks at a true |LTR| of 0.76-0.79 within 0.2 s of a
   WARNING entered at an index of 0.80-0.81: a knife-edge inside the estimated LTR's
-  0.03 error. The judge is the level's own threshold; a higher WARNING threshold would
-  only make the warnings later, which they already are in the fastest rollovers.
+  0.03 error, unchanged by the bias hold. The judge is the level's own threshold; a
+  higher WARNING threshold would only make the warnings later, which they already are
+  in the fastest rollovers.
 """
 
 

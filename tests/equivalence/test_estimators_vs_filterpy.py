@@ -37,6 +37,18 @@ def _update(ref: KalmanFilter, z: float, h, r: float) -> None:
     ref.update(np.array([[z]]), R=np.array([[r]]), H=np.array([h], dtype=float))
 
 
+def _update_holding(ref: KalmanFilter, z: float, h, r: float, hold: int) -> None:
+    """filterpy's update with the gain of state `hold` set to 0 (a Schmidt update; filterpy
+    has none), in the Joseph form filterpy uses."""
+    h = np.array(h, dtype=float)
+    P, x = ref.P, ref.x[:, 0]
+    k = P @ h / (h @ P @ h + r)
+    k[hold] = 0.0
+    i_kh = np.eye(x.size) - np.outer(k, h)
+    ref.x = (x + k * (z - h @ x)).reshape(-1, 1)
+    ref.P = i_kh @ P @ i_kh.T + r * np.outer(k, k)
+
+
 def _close(state: np.ndarray, ref: KalmanFilter) -> None:
     np.testing.assert_allclose(state, ref.x[:, 0], rtol=1e-9, atol=1e-12)
 
@@ -84,7 +96,9 @@ def test_e2_and_e4_match_filterpy_and_numpy():
 
 
 def test_e5_matches_filterpy_with_gyro_and_straight_updates():
+    """Through turns that start with a jump of a_y,m: the gyro's bias held after each."""
     rng = np.random.default_rng(3)
+    held_steps = 0
     e5 = RollBiasKF(VEHICLE.roll_coefficients(), CONFIG)
     ref = _reference(np.zeros(4), e5._P0)
     r_straight = CONFIG.sigma_ay**2 + CONFIG.straight_ay_sigma**2
@@ -98,11 +112,15 @@ def test_e5_matches_filterpy_with_gyro_and_straight_updates():
         e5.step(ay, DT, p_m, straight)
         Ad, Bd, Q = e5.discretised(DT)
         _predict(ref, Ad, Bd, Q, ay)
-        if p_m is not None:
+        if p_m is not None and e5.bias_held:
+            _update_holding(ref, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2, hold=2)
+            held_steps += 1
+        elif p_m is not None:
             _update(ref, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
         if straight:
             _update(ref, ay, [0, 0, 0, 1], r_straight)
         _close(e5.state, ref)
+    assert 0 < held_steps < STEPS / 2
 
 
 def test_speed_filter_matches_the_numpy_recursion():
@@ -139,7 +157,10 @@ def test_a_live_loops_wobbling_dt_reuses_one_discretisation_with_the_same_number
         _predict(ref2, Ad, Bd, fresh2.process_noise(dt), ay)
         _update(ref2, p_m, [0, 1], CONFIG.sigma_roll_rate**2)
         _predict(ref5, *fresh5.discretised(dt), ay)
-        _update(ref5, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
+        if e5.bias_held:  # a_y,m's turns are fast enough to hold the gyro's bias
+            _update_holding(ref5, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2, hold=2)
+        else:
+            _update(ref5, p_m, [0, 1, 1, 0], CONFIG.sigma_roll_rate**2)
         fresh1 = YawRollKF(VEHICLE, CONFIG, uses_roll_rate=True)
         _predict(ref1, *fresh1.discretised(20.0, dt), delta)
         _update(ref1, r_m, [0, 1, 0, 0], CONFIG.sigma_yaw_rate**2)

@@ -81,6 +81,28 @@ def test_four_states_match_filterpy_with_a_non_unit_measurement_row():
     _compare(fast, ref, 4)
 
 
+@pytest.mark.parametrize("hold", [0, 1, 2, 3])
+def test_a_held_state_keeps_its_estimate_and_variance(hold):
+    """The consider update is the Joseph form with the held state's gain set to 0."""
+    rng = np.random.default_rng(11 + hold)
+    root = rng.normal(0.0, 0.1, (4, 4))
+    P = root @ root.T + np.eye(4) * 1e-3
+    x = rng.normal(0.0, 0.1, 4)
+    h, z, r = np.array([0.0, 1.0, 1.0, 0.0]), 0.3, 1e-3
+    fast = FloatKalmanFilter4(tuple(x), packed(P))
+    fast.update(tuple(h), z, r, hold=hold)
+    k = P @ h / (h @ P @ h + r)
+    k[hold] = 0.0
+    i_kh = np.eye(4) - np.outer(k, h)
+    expected_P = i_kh @ P @ i_kh.T + r * np.outer(k, k)
+    np.testing.assert_allclose(np.array(fast.x), x + k * (z - h @ x), rtol=1e-12)
+    np.testing.assert_allclose(unpacked(fast.P, 4), expected_P, rtol=1e-9, atol=1e-15)
+    assert fast.x[hold] == x[hold]
+    assert unpacked(fast.P, 4)[hold, hold] == pytest.approx(P[hold, hold], rel=1e-12)
+    others = [i for i in range(4) if i != hold]
+    assert all(fast.x[i] != x[i] for i in others if k[i] != 0.0)
+
+
 def test_two_states_match_filterpy_on_the_roll_model():
     """E2's matrices, a_y,m input and roll-rate measurement, 3,000 steps."""
     config = EstimatorConfig()

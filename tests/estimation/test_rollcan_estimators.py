@@ -146,3 +146,30 @@ def test_a_vy_the_tyres_cannot_carry_is_pulled_back_and_flagged():
     assert all(abs(s.vy) <= bound + 1e-9 for s in faulty)
     assert all(abs(s.vy - s.e3_vy) < 1.0 for s in faulty if s.vy_valid)
     assert any(not s.vy_valid for s in faulty)
+
+
+def test_e5_holds_the_gyro_bias_while_a_y_changes_fast_and_learns_it_again_after():
+    """A turn-in at 20 m/s^3: the roll model's transient errors must not become bias."""
+    config = EstimatorConfig()
+    e5 = RollBiasKF(COEFFS, config)
+    rng = np.random.default_rng(6)
+    plant = OpenLoopRoll(COEFFS)
+    ramp_start, ramp = 1.0, 0.3  # s; 6 m/s^2 in 0.3 s
+    held, bias_at_ramp, bias_during = [], None, []
+    for k in range(300):
+        t = k * DT
+        ay = 6.0 * min(max((t - ramp_start) / ramp, 0.0), 1.0)
+        p_m = plant.x[1] + GYRO_BIAS + rng.normal(0.0, config.sigma_roll_rate)
+        if bias_at_ramp is None and t >= ramp_start + 0.05:
+            bias_at_ramp = e5.kf.x[2]  # once the low-passed rate has passed the threshold
+        e5.step(ay + rng.normal(0.0, config.sigma_ay), DT, p_m, t < ramp_start)
+        plant.step(ay, DT)
+        held.append(e5.bias_held)
+        if bias_at_ramp is not None and e5.bias_held:
+            bias_during.append(e5.kf.x[2])
+    held_s = np.array(held).sum() * DT
+    assert not any(held[: int(ramp_start / DT)])  # the accelerometer's noise holds nothing
+    # held through the ramp and for the hold after it
+    assert ramp + config.e5_bias_hold - 0.1 <= held_s <= ramp + config.e5_bias_hold + 0.1
+    assert bias_during and all(b == bias_at_ramp for b in bias_during)
+    assert e5.kf.x[2] != bias_at_ramp  # learning again once a_y is steady

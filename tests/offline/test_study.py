@@ -18,29 +18,34 @@ pytestmark = pytest.mark.slow
 MISSED = {
     # (vehicle, target): the figure measured when it was pinned (RMS in deg or deg/s, a
     # ratio, or s of warning lead).
-    # Roll rate in the limit manoeuvres, carried to the step's time by the gyro sample's
-    # age (rollcan.estimation.sample_age): what remains on the Escort's fishhook is where
-    # the roll acceleration is within the model's own error and is not carried.
-    (1, "fishhook, calibrated, gyro: roll rate <= 0.25 deg/s"): 0.276,
     # Roll beyond 0.7 g on the small cars: the linear 1-DOF model, calibrated to 0.4 g,
-    # reads a sustained limit turn's roll 2-3 % low.
-    (1, "fishhook, calibrated, gyro: roll <= 0.1 deg"): 0.107,
-    (1, "j-turn, calibrated, gyro: roll <= 0.1 deg"): 0.142,
+    # reads a sustained limit turn's roll 1.5-2 % low, and with the gyro's bias held in
+    # the turn-in (e5_bias_hold) E5 follows the model there. A gain-error state was tried
+    # and dropped (docs/paper.md).
+    (1, "fishhook, calibrated, gyro: roll <= 0.1 deg"): 0.110,
+    (1, "j-turn, calibrated, gyro: roll <= 0.1 deg"): 0.112,
     (2, "fishhook (spin-out), calibrated, gyro: roll <= 0.1 deg"): 0.107,
-    (2, "j-turn, calibrated, gyro: roll <= 0.1 deg"): 0.123,
-    # The double lane change without a roll gyro: the open-loop model's phase in the quick
-    # reversals (E5 without the gyro is the 1-DOF model with its bias removed).
-    (1, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.67,
-    (2, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.73,
+    (2, "j-turn, calibrated, gyro: roll <= 0.1 deg"): 0.101,
+    # The double lane change and sine with dwell without a roll gyro: the open-loop model's
+    # phase in the quick reversals (E5 without the gyro is the 1-DOF model with its bias
+    # removed); the ratios grew when the gyro's figures fell (0.047 -> 0.040 deg on the
+    # Escort's dlc, 0.043 -> 0.037 on the BMW's, 0.040 -> 0.028 on the Vanagon's sine).
+    (1, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.78,
+    (2, "dlc, calibrated: roll without gyro <= 1.5x with"): 1.91,
+    (3, "sine-dwell, calibrated: roll without gyro <= 1.5x with"): 1.68,
     # The BMW 320i's rollover: its first turn peaks at a true LTR of 0.79, just under
     # WARNING's 0.8. With the gyro and the calibrated vehicle the estimate reaches 0.80
     # there (WARNING 0.80 s before the lift at 1.61 s); otherwise the WARNING comes in the
     # counter-steer, 0.26-0.28 s before it. The LTR error is mostly in the last 0.3 s
     # before the run ends (0.10 RMS there, 0.035 before), where the tyres leave the
     # linear range; the rollover log has only 0.7 s after the skipped first second.
+    # With the gyro and the calibrated vehicle 0.054 (0.048 before the bias hold: the
+    # bias then drifted 0.49 -> 0.05 deg/s through the run and happened to offset the
+    # model's error near lift).
+    (2, "calibrated, gyro: LTR RMS <= 0.05 in every scenario"): 0.054,
     (2, "calibrated, no gyro: LTR RMS <= 0.05 in every scenario"): 0.062,
     (2, "calibrated, production: LTR RMS <= 0.05 in every scenario"): 0.062,
-    (2, "data sheet, gyro: LTR RMS <= 0.05 in every scenario"): 0.052,
+    (2, "data sheet, gyro: LTR RMS <= 0.05 in every scenario"): 0.056,
     (2, "data sheet, no gyro: LTR RMS <= 0.05 in every scenario"): 0.067,
     (2, "data sheet, production: LTR RMS <= 0.05 in every scenario"): 0.067,
     # ... and so its WARNING comes 0.52-0.54 s after the counter-steer that lifts it starts
