@@ -1,7 +1,8 @@
 """The repository's own text holds to its rules: every path it names is in the repository,
 no tracker numbers or history, no measured timings in code (they rot: figures live in
-docs/performance.md, written by scripts/bench), and nothing in the package rewrites the
-README. Read from the files of a clone or an unpacked sdist."""
+docs/performance.md, written by scripts/bench), nothing in the package rewrites the README,
+and the package writes files only through rollcan.files (atomically). Read from the files
+of a clone or an unpacked sdist."""
 
 from __future__ import annotations
 
@@ -97,6 +98,28 @@ TIMING = (
 )
 def test_no_line_says(pattern: str, folders: tuple[str, ...], top: bool) -> None:
     hits = _hits(re.compile(pattern), _files(folders, top))
+    assert not hits, "\n".join(hits)
+
+
+WRITES = re.compile(
+    r"\.write_(text|bytes)\(|\.open\(\s*[\"'][wax]|\bopen\([^)]*,\s*[\"'][wax]b?[\"']"
+    r"|\.savefig\(|\bcan\.Logger\("
+)
+
+
+def test_the_package_writes_files_only_through_rollcan_files() -> None:
+    """A write in the package outside rollcan/files.py goes to a `staged.path(...)`
+    (rollcan.files.Staged), or says on its line why it is atomic (`# atomic: ...`: a
+    buffer in memory, a private scratch folder)."""
+    package = [p for p in _files(("rollcan",), False) if p.suffix == ".py"]
+    hits = [
+        f"{f}:{n}: {line.strip()}"
+        for f, n, line in _lines(package)
+        if f != "rollcan/files.py"
+        and WRITES.search(line)
+        and "# atomic:" not in line
+        and "staged.path(" not in line
+    ]
     assert not hits, "\n".join(hits)
 
 

@@ -32,7 +32,7 @@ from rollcan.estimation.bank import EstimatorBank
 from rollcan.files import write_atomic
 from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.gateway.step import Gateway
-from rollcan.offline.evaluate import evaluate, read_columns
+from rollcan.offline.evaluate import WarningFigures, evaluate, read_columns
 from rollcan.offline.replay import replay, steps
 from rollcan.offline.study import (
     EVALUATION_SEED,
@@ -45,7 +45,15 @@ from rollcan.offline.study_pool import map_parts, portable_log
 from rollcan.resources import package_data
 from rollcan.vehicle import VehicleParams, load_vehicle
 
-WARM_SCENARIOS = ("fishhook", "rollover", "dlc", "sine-dwell", "j-turn", "straight")
+WARM_SCENARIOS = (
+    "fishhook",
+    "rollover",
+    "fast-rollover",
+    "dlc",
+    "sine-dwell",
+    "j-turn",
+    "straight",
+)
 LOAD_KG, LOAD_ABOVE_ROOF = 400.0, 0.5
 YAW_BIAS, STUCK_ROLL_RATE, NOISY_ACCELEROMETER = (
     "yaw gyro +5 deg/s",
@@ -68,6 +76,8 @@ class VehicleAdaptation:
     """'adapted' (data sheet + adaptation), 'data sheet' (adaptation off), 'calibrated'."""
     warmed: dict[str, tuple[float, float]] = field(default_factory=dict)
     """scenario -> (warmed from the data sheet, calibrated cold)."""
+    warmed_warnings: dict[str, WarningFigures] = field(default_factory=dict)
+    """scenario -> the warmed run's levels, judged by the true LTR (`evaluate`)."""
     load: dict[str, float | None] = field(default_factory=dict)
     """'adapted', 'loaded calibration', 'unloaded calibration' roll RMS on the loaded gentle
     drive; 'warning adapted', 'warning unloaded calibration': first WARNING (s) in the loaded
@@ -225,13 +235,15 @@ def run_vehicle(vehicle: int, out: Path, log: Callable[[str], None] = print) -> 
         truth_csv = write_truth(truth, folder / scenario / "truth.csv")
         path = write_sim_log(folder / scenario / "s.log", truth, sensors, EVALUATION_SEED)
         warm = folder / scenario / "warm.toml"
-        warm.write_bytes(state.read_bytes())  # each scenario from the linear drive's state
+        write_atomic(warm, state.read_bytes())  # each scenario from the linear drive's state
         warmed = _replay(path, folder / scenario / "warmed", with_sheet, warm)
         cold = _replay(path, folder / scenario / "calibrated", with_cal)
+        judged = evaluate(warmed, truth_csv, skip=1.0, config=base.estimator)
         result.warmed[scenario] = (
-            evaluate(warmed, truth_csv, skip=1.0).figure("phi").rms,
-            evaluate(cold, truth_csv, skip=1.0).figure("phi").rms,
+            judged.figure("phi").rms,
+            evaluate(cold, truth_csv, skip=1.0, config=base.estimator).figure("phi").rms,
         )
+        result.warmed_warnings[scenario] = judged.warning
 
     log(f"{name}: {LOAD_KG:g} kg {LOAD_ABOVE_ROOF:g} m above the roof ...")
     load = Load.on_roof(vehicle, LOAD_KG, LOAD_ABOVE_ROOF)
@@ -259,7 +271,7 @@ def _load_case(vehicle, load, folder: Path, calibrated: VehicleParams, base, sen
     eval_log = write_sim_log(folder / "eval" / "eval.log", warm_truth, sensors, EVALUATION_SEED)
     out: dict[str, float | None] = {}
     warm_copy = folder / "eval-state.toml"
-    warm_copy.write_bytes(state.read_bytes())
+    write_atomic(warm_copy, state.read_bytes())
     for label, config, st in (
         ("adapted", with_cal, warm_copy),
         ("loaded calibration", replace(base, vehicle=loaded_cal), None),
@@ -274,7 +286,7 @@ def _load_case(vehicle, load, folder: Path, calibrated: VehicleParams, base, sen
     rollover = _truth_run("rollover", vehicle, load)
     rollover_csv = write_truth(rollover, folder / "rollover" / "truth.csv")
     rollover_log = write_sim_log(folder / "rollover" / "r.log", rollover, sensors, EVALUATION_SEED)
-    warm_copy.write_bytes(state.read_bytes())
+    write_atomic(warm_copy, state.read_bytes())
     adapted = _replay(rollover_log, folder / "rollover" / "adapted", with_cal, warm_copy)
     unloaded = replace(with_cal, estimator=replace(base.estimator, adapt=False))
     plain = _replay(rollover_log, folder / "rollover" / "unloaded", unloaded)
@@ -350,6 +362,8 @@ def plot_convergence(results: list[VehicleAdaptation], out_png: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from rollcan.offline.plots import save_figure
+
     fig, axes = plt.subplots(3, len(results), figsize=(4.2 * len(results), 8), squeeze=False)
     scales = (
         ("K", "roll gain K (deg/g)", math.degrees(9.81)),
@@ -370,11 +384,7 @@ def plot_convergence(results: list[VehicleAdaptation], out_png: Path) -> Path:
                 ax.set_title(VEHICLE_NAMES[r.vehicle])
                 ax.legend(fontsize=8)
         axes[-1][col].set_xlabel("t (s), linear drive")
-    fig.tight_layout()
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=90)
-    plt.close(fig)
-    return out_png
+    return save_figure(fig, out_png)
 
 
 LINEAR_FACTOR = 1.3
@@ -383,6 +393,30 @@ LOAD_FACTOR = 1.3
 RECOVERY_FACTOR = 1.2
 FROZEN_SHARE = 0.8
 """Share of a fault's window (from 2 s in) the adaptation must spend frozen and flagged."""
+
+
+def _warmed_level_targets(out: list, r: VehicleAdaptation) -> None:
+    """The warmed state's levels, judged as the accuracy study judges the data sheet's and
+    the calibration's: none without cause, and the lifting scenarios' lead."""
+    from rollcan.offline.study_checks import LIFTING_SCENARIOS, Target, lift_targets
+
+    def add(name: str, value: float, limit: float, figure: str, at_least: bool = False) -> None:
+        out.append(Target(r.vehicle, name, value, limit, figure, at_least))
+
+    warnings = r.warmed_warnings
+    false = {s: w.false_warnings for s, w in warnings.items()}
+    entered = sum(sum(w.entries_by_level.values()) for w in warnings.values())
+    listed = ", ".join(f"{s} {n}" for s, n in false.items() if n) or "none"
+    add(
+        "warmed by the linear drive: no level without cause (by the true LTR) in any scenario",
+        sum(false.values()),
+        0,
+        f"{listed} (of {entered} entered)",
+    )
+    for scenario in LIFTING_SCENARIOS:
+        w = warnings.get(scenario)
+        if w is not None and w.first_lift_t is not None:
+            lift_targets(add, f"{scenario}, warmed by the linear drive", w)
 
 
 def adaptation_targets(results: list[VehicleAdaptation]):  # -> list[study_checks.Target]
@@ -412,6 +446,7 @@ def adaptation_targets(results: list[VehicleAdaptation]):  # -> list[study_check
                     f"{warm:.3f} vs {cold:.3f} deg ({warm / cold:.2f}x)",
                 )
             )
+        _warmed_level_targets(out, r)
         load = r.load
         adapted_rms, loaded_rms, unloaded_rms = (
             _rms_of(load, k) for k in ("adapted", "loaded calibration", "unloaded calibration")

@@ -364,7 +364,8 @@ def _local_copy(log: str, workdir: Path) -> Path:
     import fsspec
 
     target = workdir / log.rstrip("/").rsplit("/", 1)[-1]
-    with fsspec.open(log, "rb") as src, target.open("wb") as dst:
+    # the run's private scratch folder: read once, removed with it
+    with fsspec.open(log, "rb") as src, target.open("wb") as dst:  # atomic: scratch
         shutil.copyfileobj(src, dst, _HASH_CHUNK)
     return target
 

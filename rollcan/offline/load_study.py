@@ -31,6 +31,7 @@ from pathlib import Path
 
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.bank import EstimatorBank
+from rollcan.files import write_atomic
 from rollcan.gateway.adapted_state import read_state
 from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.offline.adaptation_study import LOAD_ABOVE_ROOF, LOAD_KG, write_sim_log, write_truth
@@ -121,7 +122,7 @@ def run_case(vehicle: int, case: str, out: Path, log: Callable[[str], None] = pr
         log(f"{VEHICLE_NAMES[vehicle]}, {case}: {name} ...")
         path, truth_csv = _sim_log(name, vehicle, load, folder / name, EVALUATION_SEED)
         copy = folder / name / "state.toml"
-        copy.write_bytes(state.read_bytes())
+        write_atomic(copy, state.read_bytes())
         estimates = folder / name / "warmed"
         replay(path, estimates, config, progress=None, state_file=copy)
         ev = evaluate(estimates / "estimates.csv", truth_csv, skip=0.0, config=base.estimator)

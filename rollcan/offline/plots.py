@@ -8,10 +8,12 @@ the `plots` extra (matplotlib); the Agg backend is used, so no display is needed
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
 from typing import Any
 
+from rollcan.files import write_atomic
 from rollcan.offline.evaluate import read_columns
 
 _DEG = 180.0 / math.pi
@@ -58,7 +60,7 @@ def plot_run(
     panel(axes[2, 1], "v_y (m/s)", "vy", 1.0, [("vy_old", "C1-"), ("vy_new", "C0--")])
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
 
 
 def plot_primary(
@@ -104,16 +106,19 @@ def plot_primary(
     levels.set_yticks([0, 1, 2, 3], ["NONE", "CAUTION", "WARNING", "CRITICAL"], fontsize=8)
     levels.legend(loc="lower right", fontsize=8)
     ax.set_xlabel("t (s)")
-    return _save(fig, out_png)
+    return save_figure(fig, out_png)
 
 
-def _save(fig: Any, out_png: str | Path) -> Path:
-    """Lay out `fig`, write it to `out_png` (its folder made) and close it; the PNG path."""
+def save_figure(fig: Any, out_png: str | Path) -> Path:
+    """Lay out `fig`, write it to `out_png` (its folder made; atomically) and close it; the
+    PNG path."""
     import matplotlib.pyplot as plt
 
     fig.tight_layout()
     out_png = Path(out_png)
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=90)
+    png = io.BytesIO()
+    fig.savefig(png, format="png", dpi=90)  # atomic: into memory
     plt.close(fig)
+    write_atomic(out_png, png.getvalue())
     return out_png

@@ -493,7 +493,7 @@ class _CsvEstimates:
     """estimates.csv, a line a step (`estimate_line`)."""
 
     def __init__(self, path: Path) -> None:
-        self.file = path.open("w", newline="")
+        self.file = path.open("w", newline="")  # atomic: a staged path (`replay`)
         csv.writer(self.file).writerow(ESTIMATE_COLUMNS)
         self._write = self.file.write
 

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rollcan.files import write_atomic
 from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.offline.evaluate import Evaluation, LtrFigures, evaluate
 from rollcan.offline.replay import replay
@@ -142,7 +143,7 @@ def _simulate(name: str, vehicle: int, out: Path, seeds_and_sensors: dict[str, t
     for tag, (seed, sensors) in seeds_and_sensors.items():
         write_log(out / f"{tag}.log", encode_frames(sample(run.truth, sensors, seed)))
     meta = sidecar(run, sensor_model("gyro"), EVALUATION_SEED, "log", time.perf_counter() - start)
-    (out / "scenario.json").write_text(json.dumps(meta, indent=2))
+    write_atomic(out / "scenario.json", json.dumps(meta, indent=2))
     return truth
 
 
@@ -235,7 +236,7 @@ def write_calibrated_vehicles(study: Study, folder: Path) -> list[Path]:
             f"{CALIBRATION_SCENARIO} drive (sensor seed {CALIBRATION_SEED}), written by "
             "scripts/reproduce-paper\n"
         )
-        path.write_text(header + vehicle_to_toml(params))
+        write_atomic(path, header + vehicle_to_toml(params))
         written.append(path)
     return written
 

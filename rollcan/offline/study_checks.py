@@ -132,11 +132,11 @@ def targets(study: Study) -> list[Target]:
                 for scenario in LIFTING_SCENARIOS:
                     lifting = study.row(v, vehicle_file, sensors, scenario)
                     if lifting.lifted:
-                        _lift_targets(add, f"{scenario}, {tag}", lifting.evaluation.warning)
+                        lift_targets(add, f"{scenario}, {tag}", lifting.evaluation.warning)
     return out
 
 
-def _lift_targets(add: Callable[..., None], tag: str, w: WarningFigures) -> None:
+def lift_targets(add: Callable[..., None], tag: str, w: WarningFigures) -> None:
     """WARNING soon after the steering that leads to the lift, well before a lift that
     comes late, and CRITICAL before the lift."""
     after = w.warning_after_steer

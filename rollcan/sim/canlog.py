@@ -14,6 +14,7 @@ from pathlib import Path
 
 import can
 
+from rollcan.files import Staged
 from rollcan.gateway.config import GatewayConfig, default_config, load_database
 from rollcan.gateway.input_frame_encoder import InputFrameEncoder
 from rollcan.sim.sensors import Samples
@@ -54,13 +55,16 @@ def write_log(path: Path, frames: list[can.Message]) -> None:
     suffix = path.suffix.lstrip(".")
     if suffix not in FORMATS:
         raise ValueError(f"{path}: unknown log format {suffix!r}; known: {FORMATS}")
-    with can.Logger(path) as writer:
-        for frame in frames:
-            writer.on_message_received(frame)
-    if suffix == "asc":
-        first, rest = path.read_text().split("\n", 1)
-        if not first.startswith("date "):
-            raise RuntimeError(f"{path}: python-can's ASC header changed: {first!r}")
-        # python-can's header format, at the log clock's origin (0 ms)
-        origin = datetime(1970, 1, 1).strftime(can.ASCWriter.FORMAT_DATE.format(0))
-        path.write_text(f"date {origin}\n{rest}")
+    with Staged() as staged:
+        tmp = staged.path(path)  # the same name in a hidden folder: the writer goes by it
+        with can.Logger(tmp) as writer:  # atomic: staged
+            for frame in frames:
+                writer.on_message_received(frame)
+        if suffix == "asc":
+            first, rest = tmp.read_text().split("\n", 1)
+            if not first.startswith("date "):
+                raise RuntimeError(f"{path}: python-can's ASC header changed: {first!r}")
+            # python-can's header format, at the log clock's origin (0 ms)
+            origin = datetime(1970, 1, 1).strftime(can.ASCWriter.FORMAT_DATE.format(0))
+            tmp.write_text(f"date {origin}\n{rest}")  # atomic: staged
+        staged.commit()

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rollcan.files import write_atomic
 from rollcan.progress import Progress, Stream
 from rollcan.sim import manoeuvres as m
 from rollcan.sim import traps
@@ -190,7 +191,7 @@ def write_scenario(
     write_log(files.log, encode_frames(sample(run.truth, sensors, seed)))
     write_truth_csv(files.truth, run.truth)
     seconds = 0.0 if started is None else time.perf_counter() - started
-    files.sidecar.write_text(json.dumps(sidecar(run, sensors, seed, fmt, seconds), indent=2))
+    write_atomic(files.sidecar, json.dumps(sidecar(run, sensors, seed, fmt, seconds), indent=2))
     return replace(files, seconds=seconds)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rollcan.files import write_atomic
 from rollcan.sim.plant import VEHICLE_NAMES, VEHICLES
 from rollcan.spec_sheet import SpecSheet, spec_to_toml, vehicle_from_spec
 from rollcan.vehicle import vehicle_to_toml
@@ -66,8 +67,8 @@ def write_vehicle_files(folder: Path) -> list[Path]:
         spec = spec_sheet(vehicle)
         header = f"# {spec.name}: its data sheet (rollcan.sim.spec_sheets)\n"
         written.append(folder / f"{slug}.spec.toml")
-        written[-1].write_text(header + spec_to_toml(spec))
+        write_atomic(written[-1], header + spec_to_toml(spec))
         header = f"# {spec.name}: derived from {slug}.spec.toml by rollcan.spec_sheet\n"
         written.append(folder / f"{slug}.toml")
-        written[-1].write_text(header + vehicle_to_toml(vehicle_from_spec(spec)))
+        write_atomic(written[-1], header + vehicle_to_toml(vehicle_from_spec(spec)))
     return written

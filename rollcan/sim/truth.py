@@ -35,11 +35,13 @@ The extra columns ax, ax_m, theta, omega_* are in `Truth` (500 Hz) for the senso
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from rollcan.files import write_atomic
 from rollcan.sim import plant as P
 from rollcan.sim.run import DT, LIFT_OFF_FORCE, Trajectory
 
@@ -144,7 +146,7 @@ def write_truth_csv(path: Path, truth: Truth) -> None:
     """Write the 100 Hz truth CSV (every TRUTH_PERIOD / DT-th step)."""
     step = round(TRUTH_PERIOD / DT)
     cols = [truth.column(name)[::step] for name in TRUTH_COLUMNS]
-    with path.open("w", newline="") as fh:
+    with io.StringIO(newline="") as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(TRUTH_COLUMNS)
         lift = TRUTH_COLUMNS.index("wheel_lift")
@@ -157,6 +159,7 @@ def write_truth_csv(path: Path, truth: Truth) -> None:
                     *(f"{v:.6g}" for v in row[lift + 1 :]),
                 ]
             )
+        write_atomic(path, fh.getvalue())
 
 
 LEVEL_ROAD_COLUMNS = ("bank", "grade")

@@ -15,10 +15,11 @@ ROLL_VS_LOADED_CALIBRATION = {
     # second whose roll RMS rests on its last tenths before the lift; the adapted model is
     # within 1 % of the loaded calibration's there (K, w_n, zeta); what differs is E5's
     # start from the state file's biases (not pursued further). Pinned at the van's
-    # measured ratio (the larger of its two loaded cases); it may get 10 % worse.
+    # measured ratio (the larger of its two loaded cases, 1.69-1.71 before E5 held the
+    # gyro's bias in fast changes of a_y); it may get 10 % worse.
     "dlc": 1.3,
-    "fishhook": 1.69,
-    "rollover": 1.71,
+    "fishhook": 1.40,
+    "rollover": 1.40,
 }
 
 
