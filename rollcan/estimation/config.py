@@ -250,10 +250,9 @@ class EstimatorConfig:
     e5_sigma_roll_accel: float = 0.3  # rad/s^2
     initial_sigma_gyro_bias: float = 0.5 * _DEG  # rad/s
     gyro_bias_walk: float = 0.01 * _DEG  # rad/s per sqrt(s), random walk of the bias
-    # The roll model's errors while a_y changes fast (the tyres' and the unsprung masses'
-    # lags, a sample's age) are not the gyro's bias: the bias is held, and only the roll
-    # and its rate learn from the gyro, while |da_y,m/dt| (low-passed) exceeds this and
-    # for e5_bias_hold s after.
+    # The 1-DOF model's errors while a_y changes fast are not the gyro's bias: the bias is
+    # held, and only the roll and its rate learn from the gyro, while |da_y,m/dt|
+    # (low-passed) exceeds this and for e5_bias_hold s after.
     e5_bias_hold_ay_rate: float = 5.0  # m/s^3
     e5_bias_hold: float = 0.5  # s
     initial_sigma_accel_bias: float = 0.2  # m/s^2

@@ -36,8 +36,9 @@ _H_P = (0.0, 1.0, 1.0, 0.0)
 _H_STRAIGHT = (0.0, 0.0, 0.0, 1.0)
 _GYRO_BIAS = 2  # the state index of the gyro's bias
 AY_RATE_TAU = 0.05
-"""s: the low-pass on a_y,m's rate that opens the bias hold (the accelerometer's noise,
-differentiated at 100 Hz, is some 3 m/s^3 through it: below the default threshold)."""
+"""s: the low-pass on a_y,m's rate that opens the bias hold (the reference accelerometer's
+0.08 m/s^2 of white noise at 100 Hz is 1.4 m/s^3 RMS through it, against the default
+threshold of 5)."""
 
 
 class RollBiasKF:
