@@ -33,8 +33,18 @@ settings.register_profile(
 settings.load_profile("rollcan")
 
 
+@pytest.fixture(scope="session", autouse=True)
+def shared_simulator_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One folder of the simulator's runs for the session: a run the studies' worker
+    processes or `plant_run` simulated is not simulated again (it takes 5-40 s)."""
+    from rollcan.offline import study
+
+    study.SIM_CACHE = tmp_path_factory.mktemp("simulator-runs")
+    return study.SIM_CACHE
+
+
 @pytest.fixture(scope="session")
-def plant_run() -> Callable[[str], ScenarioRun]:
+def plant_run(shared_simulator_runs: Path) -> Callable[[str], ScenarioRun]:
     """plant_run(name) -> the scenario simulated on the default vehicle, once a session:
     tests measure one run with their own sensor models and seeds (write_scenario)."""
     from rollcan.sim.scenarios import run_scenario
@@ -43,7 +53,7 @@ def plant_run() -> Callable[[str], ScenarioRun]:
 
     def get(name: str) -> ScenarioRun:
         if name not in runs:
-            runs[name] = run_scenario(name)
+            runs[name] = run_scenario(name, cache=shared_simulator_runs)
         return runs[name]
 
     return get

@@ -43,6 +43,7 @@ from rollcan.estimation.lateral_velocity import (
     KinematicCheck,
     LeakyIntegrator,
     SideslipBound,
+    no_slip_vy,
     vy_rate_new,
     vy_rate_old,
 )
@@ -341,6 +342,12 @@ class EstimatorBank:
         # 3-DOF yaw-roll: E1 and E3 above the minimum speed, held below it.
         out.low_speed = not (out.vx_valid and out.vx >= self.config.min_speed)
         three_dof = not out.low_speed and delta is not None
+        # below it the tyres barely slip: v_y is what the kinematics allow
+        vy_kinematic = (
+            no_slip_vy(r_m, delta, out.vx, self.vehicle.a, self.vehicle.b)
+            if out.low_speed and out.vx_valid
+            else None
+        )
         if three_dof and delta is not None:  # (three_dof says so: again for the type checker)
             sin_bank = math.sin(bank)
             self.e1.step(out.vx, delta, dt, r_m, p_m, sin_bank)
@@ -352,8 +359,9 @@ class EstimatorBank:
             vy_rate = 0.0
             held_r = r_m if r_m is not None else 0.0
             held_phi, held_p = (out.e2_phi, out.e2_p) if p_m is not None else (out.e4_phi, 0.0)
-            self.e1.hold(held_r, held_phi, held_p)
-            self.e3.hold(held_r, out.e4_phi, 0.0)
+            held_vy = vy_kinematic if vy_kinematic is not None else 0.0
+            self.e1.hold(held_r, held_phi, held_p, held_vy)
+            self.e3.hold(held_r, out.e4_phi, 0.0, held_vy)
         out.e1_vy, out.e1_r, out.e1_phi, out.e1_p = self.e1.kf.x
         out.e3_vy, out.e3_r, out.e3_phi, out.e3_p = self.e3.kf.x
 
@@ -368,8 +376,11 @@ class EstimatorBank:
             self._road(out, ay_unbiased, r_m, vy_rate, delta, vx_m, inputs, usable, dt)
         else:
             out.phi_abs = out.phi
-        self._lateral_velocity(out, ay, r_m, delta, self._vx_wheels, dt, three_dof)
-        self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
+        if vy_kinematic is None:
+            self._lateral_velocity(out, ay, r_m, delta, self._vx_wheels, dt, three_dof)
+            self._choose_vy(out, ay is not None and r_m is not None, three_dof, last)
+        else:
+            self._kinematic_vy(out, vy_kinematic, ay, dt)
 
         # Rollover index from the primary roll and the measured (or modelled) a_y,m.
         if ay is not None:
@@ -492,6 +503,20 @@ class EstimatorBank:
             else 0.0
         )
         out.e6_vy = self.e6.step(rate_new, ay, anchor, dt, straight, bound, vy_straight)
+
+    def _kinematic_vy(self, out: States, vy: float, ay: float | None, dt: float) -> None:
+        """Every v_y estimate follows the no-slip `vy` (m/s), the primary flagged as such;
+        the integrations start from it when the speed rises again."""
+        self.sideslip.step(ay, out.vx, dt)
+        for integrator, flag in (
+            (self.vy_old, self._vy_old_flag),
+            (self.vy_new, self._vy_new_flag),
+        ):
+            integrator.reset(vy)
+            flag.step(dt)
+        out.vy_old = out.vy_new = vy
+        out.e6_vy = self.e6.follow(vy, dt)
+        out.vy, out.vy_source, out.vy_valid = vy, Estimator.KINEMATIC, True
 
     def _choose_vy(self, out: States, has_kinematics: bool, three_dof: bool, last: States) -> None:
         if has_kinematics and out.vx_valid and self._rollcan_primary:

@@ -233,7 +233,7 @@ class EstimatorConfig:
     initial_sigma_phi: float = 2.0 * _DEG  # rad
     initial_sigma_p: float = 5.0 * _DEG  # rad/s
     # 3-DOF model scheduling.
-    min_speed: float = 3.0  # m/s; below it (or reversing) E1/E3 are held and flagged
+    min_speed: float = 3.0  # m/s; below it (or reversing) E1/E3 held and flagged, v_y no-slip
     vx_quantum: float = 0.05  # m/s; discretisations are cached per quantum of v_x (0: exact)
     # A step longer than this (a stalled loop) restarts every estimator: the model
     # disturbances grow with dt^2 over one step, and a 30 s step of the 3-DOF filter

@@ -104,6 +104,26 @@ class LeakyIntegrator:
         self.y = y
 
 
+MAX_ROAD_WHEEL_ANGLE = math.radians(40.0)
+"""rad: more lock than any car's front wheels have (a tight 35-38 deg at full lock)."""
+
+
+def no_slip_vy(
+    yaw_rate: float | None, delta: float | None, vx: float, a: float, b: float
+) -> float | None:
+    """v_y at the CG, m/s, of a car whose tyres do not slip: the rear axle moves along
+    itself, so v_y = b r (`b` m CG to rear axle, `a` to the front). From the yaw rate
+    (rad/s) where there is one, held within what full lock allows at `vx` m/s; else from
+    the road-wheel angle (rad): v_x b tan(delta) / (a + b). None without either."""
+    reach = b / (a + b)
+    if yaw_rate is not None:
+        bound = abs(vx) * reach * math.tan(MAX_ROAD_WHEEL_ANGLE)
+        return max(-bound, min(bound, b * yaw_rate))
+    if delta is not None:
+        return vx * reach * math.tan(delta)
+    return None
+
+
 def vy_rate_old(ay_m: float, yaw_rate: float, vx_wheels: float) -> float:
     """dv_y/dt by eq. (7), m/s^2."""
     return ay_m - yaw_rate * vx_wheels
@@ -243,6 +263,16 @@ class AnchoredIntegrator:
             n22,
         )
         return self._bounded(bound)
+
+    def follow(self, y: float, dt: float) -> float:
+        """Take v_y = `y` m/s from the no-slip kinematics (below the speed where the tyres'
+        slip model holds) for `dt` s; b is kept for when the integration takes over."""
+        self.flag.step(dt)
+        self.y = y
+        self._p = (self._r, 0.0, self._p[2])
+        self.anchored, self.straight = True, False
+        self._straight_for = self._rejected_for = 0.0
+        return y
 
     def _bounded(self, bound: float) -> float:
         if abs(self.y) > bound:

@@ -122,6 +122,7 @@ class Estimator(IntEnum):
     VY_OLD = 6  # lateral velocity by eq. (7)
     E5 = 7  # rollcan: 1-DOF KF with sensor-bias states
     E6 = 8  # rollcan: eq. (10) integrated, anchored to E3 in the linear range
+    KINEMATIC = 9  # rollcan: v_y of tyres that do not slip (b r), below min_speed
 
 
 class WarningLevel(IntEnum):

@@ -194,9 +194,9 @@ class YawRollKF:
         if self.uses_roll_rate and roll_rate is not None:
             self.kf.update(_H_P, roll_rate, self._r_p)
 
-    def hold(self, r: float, phi: float, p: float) -> None:
-        """Re-initialise for a later restart (low speed): v_y = 0 and the given r, phi, p."""
-        self.kf.x = (0.0, float(r), float(phi), float(p))
+    def hold(self, r: float, phi: float, p: float, vy: float = 0.0) -> None:
+        """Re-initialise for a later restart (low speed) with the given v_y, r, phi, p."""
+        self.kf.x = (float(vy), float(r), float(phi), float(p))
         self.kf.P = self._P0_packed
 
     @property

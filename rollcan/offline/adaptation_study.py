@@ -349,7 +349,7 @@ def run_adaptation_study(
     workers: int | None = None,
 ) -> list[VehicleAdaptation]:
     """The study for each vehicle, into `out_dir`; the vehicles on up to `workers`
-    processes (default: the cores)."""
+    processes (default: `study_workers`)."""
     part = functools.partial(run_vehicle, out=Path(out_dir), log=portable_log(log))
     return map_parts(part, vehicles, workers)
 

@@ -150,7 +150,7 @@ def run_load_study(
     workers: int | None = None,
 ) -> list[LoadCase]:
     """Every case on every vehicle, into `out_dir`; the vehicles on up to `workers`
-    processes (default: the cores)."""
+    processes (default: `study_workers`)."""
     part = functools.partial(
         _vehicle_cases, cases=tuple(cases), out=Path(out_dir), log=portable_log(log)
     )

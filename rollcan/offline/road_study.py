@@ -103,7 +103,7 @@ def run_road_study(
 ) -> list[RoadRow]:
     """Simulate, replay and evaluate into `out_dir`; one RoadRow per replay, in the order
     of vehicles, scenarios, sensor sets and vehicle files. Each vehicle on each road on
-    up to `workers` processes (default: the cores)."""
+    up to `workers` processes (default: `study_workers`)."""
     part = functools.partial(
         _road,
         out=Path(out_dir),

@@ -119,13 +119,19 @@ def data_sheet_vehicle(vehicle: int) -> VehicleParams:
     return load_vehicle(package_data() / "vehicles" / f"{VEHICLES[vehicle]}.toml")
 
 
+SIM_CACHE: Path | None = None
+"""A folder where `simulated` keeps its runs for the other processes of the same code (a
+test session sets one: its studies' workers then share the simulator's runs); None: each
+process simulates its own."""
+
+
 @functools.lru_cache(maxsize=32)
 def simulated(name: str, vehicle: int, load=None):  # -> rollcan.sim.scenarios.ScenarioRun
-    """A scenario's run on the plant, simulated once per process (the studies share them;
-    the plant is deterministic, and nothing writes into a run)."""
+    """A scenario's run on the plant, simulated once per process, or once per `SIM_CACHE`
+    (the studies share them; the plant is deterministic, and nothing writes into a run)."""
     from rollcan.sim.scenarios import run_scenario
 
-    return run_scenario(name, vehicle, load=load)
+    return run_scenario(name, vehicle, load=load, cache=SIM_CACHE)
 
 
 def _simulate(name: str, vehicle: int, out: Path, seeds_and_sensors: dict[str, tuple]) -> Path:
@@ -173,7 +179,7 @@ def run_study(
     workers: int | None = None,
 ) -> Study:
     """Run the study into `out_dir` (logs, truths, replays); returns every figure. The
-    vehicles on up to `workers` processes (default: the cores)."""
+    vehicles on up to `workers` processes (default: `study_workers`)."""
     from rollcan.offline.study_pool import map_parts, portable_log
 
     part = functools.partial(

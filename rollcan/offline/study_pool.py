@@ -22,13 +22,16 @@ R = TypeVar("R")
 
 
 def study_workers(workers: int | None, parts: int) -> int:
-    """The processes for `parts` parts: `workers` (default: the cores), at most `parts`."""
-    return max(1, min(workers or os.cpu_count() or 1, parts))
+    """The processes for `parts` parts: `workers`, at most `parts`. The default is up to
+    twice the cores: a study's parts are few and alike (three vehicles), and three on two
+    cores share them and finish together (1.5 parts' time) where a second round would
+    wait for the third alone (2 parts' time)."""
+    return max(1, min(workers or 2 * (os.cpu_count() or 1), parts))
 
 
 def map_parts(fn: Callable[[T], R], parts: Iterable[T], workers: int | None = None) -> list[R]:
-    """`[fn(p) for p in parts]`, in order, on up to `workers` processes (default: the
-    cores; 1, or no fork on this platform: in this process). `fn` must pickle: a
+    """`[fn(p) for p in parts]`, in order, on up to `workers` processes (default:
+    `study_workers`; 1, or no fork on this platform: in this process). `fn` must pickle: a
     module-level function, or a functools.partial of one.
 
     The workers are forked: they start with what this process has (the simulator's runs

@@ -142,6 +142,25 @@ def straight(v: float = 25.0, duration: float = 20.0) -> Manoeuvre:
     return _at_speed("straight", f"straight ahead at {v} m/s", duration, (0.0,), (0.0,), v)
 
 
+def parking() -> Manoeuvre:
+    """Parking-speed driving, 45 s: full-lock turns both ways at 2 m/s, a pull-away to
+    6 m/s, then turns at 1.5 and 2.5 m/s. The tyres carry hardly any slip there: v_y is
+    the kinematics' (the rear axle moving along itself)."""
+    steer_t = (0, 2, 4, 8, 11.5, 15.5, 17, 31, 33, 37, 39, 43, 45)
+    steer = (0, 0, 0.5, 0.5, -0.5, -0.5, 0, 0, 0.55, 0.55, -0.2, -0.2, 0)
+    speed_t = (0.0, 17.0, 22.0, 26.0, 31.0, 38.0, 40.0)
+    speed = (2.0, 2.0, 6.0, 6.0, 1.5, 1.5, 2.5)
+    return Manoeuvre(
+        "parking",
+        "parking speed: full-lock turns both ways at 2 m/s, turns at 1.5 and 2.5 m/s, 45 s",
+        45.0,
+        tuple(float(t) for t in steer_t),
+        tuple(float(d) for d in steer),
+        speed_t,
+        speed,
+    )
+
+
 class _SumOfSinesDrive:
     """Smooth steering and speed of a linear-range drive, (value, rate) at t s.
 

@@ -8,11 +8,13 @@ plant run can be measured with several sensor models or seeds (the tests share r
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +80,10 @@ SCENARIOS: dict[str, tuple[str, ManoeuvreFactory]] = {
         "straight ahead at 25 m/s for 20 s (no-warning case)",
         lambda _wb, _sr: m.straight(),
     ),
+    "parking": (
+        "parking speed: full-lock turns both ways at 2 m/s, a pull-away to 6 m/s, 45 s",
+        lambda _wb, _sr: m.parking(),
+    ),
     "cross-slope": (
         "tilted road: straight at 22 m/s on 0, +2 and -3 deg cross slopes with lane changes",
         lambda _wb, _sr: m.cross_slope(),
@@ -135,17 +141,49 @@ def run_scenario(
     sensors: SensorModel | None = None,
     load: Load | None = None,
     progress: Stream = None,
+    cache: Path | None = None,
 ) -> ScenarioRun:
     """Simulate a named scenario (no files); `load` puts an extra mass on the body;
-    `progress`: where to report the simulated time (rollcan.progress)."""
+    `progress`: where to report the simulated time (rollcan.progress).
+
+    `cache`: a folder where runs are kept for other processes of the same code (a test
+    session's studies share them so): a run found there is not simulated again.
+    """
     sensors = sensors or SensorModel()
     man = manoeuvre_for(name, vehicle, sensors.steering_ratio)
     plant = Plant(PlantConfig(vehicle=vehicle, load=load, friction_scale=man.friction_scale))
+    kept = None if cache is None else cache / _cache_name(name, vehicle, sensors, load)
+    if kept is not None and kept.exists():
+        return ScenarioRun(name, man, plant, *_read_kept(kept))
     bar = Progress(f"simulate {name}", progress)
     traj = simulate(plant, man, progress=bar)
     bar.done()
     truth = truth_from_trajectory(traj, plant.p.R_w)
+    if kept is not None:
+        _keep(kept, truth, traj.ended, traj.lift_off_t)
     return ScenarioRun(name, man, plant, truth, traj.ended, traj.lift_off_t)
+
+
+def _cache_name(name: str, vehicle: int, sensors: SensorModel, load: Load | None) -> str:
+    """A kept run's file name: the scenario and a digest of what the plant run depends on."""
+    key = repr((name, vehicle, sensors.steering_ratio, load)).encode()
+    return f"{name}-{vehicle}-{hashlib.sha256(key).hexdigest()[:16]}.npz"
+
+
+def _keep(path: Path, truth: Truth, ended: str, lift_off_t: float | None) -> None:
+    buffer = io.BytesIO()
+    lift = math.nan if lift_off_t is None else lift_off_t
+    columns = {f.name: getattr(truth, f.name) for f in fields(Truth)}
+    np.savez(buffer, ended=np.array(ended), lift_off_t=np.array(lift), **columns)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, buffer.getvalue())
+
+
+def _read_kept(path: Path) -> tuple[Truth, str, float | None]:
+    with np.load(path, allow_pickle=False) as kept:
+        truth = Truth(**{f.name: kept[f.name] for f in fields(Truth)})
+        lift = float(kept["lift_off_t"])
+        return truth, str(kept["ended"]), None if math.isnan(lift) else lift
 
 
 def generate(

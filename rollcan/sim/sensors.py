@@ -6,7 +6,7 @@ quantises and encodes them. Each message is sampled at its own period and phase 
 Gaussian from one seeded numpy Generator, drawn in a fixed order, so the same seed gives
 the same frames.
 
-  handwheel  = steering_ratio * delta_f (+ left), noise steer_noise
+  handwheel  = steering_ratio * delta_f (+ left) + steer_offset, noise steer_noise
   wheels     = R_w omega per wheel, km/h, noise wheel_noise each
   yaw rate   = body z rate, r cos(phi) (pitch neglected), + bias + noise
   lat accel  = ay_m (truth) + bias + noise;  long accel = ax_m + bias + noise
@@ -36,6 +36,8 @@ class SensorModel:
 
     steering_ratio: float = 16.0
     steer_noise: float = 0.0
+    # deg handwheel: a sensor that reads relative to its position at start-up
+    steer_offset: float = 0.0
     steer_period: float = 0.010
     wheel_noise: float = 0.05
     wheel_period: float = 0.020
@@ -122,7 +124,8 @@ def sample(truth: Truth, model: SensorModel, seed: int) -> dict[str, Samples]:
 
     idx = _grid(truth, model.steer_period, model.steer_phase)
     t, ts = stamps(idx)
-    hw = np.degrees(truth.delta_f[idx]) * model.steering_ratio + noise(len(idx), model.steer_noise)
+    hw = np.degrees(truth.delta_f[idx]) * model.steering_ratio + model.steer_offset
+    hw = hw + noise(len(idx), model.steer_noise)
     out["STEERING"] = Samples(t, ts, {"SteeringWheelAngle": _quantised(hw, model.steer_step)})
 
     idx = _grid(truth, model.imu_period, model.imu_phase)

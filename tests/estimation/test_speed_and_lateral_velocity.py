@@ -1,12 +1,20 @@
 """Longitudinal speed (8)-(9) and the leaky lateral-velocity integrators (7), (10)."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from rollcan.estimation import ALL_INPUTS, EstimatorBank, EstimatorConfig, Input, Inputs
-from rollcan.estimation.lateral_velocity import LeakyIntegrator
+from rollcan.estimation import (
+    ALL_INPUTS,
+    Estimator,
+    EstimatorBank,
+    EstimatorConfig,
+    Input,
+    Inputs,
+)
+from rollcan.estimation.lateral_velocity import MAX_ROAD_WHEEL_ANGLE, LeakyIntegrator, no_slip_vy
 from rollcan.estimation.speed import SpeedFilter, wheel_speed_vx
 from rollcan.vehicle import DrivenAxle, VehicleParams
 
@@ -81,3 +89,74 @@ def test_bank_lateral_velocity_bounded_under_accelerometer_bias_when_driving_str
     assert max(np.abs(olds)) <= bias * config.tau_vy_old * (1 + 1e-9)
     # The new method removes the part of the bias that the roll estimate explains (g sin phi).
     assert max(np.abs(news)) <= bias * config.tau_vy_new * (1 + 1e-9)
+
+
+def _crawl(vehicle: VehicleParams, vx: float, delta: float) -> Inputs:
+    """A steady no-slip turn at `vx` m/s with road-wheel angle `delta` rad: each wheel
+    at the speed its own radius about the turn's centre gives."""
+    wheelbase = vehicle.a + vehicle.b
+    r = vx * math.tan(delta) / wheelbase
+    half = vehicle.track / 2
+    front = math.hypot(vx, r * vehicle.a)  # along the steered wheel
+    return Inputs(
+        delta_f=delta,
+        wheel_fl=(front - r * half) / math.cos(delta),
+        wheel_fr=(front + r * half) / math.cos(delta),
+        wheel_rl=vx - r * half,
+        wheel_rr=vx + r * half,
+        yaw_rate=r,
+        ay_m=r * vx,
+        ax_m=0.0,
+        roll_rate=0.0,
+        valid=ALL_INPUTS,
+    )
+
+
+@pytest.mark.parametrize("primary", ["rollcan", "paper"])
+@pytest.mark.parametrize("delta", [0.5, -0.35])
+def test_below_the_minimum_speed_every_v_y_is_the_no_slip_kinematics(primary, delta):
+    vehicle = VehicleParams()
+    bank = EstimatorBank(vehicle, EstimatorConfig(primary=primary))
+    inputs = _crawl(vehicle, 2.0, delta)
+    for _ in range(300):
+        s = bank.step(inputs, DT)
+    kinematic = vehicle.b * inputs.yaw_rate  # the rear axle moves along itself
+    assert s.low_speed and abs(kinematic) > 0.25
+    assert s.vy_source is Estimator.KINEMATIC and s.vy_valid
+    for name in ("vy", "e6_vy", "vy_new", "vy_old", "e1_vy", "e3_vy"):
+        assert getattr(s, name) == pytest.approx(kinematic, abs=0.01), name
+
+
+def test_without_a_yaw_rate_the_kinematics_come_from_the_steering():
+    vehicle = VehicleParams()
+    bank = EstimatorBank(vehicle)
+    inputs = replace(_crawl(vehicle, 2.0, 0.4), valid=ALL_INPUTS & ~Input.YAW_RATE)
+    for _ in range(100):
+        s = bank.step(inputs, DT)
+    expected = 2.0 * vehicle.b / (vehicle.a + vehicle.b) * math.tan(0.4)
+    assert s.vy_source is Estimator.KINEMATIC
+    assert s.vy == pytest.approx(expected, abs=0.02)
+
+
+def test_no_slip_v_y_is_held_to_what_full_lock_allows():
+    # a yaw gyro stuck at 1 rad/s: at 1 m/s no steering reaches it
+    vy = no_slip_vy(1.0, None, 1.0, 1.2, 1.3)
+    assert vy == pytest.approx(1.3 / 2.5 * math.tan(MAX_ROAD_WHEEL_ANGLE))
+    assert no_slip_vy(0.01, None, 0.0, 1.2, 1.3) == 0.0  # standstill: a gyro bias is no slip
+    assert no_slip_vy(None, None, 2.0, 1.2, 1.3) is None
+
+
+def test_the_integrations_take_over_from_the_kinematics_without_a_jump():
+    vehicle = VehicleParams()
+    bank = EstimatorBank(vehicle)
+    inputs = _crawl(vehicle, 2.0, 0.3)
+    for _ in range(200):
+        s = bank.step(inputs, DT)
+    # pull away, still turning: through the minimum speed v_y may not jump
+    last, biggest = s.vy, 0.0
+    for k in range(300):
+        s = bank.step(_crawl(vehicle, 2.0 + 0.01 * k, 0.3), DT)
+        biggest = max(biggest, abs(s.vy - last))
+        last = s.vy
+    assert s.vy_source is Estimator.E6 and not s.low_speed
+    assert biggest < 0.02  # m/s in one step

@@ -66,8 +66,8 @@ def fishhook(scenario_files):
     return scenario_files("fishhook", seed=3)
 
 
-# The two long calibration drives take half a minute each to simulate.
-LONG = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine"}
+# The calibration drives and parking take half a minute each to simulate.
+LONG = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine", "parking"}
 
 
 @pytest.mark.parametrize(

@@ -23,6 +23,9 @@ def test_one_worker_runs_the_parts_here() -> None:
     results = map_parts(functools.partial(_pid_and_square, offset=0), [3], workers=4)
     assert results == [(os.getpid(), 9)]
     assert study_workers(None, 1) == 1 and study_workers(8, 3) == 3 and study_workers(1, 5) == 1
+    cores = os.cpu_count() or 1
+    assert study_workers(None, 3) == min(3, 2 * cores)  # three parts at once on two cores
+    assert study_workers(None, 100) == 2 * cores
 
 
 def test_a_log_a_worker_cannot_be_given_is_left_out() -> None:

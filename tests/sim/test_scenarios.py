@@ -14,8 +14,9 @@ from rollcan.sim.scenarios import SCENARIOS
 from rollcan.sim.truth import read_truth_csv
 
 G = 9.81
-SLOW_SCENARIOS = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine"}
-"""The calibration drives: 100 s of driving and more each."""
+SLOW_SCENARIOS = {"linear", "linear-multisine", "gentle-linear", "gentle-multisine", "parking"}
+"""The calibration drives (100 s of driving and more each) and parking (40 s to simulate:
+the tyres are stiff at 2 m/s)."""
 
 
 def _load(scenario_files, name: str) -> tuple[dict[str, np.ndarray], dict]:
@@ -133,3 +134,30 @@ def test_cli_writes_log_truth_and_sidecar(tmp_path, capsys) -> None:
 def test_cli_unknown_scenario(tmp_path, capsys) -> None:
     assert main(["simulate", "nope", "-o", str(tmp_path)]) == 2
     assert "known:" in capsys.readouterr().err
+
+
+def test_a_kept_run_is_read_back_whole_and_not_simulated_again(tmp_path, monkeypatch) -> None:
+    from dataclasses import fields
+
+    from rollcan.sim import scenarios
+    from rollcan.sim.plant import Load
+    from rollcan.sim.truth import Truth
+
+    first = scenarios.run_scenario("fast-rollover", cache=tmp_path)
+    assert len(list(tmp_path.glob("fast-rollover-3-*.npz"))) == 1
+
+    def no_simulation(*_args, **_kwargs):
+        raise AssertionError("simulated again")
+
+    monkeypatch.setattr(scenarios, "simulate", no_simulation)
+    again = scenarios.run_scenario("fast-rollover", cache=tmp_path)
+    for f in fields(Truth):
+        a, b = getattr(first.truth, f.name), getattr(again.truth, f.name)
+        assert a.dtype == b.dtype and np.array_equal(a, b), f.name
+    assert (again.ended, again.lift_off_t) == (first.ended, first.lift_off_t)
+    assert first.lift_off_t is not None
+    # another vehicle or a load is another run
+    with pytest.raises(AssertionError, match="simulated again"):
+        scenarios.run_scenario("fast-rollover", vehicle=1, cache=tmp_path)
+    with pytest.raises(AssertionError, match="simulated again"):
+        scenarios.run_scenario("fast-rollover", load=Load.on_roof(3, 100.0, 0.2), cache=tmp_path)
