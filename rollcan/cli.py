@@ -623,7 +623,10 @@ def _add_status(subparsers: argparse._SubParsersAction) -> None:
         "file",
         metavar="FILE",
         nargs="?",
-        help="stats file (default: $RUNTIME_DIRECTORY/stats.json, else /run/rollcan/stats.json)",
+        help="stats file (default: $RUNTIME_DIRECTORY/stats.json under systemd; else the "
+        "first there of $XDG_RUNTIME_DIR/rollcan/stats.json (without XDG_RUNTIME_DIR: "
+        "<tempdir>/rollcan-<uid>/stats.json), where `rollcan run` writes it, and "
+        "/run/rollcan/stats.json, the systemd unit's)",
     )
     p.add_argument("--json", action="store_true", help="print the file's JSON as it is")
     p.set_defaults(func=_cmd_status)
@@ -635,15 +638,22 @@ def _cmd_status(args: argparse.Namespace) -> int:
     import json
 
     from rollcan.files import UnsafeFile
-    from rollcan.gateway.stats import format_status, is_current, read_stats, status_path
+    from rollcan.gateway.stats import (
+        format_status,
+        is_current,
+        read_stats,
+        status_path,
+        status_paths,
+    )
 
     path = Path(args.file) if args.file else status_path()
     try:
         stats = read_stats(path)
     except FileNotFoundError:
+        looked = [path] if args.file else status_paths()
         print(
-            f"error: no stats file {path}: is rollcan running? (stats_file in its config; "
-            "under systemd /run/rollcan/stats.json)",
+            f"error: no stats file {' or '.join(map(str, looked))}: is rollcan running? (a "
+            "config's stats_file names another: `rollcan status FILE`)",
             file=sys.stderr,
         )
         return 1
@@ -653,7 +663,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"error: {path}: cannot read it: {exc.strerror or exc}", file=sys.stderr)
         return 1
-    print(json.dumps(stats, indent=1) if args.json else format_status(stats))
+    print(json.dumps(stats, indent=1) if args.json else f"{format_status(stats)}\nfile      {path}")
     return 0 if is_current(stats) else 3
 
 

@@ -62,6 +62,24 @@ def write_atomic(path: str | Path, data: str | bytes, mode: int = 0o644) -> None
     _fsync_folder(path.parent)
 
 
+def private_dir(path: str | Path) -> Path:
+    """`path` as a folder of this user's alone: made with mode 0700 if missing (its parent
+    must exist); UnsafeFile if it is a symlink, not a folder, someone else's, or open to
+    others (a folder in a shared /tmp that someone else made first)."""
+    path = Path(path)
+    with contextlib.suppress(FileExistsError):
+        path.mkdir(mode=0o700)
+    st = os.lstat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        raise UnsafeFile(f"{path}: not a folder")
+    if st.st_uid != os.getuid() or st.st_mode & 0o077:
+        raise UnsafeFile(
+            f"{path}: not this user's own folder (owner uid {st.st_uid}, mode "
+            f"{stat.S_IMODE(st.st_mode):o}; want uid {os.getuid()}, 700)"
+        )
+    return path
+
+
 def named_error(exc: OSError, path: str | Path) -> OSError:
     """`exc`, or, if it names no file, the same error naming `path`: a full disk or
     `ulimit -f` fails a write without a name (`[Errno 27] File too large`), and so do

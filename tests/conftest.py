@@ -1,6 +1,10 @@
 """Settings for every test: the hypothesis profiles of the property tests, and the
 simulator's scenarios run once a session.
 
+Every test runs with XDG_RUNTIME_DIR in the session's temporary folder and without
+RUNTIME_DIRECTORY: a daemon a test starts with no stats_file writes its stats file there,
+never in the user's own folder.
+
 "rollcan" (the default): 300 examples a property, no deadline (a shared CI machine stalls
 threads for 100 ms and more), derandomised so that a CI run is reproducible, and no
 example database in the checkout. `pytest --hypothesis-profile=explore` searches wider
@@ -31,6 +35,19 @@ settings.register_profile(
     "explore", parent=settings.get_profile("rollcan"), max_examples=5000, derandomize=False
 )
 settings.load_profile("rollcan")
+
+
+@pytest.fixture(scope="session")
+def _runtime_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("xdg-runtime")
+    folder.chmod(0o700)
+    return folder
+
+
+@pytest.fixture(autouse=True)
+def _own_runtime_dir(_runtime_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(_runtime_dir))
+    monkeypatch.delenv("RUNTIME_DIRECTORY", raising=False)
 
 
 @pytest.fixture(scope="session")

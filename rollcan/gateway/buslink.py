@@ -25,6 +25,7 @@ from typing import Any
 import can
 
 from rollcan.gateway.counts import Counts
+from rollcan.gateway.schema import HOST_ONLY_KWARGS, BusConfig
 
 log = logging.getLogger(__name__)
 
@@ -69,18 +70,45 @@ NO_KERNEL_CAN = (
     "the kernel has no CAN support (socket(AF_CAN): address family not supported): load "
     "it with 'modprobe can-raw' (and the adapter's driver); for a bench without hardware, "
     "'modprobe vcan' and 'ip link add dev vcan0 type vcan && ip link set up vcan0'; "
-    "python-can's virtual bus needs no kernel support (--interface virtual)"
+    "between processes of one host without privileges, python-can's udp_multicast bus "
+    "needs no kernel CAN (rollcan's bus without a config; --interface udp_multicast)"
+)
+
+NO_MULTICAST_ROUTE = (
+    "udp_multicast {channel}: this host has no network interface for multicast (no "
+    "default route: a container or a box with the loopback alone); as root, route it over "
+    "the loopback: 'ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo', or "
+    "name another bus (--interface, [bus])"
 )
 
 
+def bus_kwargs(bus: BusConfig) -> dict[str, Any]:
+    """can.Bus keyword arguments of one [bus] table: its kwargs, bitrate, fd, and the
+    interface's host-only settings unless kwargs names them (schema.HOST_ONLY_KWARGS)."""
+    kwargs = {**HOST_ONLY_KWARGS.get(bus.interface, {}), **bus.kwargs}
+    if bus.bitrate is not None:
+        kwargs["bitrate"] = bus.bitrate
+    if bus.fd:
+        kwargs.setdefault("fd", True)
+    return kwargs
+
+
 def open_can_bus(interface: str, channel: str | int, **kwargs: Any) -> can.BusABC:
-    """can.Bus(interface, channel, **kwargs); NoKernelCan, saying what to do, where the
-    interface is SocketCAN and the kernel has no CAN."""
+    """can.Bus(interface, channel, **kwargs), saying what to do where the host lacks what
+    the interface needs: NoKernelCan for SocketCAN on a kernel without CAN, a
+    CanInitializationError naming the fix for udp_multicast on a host without a
+    multicast route."""
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
     except OSError as exc:
         if exc.errno == errno.EAFNOSUPPORT and interface == "socketcan":
             raise NoKernelCan(exc.errno, NO_KERNEL_CAN) from exc
+        raise
+    except can.CanInitializationError as exc:
+        cause = exc.__cause__
+        if interface == "udp_multicast" and getattr(cause, "errno", None) == errno.ENODEV:
+            text = NO_MULTICAST_ROUTE.format(channel=channel)
+            raise can.CanInitializationError(text) from exc
         raise
 
 

@@ -1,9 +1,10 @@
 """The gateway configuration's loader: TOML in, `rollcan.gateway.schema` dataclasses out.
 
 Every error is a `ConfigError` naming the file, the key and the allowed range. With no
-file at all, `default_config()` runs on python-can's `virtual` interface with the
-project DBC, the default vehicle and the built-in mapping for the project DBC
-(rollcan/data/mappings/rollcan.toml, a config file like any car's).
+file at all, `default_config()` runs on python-can's `udp_multicast` interface (frames
+between the processes of this host) with the project DBC, the default vehicle and the
+built-in mapping for the project DBC (rollcan/data/mappings/rollcan.toml, a config file
+like any car's).
 
 A config file (all keys optional; see docs/gateway.md for a complete example)::
 
@@ -15,7 +16,8 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
     prometheus_file = "rollcan.prom"  # node_exporter textfile collector; default none
     vehicle = "vehicle.toml"      # or an inline [vehicle] table
     [bus]        interface, channel, bitrate, fd, exit_on_error, reopen_min, reopen_max,
-                 [bus.kwargs]; no interface: python-can's own configuration, else virtual
+                 [bus.kwargs]; no interface: python-can's own configuration, else
+                 udp_multicast on this host (schema.DEFAULT_INTERFACE)
     [output_bus] the same keys: where the output frames go (default: [bus])
     [estimator]  rollcan.estimation.EstimatorConfig fields (estimator_config_from_dict)
     [output]     dbc, state_message, warning_message, source_address, priority,
@@ -45,6 +47,7 @@ from rollcan.gateway.adapted_state import state_path_from_config
 from rollcan.gateway.checksums import ALGORITHMS, DataId, Field, data_id_kind
 from rollcan.gateway.layout import lsb_shift
 from rollcan.gateway.schema import (
+    DEFAULT_INTERFACE,
     DEFAULT_TIMEOUT_PERIODS,
     FRAME_DATA_ID,
     INPUT_FLAGS,
@@ -55,6 +58,7 @@ from rollcan.gateway.schema import (
     GatewayConfig,
     InputMapping,
     OutputConfig,
+    default_channel,
 )
 from rollcan.gateway.stats import paths_from_config
 from rollcan.resources import package_data, project_dbc_path
@@ -190,7 +194,8 @@ def load_database(path: Path, source: str = "dbc", notes: list[str] | None = Non
 
 
 def default_config() -> GatewayConfig:
-    """The no-config setup: virtual bus, project DBC, default vehicle, default mapping."""
+    """The no-config setup: udp_multicast on this host, project DBC, default vehicle,
+    default mapping."""
     return config_from_dict({}, "<defaults>", base_dir=Path.cwd())
 
 
@@ -305,11 +310,15 @@ def _is_fd(message: Message) -> bool:
 def with_bus(config: GatewayConfig, **overrides: Any) -> GatewayConfig:
     """A copy with some [bus] values replaced (command-line overrides); None keeps a value.
 
-    An interface or channel that puts [bus] where [output_bus] is gets the check of
+    A new interface whose channel is not given takes its own default channel where the
+    running one was at its interface's default (`--interface virtual`: "rollcan"). An
+    interface or channel that puts [bus] where [output_bus] is gets the check of
     `config_from_dict` again: the output IDs must not be mapped inputs there either."""
     changes = {k: v for k, v in overrides.items() if v is not None}
     if "interface" in changes:
         check_interface(changes["interface"], "--interface")
+        if "channel" not in changes and config.bus.channel == default_channel(config.bus.interface):
+            changes["channel"] = default_channel(changes["interface"])  # not named: its default
     if "interface" in changes or "channel" in changes:
         changes["origin"] = "command line"
     bus = replace(config.bus, **changes)
@@ -585,17 +594,17 @@ def _bus(table: Any, source: str, key: str, fd_used: bool) -> BusConfig:
     origin = "config"
     if interface is None:
         # rollcan's config names no interface: python-can's own configuration decides,
-        # as it would for any python-can tool; without one, the virtual bus.
+        # as it would for any python-can tool; without one, udp_multicast on this host.
         settings = python_can_settings()
         if settings.get("interface"):
             interface, origin = str(settings["interface"]), "python-can"
             channel = settings.get("channel") if channel is None else channel
             bitrate = settings.get("bitrate") if bitrate is None else bitrate
         else:
-            interface, origin = "virtual", "default"
+            interface, origin = DEFAULT_INTERFACE, "default"
     check_interface(interface, f"{source}: {key}.interface")
     if channel is None:
-        channel = "rollcan"
+        channel = default_channel(interface)
     if not isinstance(channel, str | int) or isinstance(channel, bool):
         raise ConfigError(f"{source}: {key}.channel = {channel!r}: must be a string or integer")
     if bitrate is not None and (

@@ -9,6 +9,7 @@ single signals (out of range, not finite, the sensor's own valid bit clear).
 from __future__ import annotations
 
 import copy
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -92,6 +93,16 @@ class Counts:
     def copy(self) -> Counts:
         """An independent copy (for rates between two health lines)."""
         return copy.deepcopy(self)
+
+    def add(self, other: Counts) -> None:
+        """Add `other`'s totals to these (a reloaded daemon's counts go on from the
+        config before)."""
+        for f in dataclasses.fields(self):
+            mine = getattr(self, f.name)
+            if isinstance(mine, Counter):
+                mine.update(getattr(other, f.name))
+            else:
+                setattr(self, f.name, mine + getattr(other, f.name))
 
 
 def _fmt(counter: Counter[Any]) -> str:

@@ -34,7 +34,7 @@ import can
 
 from rollcan.estimation.adaptation import roll_parameters
 from rollcan.gateway.adapted_state import SAVE_INTERVAL, StateFile
-from rollcan.gateway.buslink import DRAIN_MAX, BusLink, open_can_bus
+from rollcan.gateway.buslink import DRAIN_MAX, BusLink, bus_kwargs, open_can_bus
 from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
 from rollcan.gateway.notify import SystemdNotifier
@@ -68,11 +68,7 @@ def open_bus_config(bus: BusConfig, filters: list[dict[str, Any]] | None) -> can
     buslink.NoKernelCan, with what to do, when the interface is SocketCAN and the kernel
     has no CAN.
     """
-    kwargs = dict(bus.kwargs)
-    if bus.bitrate is not None:
-        kwargs["bitrate"] = bus.bitrate
-    if bus.fd:
-        kwargs.setdefault("fd", True)
+    kwargs = bus_kwargs(bus)
     if bus.interface in KERNEL_FILTERED and filters is not None:
         kwargs["can_filters"] = filters
     return open_can_bus(bus.interface, bus.channel, **kwargs)
@@ -128,6 +124,7 @@ class Daemon:
         self.stats: DaemonStats | None = None
         self._state_file: StateFile | None = None  # of the running config, set by _start
         self._next: tuple[GatewayConfig, Gateway] | None = None  # accepted by a reload
+        self._started: float | None = None  # clock() at the first step: uptime counts from it
         self.running = threading.Event()
         """Set once the loop is stepping (after READY=1)."""
 
@@ -158,8 +155,9 @@ class Daemon:
             self._shutdown()
             if status != _RESTART:
                 break
-            assert self._next is not None
+            assert self._next is not None and self.gateway is not None
             self.config, gateway = self._next
+            gateway.counts.add(self.gateway.counts_snapshot())  # totals since the start
         self.notifier.stopping()
         self.notifier.close()
         return status
@@ -183,6 +181,7 @@ class Daemon:
             wall=self._wall,
         )
         self.gateway = gateway
+        before = self.stats
         self.stats = DaemonStats(
             config.stats_file,
             config.prometheus_file,
@@ -193,6 +192,8 @@ class Daemon:
             health_interval=config.health_interval,
             inputs=[m.name for m in config.inputs],
         )
+        if before is not None:  # a reload: the daemon's start, not the reload's
+            self.stats.started, self.stats.writes = before.started, before.writes
         self._load_adapted(config, gateway)
 
         def running() -> None:  # once the bus is open, not before: it may never open
@@ -302,6 +303,9 @@ class Daemon:
         clock, sleep = self._clock, self._sleep
         watchdog = self.notifier.watchdog_interval
         t_start = clock()
+        if self._started is None:
+            self._started = t_start
+        started = self._started
         next_watchdog = t_start
         last_health = t_start
         health_before = gateway.counts_snapshot()
@@ -365,7 +369,7 @@ class Daemon:
                 log.error("exiting on bus error (exit_on_error): %s", fatal)
                 self.save_adapted()
                 now = clock()
-                self._publish("stopped", health_before, now - last_health, now - t_start, result)
+                self._publish("stopped", health_before, now - last_health, now - started, result)
                 return 1
             now = clock()
             if watchdog is not None and now >= next_watchdog:
@@ -380,7 +384,7 @@ class Daemon:
                     f"bus {'up' if link.up else 'DOWN'}, stale: {','.join(stale) or 'none'}, "
                     f"rejected {counts.total_rejected()}, overruns {counts.overruns}"
                 )
-                self._publish("running", health_before, now - last_health, now - t_start, result)
+                self._publish("running", health_before, now - last_health, now - started, result)
                 health_before, last_health = counts, now
                 if now - last_save >= SAVE_INTERVAL:
                     self.save_adapted()
@@ -400,7 +404,7 @@ class Daemon:
         link.drain(now)
         self.save_adapted()
         state = "reloading" if restart else "stopped"
-        self._publish(state, health_before, now - last_health, now - t_start, result)
+        self._publish(state, health_before, now - last_health, now - started, result)
         return _RESTART if restart else 0
 
     def _publish(

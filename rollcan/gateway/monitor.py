@@ -23,7 +23,7 @@ import can
 from cantools.database.can import Message
 
 from rollcan.gateway import e2e
-from rollcan.gateway.buslink import open_can_bus
+from rollcan.gateway.buslink import bus_kwargs, open_can_bus
 from rollcan.gateway.checksums import Protection
 from rollcan.gateway.config import GatewayConfig, decode_numbers, load_database
 from rollcan.gateway.counts import Counts
@@ -220,14 +220,11 @@ def run_monitor(
     source = f"{config.bus.interface} {config.bus.channel}"
     own = bus is None
     if bus is None:
-        kwargs = dict(config.bus.kwargs)
-        if config.bus.bitrate is not None:
-            kwargs["bitrate"] = config.bus.bitrate
         bus = open_can_bus(
             config.bus.interface,
             config.bus.channel,
             can_filters=monitor.can_filters(),
-            **kwargs,
+            **bus_kwargs(config.bus),
         )
     screen = _Screen(stream) if tty else None
     start = clock()

@@ -40,6 +40,24 @@ DEFAULT_TIMEOUT_PERIODS = 5.0
 FRAME_DATA_ID = "frame"
 """An output data ID that is each message's frame ID & 0xFF."""
 
+DEFAULT_INTERFACE = "udp_multicast"
+"""The bus when neither the config nor python-can's own configuration names one: frames
+between the processes of one host (run, monitor, any python-can tool), no privileges."""
+
+DEFAULT_CHANNELS: dict[str, str] = {"udp_multicast": "239.74.163.2"}
+"""An interface's channel when none is named: python-can's IPv4 group for udp_multicast
+(UdpMulticastBus.DEFAULT_GROUP_IPv4); "rollcan" for the others."""
+
+HOST_ONLY_KWARGS: dict[str, dict[str, Any]] = {"udp_multicast": {"hop_limit": 0}}
+"""python-can keyword arguments rollcan sets unless [bus.kwargs] names them: udp_multicast's
+frames stay on this host (TTL 0; python-can's default of 1 sends them onto the LAN)."""
+
+
+def default_channel(interface: str) -> str:
+    """The channel of `interface` when none is named."""
+    return DEFAULT_CHANNELS.get(interface, "rollcan")
+
+
 STATE_MESSAGE = "ROLLCAN_STATE"
 WARNING_MESSAGE = "ROLLCAN_WARNING"
 
@@ -55,8 +73,8 @@ class BusConfig:
     configuration, CAN_INTERFACE / CAN_CHANNEL / can.ini, or "default").
     """
 
-    interface: str = "virtual"
-    channel: str | int = "rollcan"  # some interfaces (kvaser, ixxat) number their channels
+    interface: str = DEFAULT_INTERFACE
+    channel: str | int = DEFAULT_CHANNELS[DEFAULT_INTERFACE]  # kvaser, ixxat: a number
     bitrate: int | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)
     reopen_min: float = 0.1

@@ -1,15 +1,18 @@
 """The running daemon's counters and state, as a JSON stats file and Prometheus text.
 
-`rollcan run` writes the stats file every health interval, once when it starts and once
-when it stops (`DaemonStats`); `rollcan status` reads it back (`read_stats`,
-`format_status`). By default the file is `$RUNTIME_DIRECTORY/stats.json`, which systemd
-sets to /run/rollcan for a unit with `RuntimeDirectory=rollcan`; the config's `stats_file`
-key names another path (or `false`: none). `prometheus_file` adds the same figures in
-Prometheus' text format, for node_exporter's textfile collector. Both are replaced
-atomically by `rollcan.files.write_atomic` (a new temporary file in the same folder, then
-rename; never written through a symlink), mode 0644 whatever the umask (the unit's is
-0077): `rollcan status` run by another user and node_exporter read them; nothing in them
-is secret. `rollcan status` reads only a regular file under `STATS_MAX_BYTES`.
+`rollcan run` writes the stats file every health interval, once when it starts and once when
+it stops (`DaemonStats`); `rollcan status` reads it back (`read_stats`, `format_status`). By
+default the file is `$RUNTIME_DIRECTORY/stats.json`, which systemd sets to /run/rollcan for
+a unit with `RuntimeDirectory=rollcan`; a daemon started by hand writes it to the user's own
+folder, `$XDG_RUNTIME_DIR/rollcan/stats.json`, or without XDG_RUNTIME_DIR (a container, su,
+cron) `<tempdir>/rollcan-<uid>/stats.json` (made 0700, refused if someone else's); `rollcan
+status` looks in the same places, then in /run/rollcan. The config's `stats_file` key names
+another path (or `false`: none). `prometheus_file` adds the same figures in Prometheus' text
+format, for node_exporter's textfile collector. Both are replaced atomically by
+`rollcan.files.write_atomic` (a new temporary file in the same folder, then rename; never
+written through a symlink), mode 0644 whatever the umask (the unit's is 0077): `rollcan
+status` run by another user and node_exporter read them; nothing in them is secret. `rollcan
+status` reads only a regular file under `STATS_MAX_BYTES`.
 
 The JSON holds every field of `Counts` under "counts", whatever fields it gains: ints as
 numbers, Counters as objects (signal rejections as {input: {reason: n}}).
@@ -22,6 +25,7 @@ import json
 import logging
 import math
 import os
+import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator
@@ -30,7 +34,7 @@ from typing import Any
 
 from rollcan import __version__
 from rollcan.estimation.signals import INPUT_OF_FIELD, States, WarningLevel
-from rollcan.files import read_regular, write_atomic
+from rollcan.files import private_dir, read_regular, write_atomic
 from rollcan.gateway.counts import FRAME_REASONS, Counts
 from rollcan.vehicle import ConfigError
 
@@ -46,15 +50,35 @@ DEFAULT_RUN_DIR = Path("/run/rollcan")
 _RAD = 180.0 / math.pi
 
 
-def default_stats_path() -> Path | None:
-    """`$RUNTIME_DIRECTORY/stats.json` when systemd sets RUNTIME_DIRECTORY, else None."""
+def user_run_dir() -> Path:
+    """This user's folder for a daemon started by hand: `$XDG_RUNTIME_DIR/rollcan`, else
+    `<tempdir>/rollcan-<uid>` (tempfile.gettempdir(); no XDG_RUNTIME_DIR: a container,
+    su, cron)."""
+    xdg = os.environ.get("XDG_RUNTIME_DIR", "")
+    if xdg and Path(xdg).is_absolute():
+        return Path(xdg) / "rollcan"
+    return Path(tempfile.gettempdir()) / f"rollcan-{os.getuid()}"
+
+
+def default_stats_path() -> Path:
+    """`$RUNTIME_DIRECTORY/stats.json` when systemd sets RUNTIME_DIRECTORY, else
+    `user_run_dir()/stats.json`."""
     runtime = os.environ.get("RUNTIME_DIRECTORY", "").split(":")[0]
-    return Path(runtime) / STATS_NAME if runtime else None
+    return Path(runtime) / STATS_NAME if runtime else user_run_dir() / STATS_NAME
+
+
+def status_paths() -> list[Path]:
+    """The stats files `rollcan status` looks for, in order: the one the daemon writes by
+    default here, then the systemd unit's (/run/rollcan/stats.json)."""
+    first = default_stats_path()
+    return [first] if first.parent == DEFAULT_RUN_DIR else [first, DEFAULT_RUN_DIR / STATS_NAME]
 
 
 def status_path() -> Path:
-    """The stats file `rollcan status` reads by default."""
-    return default_stats_path() or DEFAULT_RUN_DIR / STATS_NAME
+    """The stats file `rollcan status` reads by default: the first of `status_paths()`
+    that is there, else the first."""
+    paths = status_paths()
+    return next((p for p in paths if p.exists()), paths[0])
 
 
 def paths_from_config(
@@ -224,6 +248,9 @@ class DaemonStats:
     ) -> None:
         self.stats_file = stats_file
         self.prometheus_file = prometheus_file
+        own = user_run_dir()
+        self._own_dir = own if stats_file is not None and stats_file.parent == own else None
+        """The user's folder (made on the first write) when the stats file is its default."""
         self.started = time.time()
         self.writes = 0
         self._failed: set[Path] = set()
@@ -284,6 +311,8 @@ class DaemonStats:
             if path is None:
                 continue
             try:
+                if self._own_dir is not None and path.parent == self._own_dir:
+                    private_dir(self._own_dir)
                 write_atomic(path, render())
                 self._failed.discard(path)
             except OSError as exc:

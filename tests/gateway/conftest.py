@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from rollcan.gateway.config import GatewayConfig, default_config
+from rollcan.gateway.config import GatewayConfig, default_config, with_bus
 
 _channels = itertools.count()
 
@@ -19,4 +19,5 @@ def channel(request: pytest.FixtureRequest) -> str:
 
 @pytest.fixture(scope="session")
 def project_config() -> GatewayConfig:
-    return default_config()
+    """The no-config setup on python-can's virtual bus (in-process, a channel per test)."""
+    return with_bus(default_config(), interface="virtual")

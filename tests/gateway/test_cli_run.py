@@ -23,8 +23,19 @@ def _start(tmp_path: Path, *args: str, watchdog_usec: int = 200_000):
     sock.bind(path)
     env = {**os.environ, "NOTIFY_SOCKET": path, "WATCHDOG_USEC": str(watchdog_usec)}
     env.pop("WATCHDOG_PID", None)
+    channel = f"cli-{os.getpid()}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "rollcan", "run", "--channel", f"cli-{os.getpid()}", *args],
+        [
+            sys.executable,
+            "-m",
+            "rollcan",
+            "run",
+            "--interface",
+            "virtual",
+            "--channel",
+            channel,
+            *args,
+        ],
         cwd=ROOT,
         env=env,
         stderr=subprocess.PIPE,
@@ -149,6 +160,8 @@ def test_socketcan_on_a_kernel_without_can_says_so_once_and_never_runs(tmp_path)
     assert len(errors) == 1, stderr
     assert "the kernel has no CAN support" in errors[0]
     assert "modprobe can-raw" in errors[0] and "vcan" in errors[0]
+    # python-can's virtual bus joins the threads of one process only: not the advice.
+    assert "--interface udp_multicast" in errors[0] and "virtual" not in errors[0]
     assert "rollcan running" not in stderr
     assert re.search(r"\b([5-9]|[1-9]\d+) bus errors\b", stderr), stderr  # counted, each
 
@@ -165,3 +178,4 @@ def test_monitor_on_a_kernel_without_can_says_so() -> None:
     assert proc.returncode == 1
     assert "the kernel has no CAN support" in proc.stderr
     assert "modprobe can-raw" in proc.stderr
+    assert "--interface udp_multicast" in proc.stderr and "virtual" not in proc.stderr

@@ -20,9 +20,10 @@ from rollcan.vehicle import ConfigError
 EXAMPLE = Path(__file__).parents[2] / "examples" / "foreign_car"
 
 
-def test_defaults_run_on_the_virtual_bus_with_the_project_dbc() -> None:
+def test_defaults_run_on_udp_multicast_on_this_host_with_the_project_dbc() -> None:
     config = default_config()
-    assert config.bus.interface == "virtual"
+    assert (config.bus.interface, config.bus.channel) == ("udp_multicast", "239.74.163.2")
+    assert config.bus.kwargs == {}  # hop_limit 0 is added when the bus opens (bus_kwargs)
     assert config.dbc == project_dbc_path() and config.dbc.resolve().name == "rollcan.dbc"
     assert config.rate_hz == 100.0
     assert {m.name for m in config.inputs} == set(INPUT_FLAGS)
@@ -31,7 +32,12 @@ def test_defaults_run_on_the_virtual_bus_with_the_project_dbc() -> None:
     assert (steer.period, steer.timeout) == (0.01, 0.05)  # GenMsgCycleTime 10 ms, 5 periods
     wheel = next(m for m in config.inputs if m.name == "wheel_fl")
     assert (wheel.period, wheel.scale) == (0.02, pytest.approx(1 / 3.6))
-    assert with_bus(config, channel="x", interface=None).bus.interface == "virtual"
+    assert with_bus(config, channel="x", interface=None).bus.interface == "udp_multicast"
+    # A channel left at its interface's default follows a new interface; a named one stays.
+    assert with_bus(config, interface="virtual").bus.channel == "rollcan"
+    assert with_bus(config, interface="virtual", channel="x").bus.channel == "x"
+    virtual = with_bus(config, interface="virtual", channel="x")
+    assert with_bus(virtual, interface="udp_multicast").bus.channel == "x"
 
 
 def _write(tmp_path: Path, text: str) -> Path:

@@ -7,6 +7,7 @@ bank that raises (a stand-in for a bug no test has found yet).
 from __future__ import annotations
 
 import logging
+import re
 import threading
 import time
 
@@ -16,6 +17,8 @@ from rollcan.estimation import EstimatorBank
 from rollcan.gateway.config import load_config
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
+from rollcan.gateway.stats import read_stats
+from tests.gateway.fake_clock import FakeClock
 from tests.gateway.notify_socket import notify_socket
 from tests.gateway.scenario import left_turn, synthesise
 from tests.gateway.test_daemon import _config, play, running
@@ -146,3 +149,42 @@ def test_the_watchdog_is_fed_only_by_iterations_that_complete(
         assert daemon.gateway.counts.loop_errors == daemon.gateway.counts.steps > 20
     else:
         assert messages.count("WATCHDOG=1") >= 5
+
+
+def test_after_a_reload_the_stop_line_counts_from_the_start(tmp_path, channel, caplog) -> None:
+    """A SIGHUP at 1 s of a 3 s run (fake clock): the stop line, the stats file's uptime
+    and its counts cover the 3 s, not the 2 s since the reload."""
+    path = tmp_path / "gw.toml"
+    stats_file = tmp_path / "stats.json"
+    _write_config(path, channel, f"stats_file = '{stats_file}'\n")
+    daemon: Daemon
+
+    def during(now: float, until: float) -> None:
+        assert daemon.link is not None and daemon.link.opened.wait(5.0)
+        if clock.start + 1.0 <= until and daemon.config is config:
+            daemon.request_reload()
+        if until - clock.start > 3.0:
+            daemon.stop()
+
+    clock = FakeClock(during=during)
+    config = load_config(path)
+    daemon = Daemon(
+        config,
+        config_path=path,
+        notifier=SystemdNotifier({}),
+        clock=clock,
+        sleep=clock.sleep,
+        wall=clock,
+    )
+    caplog.set_level(logging.INFO, logger="rollcan")
+    assert daemon.run() == 0
+    assert daemon.config is not config  # reloaded
+    assert "SIGHUP: config reloaded" in caplog.text
+    (line,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("stopped")]
+    uptime, steps = re.search(r"stopped after ([\d.]+) s: .* (\d+) steps", line).groups()
+    assert float(uptime) == pytest.approx(3.0, abs=0.02), line
+    assert int(steps) == pytest.approx(300, abs=2), line  # 100 Hz from the start
+    stats = read_stats(stats_file)
+    assert stats["state"] == "stopped" and stats["counts"]["steps"] == int(steps)
+    assert stats["uptime"] == pytest.approx(3.0, abs=0.02)
+    assert stats["counts"]["sent"] == 3 * int(steps)  # three output frames a step

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import os
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -19,7 +21,7 @@ from rollcan.gateway.config import GatewayConfig, config_from_dict, with_bus
 from rollcan.gateway.counts import Counts, Reject
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
-from rollcan.gateway.stats import DaemonStats, format_status, read_stats
+from rollcan.gateway.stats import DaemonStats, default_stats_path, format_status, read_stats
 from rollcan.vehicle import ConfigError
 from tests.gateway.scenario import left_turn, synthesise
 
@@ -161,7 +163,12 @@ def test_a_write_failure_is_logged_once_and_not_raised(tmp_path: Path, caplog) -
 
 def test_stats_file_config_key(tmp_path: Path, monkeypatch) -> None:
     monkeypatch.delenv("RUNTIME_DIRECTORY", raising=False)
-    assert config_from_dict({}, "t", tmp_path).stats_file is None
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "xdg"))
+    own = tmp_path / "xdg" / "rollcan" / "stats.json"
+    assert config_from_dict({}, "t", tmp_path).stats_file == own
+    monkeypatch.delenv("XDG_RUNTIME_DIR")
+    own = Path(tempfile.gettempdir()) / f"rollcan-{os.getuid()}" / "stats.json"
+    assert config_from_dict({}, "t", tmp_path).stats_file == own
     monkeypatch.setenv("RUNTIME_DIRECTORY", "/run/rollcan")
     assert config_from_dict({}, "t", tmp_path).stats_file == Path("/run/rollcan/stats.json")
     assert config_from_dict({"stats_file": False}, "t", tmp_path).stats_file is None
@@ -171,6 +178,34 @@ def test_stats_file_config_key(tmp_path: Path, monkeypatch) -> None:
     assert (config.stats_file, config.prometheus_file) == (tmp_path / "s.json", Path("/x/r.prom"))
     with pytest.raises(ConfigError, match="stats_file = 3: must be a file path or false"):
         config_from_dict({"stats_file": 3}, "t", tmp_path)
+
+
+def test_the_default_stats_file_is_in_a_folder_of_the_users_alone(
+    tmp_path: Path, monkeypatch, capsys, caplog
+) -> None:
+    """No stats_file: the daemon makes $XDG_RUNTIME_DIR/rollcan (0700) and writes there;
+    `rollcan status` with no file finds it. A folder there open to others is refused."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    stats = DaemonStats(default_stats_path(), health_interval=60.0)
+    stats.write(stats.build("running", Counts(sent=7), Counts(), 1.0, 1.0, stale=[], bus_up=True))
+    folder = tmp_path / "rollcan"
+    assert folder.stat().st_mode & 0o777 == 0o700
+    assert main(["status", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["counts"]["sent"] == 7
+    assert main(["status"]) == 0
+    assert capsys.readouterr().out.endswith(f"file      {folder / 'stats.json'}\n")
+
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "shared"))
+    (tmp_path / "shared" / "rollcan").mkdir(parents=True)
+    (tmp_path / "shared" / "rollcan").chmod(0o777)
+    refused = DaemonStats(default_stats_path())
+    refused.write(refused.build("running", Counts(), Counts(), 1.0, 1.0, stale=[], bus_up=True))
+    assert not (tmp_path / "shared" / "rollcan" / "stats.json").exists()
+    assert any("not this user's own folder" in r.getMessage() for r in caplog.records)
+    assert main(["status"]) == 1
+    err = capsys.readouterr().err
+    assert f"no stats file {tmp_path / 'shared' / 'rollcan' / 'stats.json'} or " in err
+    assert "/run/rollcan/stats.json" in err
 
 
 def test_status_without_a_file_says_where_it_looked(tmp_path: Path, capsys) -> None:
