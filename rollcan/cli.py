@@ -421,20 +421,29 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate", help="compare a replay's estimates with the simulator's truth"
     )
-    p.add_argument("replay_dir", metavar="DIR", help="output directory of `rollcan replay`")
+    p.add_argument(
+        "replay_dir",
+        metavar="DIR",
+        help="output directory of `rollcan replay` (its estimates.csv or estimates.parquet)",
+    )
     p.add_argument("truth", metavar="TRUTH.csv", help="truth CSV of `rollcan simulate`")
     p.add_argument(
-        "--skip", type=_non_negative, default=1.0, help="seconds left out at the start (>= 0)"
+        "--skip",
+        type=_non_negative,
+        metavar="S",
+        help="seconds left out at the start, while the filters settle (default: 1, as in the "
+        "demo and the paper's study: rollcan.offline.evaluate.DEFAULT_SKIP)",
     )
     p.add_argument("--json", action="store_true", help="the figures as JSON")
     p.set_defaults(func=_cmd_evaluate)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from rollcan.offline.evaluate import evaluate, format_table
+    from rollcan.offline.evaluate import DEFAULT_SKIP, estimates_path, evaluate, format_table
 
+    skip = DEFAULT_SKIP if args.skip is None else args.skip
     try:
-        result = evaluate(Path(args.replay_dir) / "estimates.csv", args.truth, skip=args.skip)
+        result = evaluate(estimates_path(args.replay_dir), args.truth, skip=skip)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -442,7 +451,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         from rollcan.jsonable import dumps
 
-        print(dumps({"scenario": title, "skip": args.skip, **_fields(result)}))
+        print(dumps({"scenario": title, **_fields(result)}))
     else:
         print(format_table(result, title))
     return 0

@@ -35,7 +35,7 @@ from rollcan.gateway.config import (
 )
 from rollcan.gateway.daemon import Daemon
 from rollcan.gateway.notify import SystemdNotifier
-from rollcan.offline.evaluate import evaluate, format_table, read_columns
+from rollcan.offline.evaluate import DEFAULT_SKIP, evaluate, format_table, read_columns
 from rollcan.offline.replay import replay
 from rollcan.resources import package_data
 from rollcan.vehicle import VehicleParams, load_vehicle
@@ -198,7 +198,8 @@ def run_demo(
 
     figures = _live_accuracy(samples, files.truth)
     print(
-        f"\nlive, {len(samples)} output steps received: RMS error against truth "
+        f"\nlive, {len(samples)} output steps received: RMS error against truth (the first "
+        f"{DEFAULT_SKIP:g} s left out) "
         f"roll {figures['roll_rms_deg']:.3f} deg, roll rate {figures['p_rms_dps']:.3f} deg/s, "
         f"v_y {figures['vy_rms']:.3f} m/s; highest warning {figures['max_level']}",
         file=stream,
@@ -212,7 +213,9 @@ def run_demo(
         )
     replay_dir = out / "replay"
     replay(files.log, replay_dir, config, progress=None)
-    result = evaluate(replay_dir / "estimates.csv", files.truth, skip=0.5, config=config.estimator)
+    result = evaluate(
+        replay_dir / "estimates.csv", files.truth, skip=DEFAULT_SKIP, config=config.estimator
+    )
     print("\noffline replay of the same log, every estimator against truth:\n", file=stream)
     print(format_table(result, scenario), file=stream)
     estimates = read_columns(replay_dir / "estimates.csv")
@@ -282,7 +285,7 @@ def _live_accuracy(samples: list[LiveSample], truth_csv: Path) -> dict[str, obje
         raise RuntimeError("no rollcan frames were received on the virtual bus")
     truth = read_columns(truth_csv)
     t = np.array([s.t for s in samples])
-    keep = (t >= truth["t"][0] + 0.5) & (t <= truth["t"][-1])
+    keep = (t >= truth["t"][0] + DEFAULT_SKIP) & (t <= truth["t"][-1])
 
     def rms(values: list[float], column: str, scale: float) -> float:
         ref = np.interp(t[keep], truth["t"], truth[column]) * scale

@@ -40,6 +40,10 @@ STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
 }
 """What is compared. The column `phi` (`p`, `vy`) is the primary estimate."""
 
+DEFAULT_SKIP = 1.0
+"""s at the start left out of the figures by `rollcan evaluate` and the demo (the filters
+start from zero), as by the paper's study (rollcan.offline.study.SKIP)."""
+
 JUDGE_WINDOW = 0.2
 """s either side of a level's entry in which the true LTR must reach the level."""
 LIFT_WINDOW = 0.5
@@ -53,8 +57,33 @@ def true_ltr(truth: dict[str, np.ndarray]) -> np.ndarray:
     return (right - left) / (right + left)
 
 
+ESTIMATES = ("estimates.csv", "estimates.parquet")
+"""The estimates files `rollcan replay` writes (`--estimates csv`, `--estimates parquet`)."""
+
+
+def estimates_path(replay_dir: str | Path) -> Path:
+    """The estimates file of a replay's output folder: the one its summary.json names,
+    else the one of `ESTIMATES` that is there; FileNotFoundError naming both if none."""
+    folder = Path(replay_dir)
+    try:
+        named = json.loads((folder / "summary.json").read_text())["estimates_file"]
+    except (OSError, ValueError, KeyError, TypeError):
+        named = None
+    if isinstance(named, str) and named in ESTIMATES and (folder / named).is_file():
+        return folder / named
+    for name in ESTIMATES:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(
+        f"{folder}: no {' or '.join(ESTIMATES)} (the output folder of `rollcan replay`?)"
+    )
+
+
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:
-    """A CSV file with a header row as {column: array}; non-numeric columns are skipped."""
+    """A CSV file with a header row, or a Parquet table (`.parquet`), as {column: array};
+    non-numeric columns are skipped."""
+    if Path(path).suffix == ".parquet":
+        return _parquet_columns(Path(path))
     with Path(path).open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
@@ -68,6 +97,23 @@ def read_columns(path: str | Path) -> dict[str, np.ndarray]:
         except ValueError:
             continue
     return columns
+
+
+def _parquet_columns(path: Path) -> dict[str, np.ndarray]:
+    """A Parquet table's numeric columns as float arrays (pyarrow: the fleet extra)."""
+    try:
+        import pyarrow.parquet as pq
+        import pyarrow.types as pat
+    except ImportError:
+        raise ValueError(
+            f"{path}: reading Parquet needs pyarrow: pip install 'rollcan[fleet]'"
+        ) from None
+    table = pq.read_table(path)
+    return {
+        name: table.column(name).to_numpy().astype(np.float64)
+        for name, kind in zip(table.column_names, table.schema.types, strict=True)
+        if pat.is_integer(kind) or pat.is_floating(kind)
+    }
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,6 +174,8 @@ class Evaluation:
     duration: float
     ltr: LtrFigures | None = None
     """None when the estimates have no `ltr` column."""
+    skip: float = 0.0
+    """s at the start left out of the error figures."""
 
     def figure(self, estimate: str) -> ErrorFigure:
         """The figure of one estimate column, e.g. 'E2_phi'."""
@@ -179,7 +227,7 @@ def check_pair(
         what = "an estimates.csv" if "E1_phi" in truth else f"missing columns {missing}"
         raise ValueError(f"{truth_path}: not a truth CSV of `rollcan simulate` ({what})")
     if "t" not in est or "phi" not in est:
-        raise ValueError(f"{est_path}: not an estimates.csv of `rollcan replay`")
+        raise ValueError(f"{est_path}: not the estimates of `rollcan replay`")
     for path, table in ((truth_path, truth), (est_path, est)):
         if len(table["t"]) < 2:
             raise ValueError(f"{path}: no data rows (header only?)")
@@ -264,7 +312,7 @@ def evaluate(
             float(np.sqrt(np.mean(error**2))), float(abs(reference[peak])), float(error[peak])
         )
     warning = _warning_figures(est, truth, config or EstimatorConfig())
-    return Evaluation(errors, warning, float(t[-1] - t[0]), ltr)
+    return Evaluation(errors, warning, float(t[-1] - t[0]), ltr, skip)
 
 
 def _entries(level: np.ndarray, wl: WarningLevel) -> np.ndarray:
@@ -352,6 +400,9 @@ def format_table(evaluation: Evaluation, title: str = "") -> str:
     """The evaluation as a Markdown table, then the warning figures."""
     lines = [f"### {title}", ""] if title else []
     lines += [
+        f"errors from {evaluation.skip:g} s after the truth's start (the first "
+        f"{evaluation.skip:g} s left out) to the end, {evaluation.duration:.1f} s of estimates",
+        "",
         "| state | estimate | RMS error | max error | truth peak |",
         "|---|---|---:|---:|---:|",
     ]

@@ -13,7 +13,7 @@ import pytest
 
 from rollcan.cli import main
 from rollcan.gateway.config import default_config
-from rollcan.offline.evaluate import evaluate
+from rollcan.offline.evaluate import DEFAULT_SKIP, evaluate
 from tests.gateway.scenario import left_turn, synthesise
 
 OUTPUT_IDS = {928, 929, 930}  # ROLLCAN_STATE, ROLLCAN_WARNING, ROLLCAN_ROAD
@@ -104,3 +104,31 @@ def test_evaluate_json_is_the_evaluation(tmp_path, capsys) -> None:
     assert [e["estimate"] for e in data["errors"]] == [e.estimate for e in result.errors]
     assert [e["rms"] for e in data["errors"]] == [e.rms for e in result.errors]
     assert data["warning"]["max_level"] == result.warning.max_level
+
+
+def test_evaluate_reads_every_estimates_format_and_says_what_it_left_out(tmp_path, capsys):
+    """A replay written with --estimates parquet (a fleet's, say) evaluates as its CSV twin
+    does; the default skip (1 s, the demo's too) is in the help and in the output."""
+    scenarios = pytest.importorskip("rollcan.sim.scenarios", reason="needs rollcan[sim]")
+    pytest.importorskip("pyarrow", reason="needs rollcan[fleet]")
+    files = scenarios.generate("straight", tmp_path / "sim")
+    figures = {}
+    for kind in ("csv", "parquet"):
+        out = tmp_path / kind
+        assert main(["-q", "replay", str(files.log), "-o", str(out), "--estimates", kind]) == 0
+        assert (out / f"estimates.{kind}").is_file()
+        capsys.readouterr()
+        assert main(["evaluate", str(out), str(files.truth), "--json"]) == 0
+        figures[kind] = json.loads(capsys.readouterr().out)
+    assert figures["parquet"] == figures["csv"]
+    assert figures["csv"]["skip"] == DEFAULT_SKIP == 1.0
+    assert main(["evaluate", str(tmp_path / "parquet"), str(files.truth)]) == 0
+    assert "(the first 1 s left out)" in capsys.readouterr().out
+    assert main(["evaluate", str(tmp_path / "parquet"), str(files.truth), "--skip", "2.5"]) == 0
+    assert "(the first 2.5 s left out)" in capsys.readouterr().out
+    (tmp_path / "parquet" / "estimates.parquet").unlink()
+    assert main(["evaluate", str(tmp_path / "parquet"), str(files.truth)]) == 2
+    assert "no estimates.csv or estimates.parquet" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--help"])
+    assert "default: 1," in " ".join(capsys.readouterr().out.split())
