@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import shlex
 import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -99,6 +100,40 @@ def install(
     return done
 
 
+HIDDEN = (
+    ("ProtectHome=yes hides /home, /root and /run/user from it", ("/home", "/root", "/run/user")),
+    (
+        "PrivateTmp=yes gives it its own empty /tmp and /var/tmp (and the system cleans "
+        "temporary folders)",
+        ("/tmp", "/var/tmp"),
+    ),
+)
+"""What the shipped unit hides from the service: (why, the folders)."""
+
+
+def hidden_warnings(command: str, package: Path | None = None) -> list[str]:
+    """A warning line for each of the unit's rules (`HIDDEN`, and the temporary folder,
+    tempfile.gettempdir()) that hides the executable of `command` or the rollcan package
+    (`package`, default: the one running) from the service."""
+    if package is None:
+        package = Path(__file__).resolve().parents[1]
+    words = shlex.split(command)
+    places = {"runs": Path(words[0]) if words else Path(command), "imports rollcan from": package}
+    (home, home_folders), (tmp, tmp_folders) = HIDDEN
+    rules = [(home, home_folders), (tmp, (*tmp_folders, tempfile.gettempdir()))]
+    lines = []
+    for why, folders in rules:
+        for verb, path in places.items():
+            resolved = path.resolve()
+            if any(resolved.is_relative_to(Path(f).resolve()) for f in folders):
+                lines.append(
+                    f"warning: the unit {verb} {path}, but {why}: install rollcan in a venv "
+                    "elsewhere (e.g. /opt/rollcan/venv)"
+                )
+                break
+    return lines
+
+
 def _current_text(path: Path) -> str | None:
     """What an installed file holds, or None if it is not a regular file rollcan could
     have written (a symlink to one is read: systemd follows it too)."""
@@ -108,8 +143,10 @@ def _current_text(path: Path) -> str | None:
         return None
 
 
-def report(done: list[Written], root: str | Path, command: str) -> str:
-    """What `install` did, then the commands that enable the service."""
+def report(done: list[Written], root: str | Path, command: str, package: Path | None = None) -> str:
+    """What `install` did, a warning where the unit cannot reach `command` or the rollcan
+    package (`package`, default: this one) it imports, then the commands that enable the
+    service."""
     lines = []
     for w in done:
         note = {
@@ -118,11 +155,7 @@ def report(done: list[Written], root: str | Path, command: str) -> str:
             "kept": " (kept: it exists and differs; --force replaces it)",
         }[w.action]
         lines.append(f"{w.action:5s} {w.path}{note}")
-    if command.startswith(("/home/", "/root/", "'/home/", "'/root/")):
-        lines.append(
-            f"warning: the unit runs {command}, but ProtectHome=yes hides /home and /root from "
-            "it: install rollcan in a venv elsewhere (e.g. /opt/rollcan/venv)"
-        )
+    lines += hidden_warnings(command, package)
     config = Path("/") / CONFIG_PATH
     if Path(root).resolve() == Path("/"):
         lines += [

@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -71,6 +72,28 @@ def test_report_warns_when_protecthome_would_hide_rollcan(tmp_path, capsys) -> N
     done = install(tmp_path, command="/home/me/rollcan/.venv/bin/rollcan")
     text = report(done, tmp_path, "/home/me/rollcan/.venv/bin/rollcan")
     assert "ProtectHome=yes hides /home" in text
+
+
+def test_report_warns_when_privatetmp_would_hide_rollcan(tmp_path, monkeypatch) -> None:
+    """A clone in /tmp, /var/tmp or the temporary folder (tempfile.gettempdir()): the
+    unit's PrivateTmp=yes gives the service an empty one; said, as for /home."""
+    from rollcan.gateway.systemd_files import report
+
+    scratch = Path("/srv/no-such-scratch")  # outside /tmp: only gettempdir() names it
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # as TMPDIR=scratch would
+    done = install(tmp_path / "root", command="/opt/rollcan/venv/bin/rollcan")
+    elsewhere = Path("/opt/rollcan/venv/lib/rollcan")
+    for command, package in (
+        ("/tmp/rollcan/.venv/bin/rollcan", elsewhere),
+        ("'/var/tmp/my clone/.venv/bin/python' -m rollcan", elsewhere),
+        (f"{scratch}/clone/.venv/bin/rollcan", elsewhere),
+        ("/opt/rollcan/venv/bin/rollcan", scratch / "clone" / "rollcan"),  # pip install -e
+    ):
+        text = report(done, tmp_path / "root", command, package)
+        (warning,) = [line for line in text.splitlines() if line.startswith("warning:")]
+        assert "PrivateTmp=yes" in warning, (command, text)
+    text = report(done, tmp_path / "root", "/opt/rollcan/venv/bin/rollcan", elsewhere)
+    assert "warning" not in text
 
 
 @pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd-analyze not found")
