@@ -114,12 +114,30 @@ _SUBCOMMANDS: list = []
 # --- gateway: run, check-config --------------------------------------------------------
 
 
+def _add_bus_overrides(p: argparse.ArgumentParser) -> None:
+    """--interface, --channel and --bitrate: the [bus] table's values, replaced."""
+    p.add_argument(
+        "--interface",
+        help="python-can interface, overrides [bus] interface (default: the config's, else "
+        "python-can's own configuration, else udp_multicast on this host)",
+    )
+    p.add_argument(
+        "--channel",
+        help="bus channel, overrides [bus] channel (default: the config's, else the "
+        "interface's: 239.74.163.2 for udp_multicast, rollcan for the others)",
+    )
+    p.add_argument(
+        "--bitrate",
+        type=int,
+        help="bit rate, bit/s, overrides [bus] bitrate (default: the config's, else the "
+        "interface's own)",
+    )
+
+
 def _add_run(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("run", help="run the gateway daemon on a CAN bus")
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
-    p.add_argument("--interface", help="python-can interface, overrides [bus] interface")
-    p.add_argument("--channel", help="bus channel, overrides [bus] channel")
-    p.add_argument("--bitrate", type=int, help="bit rate, bit/s, overrides [bus] bitrate")
+    _add_bus_overrides(p)
     p.add_argument(
         "--exit-on-bus-error",
         action="store_true",
@@ -179,25 +197,38 @@ def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
         "simulate", help="write a reference scenario: CAN log, truth CSV, JSON sidecar"
     )
     p.add_argument("scenario", nargs="?", help="scenario name (see --list)")
-    p.add_argument("-o", "--output", metavar="DIR", default=".", help="output directory")
+    p.add_argument(
+        "-o", "--output", metavar="DIR", default=".", help="output directory (default: .)"
+    )
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
-    p.add_argument("--vehicle", type=int, choices=(1, 2, 3), default=3, help="CommonRoad set")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    p.add_argument("--format", choices=("log", "asc", "blf"), default="log", help="log format")
+    p.add_argument(
+        "--vehicle",
+        type=int,
+        choices=(1, 2, 3),
+        default=3,
+        help=f"CommonRoad vehicle: {_VEHICLES} (default: %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default: 0)")
+    p.add_argument(
+        "--format",
+        choices=("log", "asc", "blf"),
+        default="log",
+        help="log format: candump -L .log, Vector .asc or .blf (default: log)",
+    )
     p.add_argument("--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)")
     p.add_argument(
         "--load",
         nargs=2,
         type=float,
         metavar=("KG", "M"),
-        help="extra mass on the body: KG kilograms M metres above the roof",
+        help="extra mass on the body: KG kilograms M metres above the roof (default: none)",
     )
     p.add_argument(
         "--sensors",
         choices=("default", "production"),
         default="default",
-        help="sensor profile: default (fine steps, roll-rate gyro) or production (a "
-        "production chassis bus: coarse steps, 50 Hz wheel speeds, no roll-rate gyro)",
+        help="sensor profile: default (fine steps, roll-rate gyro; the default) or production "
+        "(a production chassis bus: coarse steps, 50 Hz wheel speeds, no roll-rate gyro)",
     )
     p.set_defaults(func=_cmd_simulate)
 
@@ -210,8 +241,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from rollcan.sim.sensors import PROFILES
 
     if args.list:
+        width = max(map(len, SCENARIOS))
         for name, (description, _factory) in SCENARIOS.items():
-            print(f"{name:12s} {description}")
+            print(f"{name:{width}s}  {description}")
         return 0
     if args.scenario not in SCENARIOS:
         what = f"unknown scenario {args.scenario!r}" if args.scenario else "no scenario given"
@@ -237,6 +269,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 _SUBCOMMANDS.append(_add_simulate)
+
+_VEHICLES = "1 Ford Escort, 2 BMW 320i, 3 VW Vanagon"
+"""CommonRoad's parameter sets by number (rollcan.sim.plant.VEHICLE_NAMES, the `sim` extra)."""
 
 
 # --- offline: replay, evaluate ---------------------------------------------------------
@@ -265,7 +300,8 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="fleet: run the logs on this Dask distributed scheduler (tcp://HOST:8786)",
+        help="fleet: run the logs on this Dask distributed scheduler (tcp://HOST:8786; "
+        "default: local worker processes)",
     )
     p.add_argument(
         "--estimates",
@@ -283,7 +319,8 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--channel",
         metavar="NAME",
-        help="replay only this channel of a multi-channel log and write the outputs on it",
+        help="replay only this channel of a multi-channel log and write the outputs on it "
+        "(default: every channel)",
     )
     p.add_argument(
         "--output-format",
@@ -295,7 +332,7 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
         "--state",
         metavar="FILE",
         help="what the estimators learnt of the car (as the daemon's state_file): loaded "
-        "first if it is there, saved after",
+        "first if it is there, saved after (default: none, the vehicle file's model)",
     )
     p.set_defaults(func=_cmd_replay)
 
@@ -307,7 +344,7 @@ def _one_log(logs: list[str]) -> bool:
 
 
 def _cmd_fleet(args: argparse.Namespace) -> int:
-    from rollcan.offline.fleet import FleetError, run_fleet, scan, skipped_text
+    from rollcan.offline.fleet import DONE_BEFORE, FleetError, run_fleet, scan, skipped_text
     from rollcan.vehicle import ConfigError
 
     if args.channel or args.state or args.per_frame or args.output_format:
@@ -317,8 +354,14 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
         )
         return 2
 
+    done_before = 0
+
     def progress(entry: dict) -> None:
+        nonlocal done_before
         what = entry["status"] + (f": {entry['reason']}" if entry["reason"] else "")
+        if entry[DONE_BEFORE]:
+            done_before += 1
+            what = f"not replayed, done by an earlier run of this log and config ({what})"
         print(f"{entry['name']}: {what}", file=sys.stderr)
 
     try:
@@ -341,8 +384,9 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     left_out = (
         f"; files of the folders left out: {skipped_text(inputs.skipped)}" if inputs.skipped else ""
     )
+    again = f" ({done_before} done before, not replayed)" if done_before else ""
     print(
-        f"{len(table)} logs, {failed} failed, {sum(r['episodes'] for r in table)} warning "
+        f"{len(table)} logs{again}, {failed} failed, {sum(r['episodes'] for r in table)} warning "
         f"episodes{left_out}; wrote {args.output}/fleet.json, fleet.parquet, episodes.parquet, "
         "fleet.md"
     )
@@ -377,11 +421,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         return 2
     d = summary.as_dict()
     _report_replay(args.log, d)
+    wrote = [out / d["estimates_file"], out / d["output_log"], out / "summary.json"]
+    roll_model = d.get("roll_model") or {}
+    unsaved = ""
+    if args.state and roll_model.get("state_saved"):
+        wrote.append(Path(args.state))
+    elif args.state:
+        why = "the warning above" if "state_saved" in roll_model else "adaptation is off"
+        unsaved = f"; state file {args.state} not written ({why})"
     print(
         f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
         f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
         f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
-        f"wrote {out / d['estimates_file']}, {out / d['output_log']}, {out / 'summary.json'}"
+        f"wrote {', '.join(map(str, wrote))}{unsaved}"
     )
     return 0 if summary.complete else 1
 
@@ -479,7 +531,9 @@ def _add_calibrate(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("log", help="a linear-range drive with roll-rate sensor, any python-can log")
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
-    p.add_argument("-o", "--output", metavar="FILE", help="write the calibrated vehicle TOML")
+    p.add_argument(
+        "-o", "--output", metavar="FILE", help="write the calibrated vehicle TOML (default: none)"
+    )
     p.add_argument("--json", action="store_true", help="the fit and its figures as JSON")
     p.set_defaults(func=_cmd_calibrate)
 
@@ -532,7 +586,9 @@ def _add_vehicle_from_spec(subparsers: argparse._SubParsersAction) -> None:
         help="derive a vehicle file from a data sheet (masses, springs, dampers, tyres)",
     )
     p.add_argument("spec", metavar="SPEC", help="data-sheet TOML ([spec] table)")
-    p.add_argument("-o", "--output", metavar="FILE", help="write the vehicle TOML here")
+    p.add_argument(
+        "-o", "--output", metavar="FILE", help="write the vehicle TOML here (default: stdout)"
+    )
     p.set_defaults(func=_cmd_vehicle_from_spec)
 
 
@@ -550,7 +606,12 @@ def _cmd_vehicle_from_spec(args: argparse.Namespace) -> int:
         from rollcan.files import write_atomic
 
         write_atomic(output_file(args.output), text)
-        print(f"wrote {args.output}")
+        where = Path(args.output).resolve()
+        print(
+            f"wrote {where}: the vehicle file of {vehicle.name!r} (mass {vehicle.mass:.0f} kg, "
+            f"track {vehicle.track:.3f} m, CG height {vehicle.cg_height:.3f} m), derived from "
+            f'{args.spec}; a gateway config takes it as vehicle = "{where}"'
+        )
     else:
         print(text, end="")
     return 0
@@ -567,8 +628,18 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
         "demo",
         help="simulate a fishhook, play it onto a virtual bus in real time, run the daemon",
     )
-    p.add_argument("-o", "--output", metavar="DIR", default="rollcan-demo", help="output dir")
-    p.add_argument("--scenario", default="fishhook", help="scenario (rollcan simulate --list)")
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        default="rollcan-demo",
+        help="output directory (default: %(default)s)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="fishhook",
+        help="scenario, one of rollcan simulate --list (default: %(default)s)",
+    )
     p.add_argument(
         "--vehicle",
         choices=("calibrated", "nominal"),
@@ -683,13 +754,26 @@ def _add_monitor(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "monitor", help="live view of rollcan's output frames on a bus (roll, warning, faults)"
     )
-    p.add_argument("--config", metavar="FILE", help="gateway TOML: its [bus] and [output]")
-    p.add_argument("--interface", help="python-can interface, overrides [bus] interface")
-    p.add_argument("--channel", help="bus channel, overrides [bus] channel")
-    p.add_argument("--bitrate", type=int, help="bit rate, bit/s, overrides [bus] bitrate")
-    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="gateway TOML: its [bus] and [output] (default: built-in defaults, the bus of "
+        "`rollcan run` without a config)",
+    )
+    _add_bus_overrides(p)
+    p.add_argument(
+        "--duration",
+        type=_positive,
+        metavar="S",
+        help="stop after S seconds (default: when interrupted; 10 with --once)",
+    )
     p.add_argument("--once", action="store_true", help="print one view once both frames came")
-    p.add_argument("--refresh", type=_positive, metavar="S", help="s between redraws or lines")
+    p.add_argument(
+        "--refresh",
+        type=_positive,
+        metavar="S",
+        help="s between redraws or lines (default: 0.2 on a terminal, else 1)",
+    )
     p.set_defaults(func=_cmd_monitor)
 
 

@@ -20,10 +20,11 @@ SHIPPED = {
     "dbc": ("*.dbc",),
     "examples": ("**/*.toml", "**/*.dbc", "**/LICENSE.*"),
     "systemd": ("*.service", "*.network", "*.netdev", "*.toml"),
-    "docs": ("*.md",),
+    "docs": ("*.md", "figures/*.png"),
 }
 """Top-level folders of the repository the wheel carries under rollcan/data/, with the
-glob patterns of the files it takes from each (docs/figures stay in the sdist)."""
+glob patterns of the files it takes from each (docs/figures: the plots docs/results.md and
+docs/adaptation.md show)."""
 
 PROJECT_DBC = "dbc/rollcan.dbc"
 

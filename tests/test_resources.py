@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +24,31 @@ def test_every_shipped_pattern_matches_real_files_of_the_checkout() -> None:
             for path in files:
                 assert not path.is_symlink(), f"{path} is a symlink (a wheel needs real files)"
                 assert data_path(path.relative_to(ROOT).as_posix()) == path
+
+
+def _shipped() -> set[Path]:
+    return {
+        path
+        for folder, patterns in SHIPPED.items()
+        for pattern in patterns
+        for path in (ROOT / folder).glob(pattern)
+        if path.is_file()
+    }
+
+
+def test_what_a_shipped_doc_links_in_the_repository_is_shipped_too() -> None:
+    """docs/results.md shows docs/figures/*.png: the wheel carries them beside it."""
+    shipped = _shipped()
+    linked = 0
+    for doc in sorted(p for p in shipped if p.suffix == ".md"):
+        for target in re.findall(r"\]\(([^)#\s]+)", doc.read_text(encoding="utf-8")):
+            if "://" in target or target.startswith("mailto:"):
+                continue
+            path = (doc.parent / target).resolve()
+            if path.is_relative_to(ROOT / "docs"):
+                linked += 1
+                assert path in shipped, f"{doc.relative_to(ROOT)} links {target}: not shipped"
+    assert linked >= 14  # the figures of docs/results.md at least
 
 
 @pytest.mark.skipif(not (ROOT / ".git").exists(), reason="not a git checkout (an sdist)")

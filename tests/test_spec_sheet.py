@@ -69,6 +69,9 @@ def test_cli_writes_a_vehicle_file_that_loads_back(tmp_path, capsys):
     out = tmp_path / "van.toml"
     assert main(["vehicle-from-spec", str(spec), "-o", str(out)]) == 0
     assert load_vehicle(out) == vehicle_from_spec(SPEC)
+    said = capsys.readouterr().out
+    assert said.startswith(f"wrote {out}: the vehicle file of {vehicle_from_spec(SPEC).name!r}")
+    assert f"derived from {spec}" in said and f'vehicle = "{out}"' in said
     spec.write_text(spec_to_toml(SPEC).replace("mass = ", "mass_kg = ", 1))
     assert main(["vehicle-from-spec", str(spec)]) == 2
     assert "unknown key" in capsys.readouterr().err

@@ -67,6 +67,9 @@ from rollcan.offline.replay import (
 )
 
 ENTRY_FILE = "fleet-entry.json"
+DONE_BEFORE = "done_before"
+"""The key `on_entry`'s entries carry: True for a log an earlier run had done (its
+fleet-entry.json matched the log's content and the config), which was not replayed."""
 EXTRA = "pip install 'rollcan[fleet]'"
 _HASH_CHUNK = 1 << 20
 
@@ -424,7 +427,7 @@ def replay_one(
             content = _content_hash(path)
             saved = _recorded(out_dir, content, config_key)
             if saved is not None:
-                return {**saved, "name": name, "log": log}
+                return {**saved, "name": name, "log": log, DONE_BEFORE: True}
             (out_dir / ENTRY_FILE).unlink(missing_ok=True)
             episodes = _Episodes()
             result = replay(
@@ -488,7 +491,8 @@ def run_fleet(
 ) -> dict[str, Any]:
     """Replay every log (see the module docstring); returns the fleet summary written as
     OUT/fleet.json. `workers`: local processes (default: the core count; never more
-    than the logs); `scheduler`: a Dask distributed scheduler's address instead.
+    than the logs); `scheduler`: a Dask distributed scheduler's address instead;
+    `on_entry`: called with each log's entry as it is done (with `DONE_BEFORE`).
 
     FleetError before any work if another run holds OUT (rollcan.offline.out_lock) or a
     log is one of the files the run would write.
@@ -511,9 +515,10 @@ def run_fleet(
         entries: list[dict | None] = [None] * len(logs)
 
         def done(i: int, entry: dict) -> None:
+            before = bool(entry.pop(DONE_BEFORE, False))  # fleet.json is the same either way
             entries[i] = entry
             if on_entry is not None:
-                on_entry(entry)
+                on_entry({**entry, DONE_BEFORE: before})
 
         args = (str(out.resolve()), config_path, key, estimates)
         if client is not None:

@@ -133,6 +133,7 @@ def test_replay_warms_the_state_and_a_second_replay_starts_from_it(tmp_path, cap
     files = generate("dlc", tmp_path / "sim", seed=3)
     state = tmp_path / "adapted.toml"
     assert main(["replay", str(files.log), "-o", str(tmp_path / "a"), "--state", str(state)]) == 0
+    assert capsys.readouterr().out.rstrip().endswith(f"summary.json, {state}")  # "wrote ..."
     first = load_state(state, VehicleParams())
     assert first is not None and first["roll"]["sums"][10] > 0
     import json
@@ -144,6 +145,14 @@ def test_replay_warms_the_state_and_a_second_replay_starts_from_it(tmp_path, cap
     summary = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert summary["roll_model"]["state_loaded"] is True
     second = load_state(state, VehicleParams())
+    off = tmp_path / "off.toml"
+    off.write_text("[estimator]\nadapt = false\n")
+    out, args = tmp_path / "c", ["--state", str(tmp_path / "never.toml"), "--config", str(off)]
+    assert main(["replay", str(files.log), "-o", str(out), *args]) == 0
+    assert f"; state file {tmp_path / 'never.toml'} not written (adaptation is off)" in (
+        capsys.readouterr().out
+    )
+    assert not (tmp_path / "never.toml").exists()
     # a share of the first run carried over (a load may have changed), then learnt on
     carried = first["roll"]["sums"][10] * EstimatorConfig().adapt_carry_over
     assert second["roll"]["sums"][10] > carried + 0.5 * first["roll"]["sums"][10]

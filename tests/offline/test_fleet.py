@@ -80,11 +80,20 @@ def test_a_second_run_skips_what_is_done_and_a_new_config_replays_again(logs, tm
     assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
     first = (out / "fleet.json").read_bytes()
     stamp = (out / "rollover" / "estimates.csv").stat().st_mtime_ns
-    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    assert main(["replay", f"@{listing}", "-o", str(out), "--workers", "1"]) == 0
+    said = capsys.readouterr()
+    # Each log says it was not replayed, not "ok" as if it had been.
+    for name in ("straight", "rollover"):
+        assert f"{name}: not replayed, done by an earlier run of this log and config (ok)" in (
+            said.err
+        )
+    assert said.out.startswith("2 logs (2 done before, not replayed), 0 failed")
     assert (out / "fleet.json").read_bytes() == first
     assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp  # skipped
     (out / "straight" / "estimates.csv").unlink()  # an output gone: that log replays again
-    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    assert main(["replay", f"@{listing}", "-o", str(out), "--workers", "1"]) == 0
+    said = capsys.readouterr()
+    assert "straight: ok\n" in said.err and "rollover: not replayed" in said.err
     assert (out / "straight" / "estimates.csv").is_file()
     assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp
     assert (out / "fleet.json").read_bytes() == first
