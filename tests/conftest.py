@@ -13,7 +13,7 @@ example database in the checkout. `pytest --hypothesis-profile=explore` searches
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -37,17 +37,15 @@ settings.register_profile(
 settings.load_profile("rollcan")
 
 
-@pytest.fixture(scope="session")
-def _runtime_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+@pytest.fixture(scope="session", autouse=True)
+def _own_runtime_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    # Session-wide and autouse: set before any other session fixture runs a daemon.
     folder = tmp_path_factory.mktemp("xdg-runtime")
     folder.chmod(0o700)
-    return folder
-
-
-@pytest.fixture(autouse=True)
-def _own_runtime_dir(_runtime_dir: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("XDG_RUNTIME_DIR", str(_runtime_dir))
-    monkeypatch.delenv("RUNTIME_DIRECTORY", raising=False)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("XDG_RUNTIME_DIR", str(folder))
+        patch.delenv("RUNTIME_DIRECTORY", raising=False)
+        yield
 
 
 @pytest.fixture(scope="session")

@@ -46,7 +46,7 @@ import zlib
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -274,8 +274,12 @@ def names(logs: list[str]) -> list[str]:
 
 
 def config_hash(config_path: str | None) -> str:
-    """What the outputs depend on besides the log: the resolved config, its DBCs, rollcan."""
+    """What the outputs depend on besides the log: the resolved config, its DBCs, rollcan.
+
+    The daemon's own files (stats, Prometheus, state file: paths in the environment, as
+    $XDG_RUNTIME_DIR) are no replay's output and are left out."""
     config = load_config(config_path)
+    config = replace(config, stats_file=None, prometheus_file=None, state_file=None)
     h = hashlib.blake2b(digest_size=16)
     h.update(f"{__version__}\n{config!r}\n".encode())
     for dbc in sorted({config.dbc, config.output.dbc}):

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from rollcan.cli import main
-from rollcan.offline.fleet import ENTRY_FILE, dask_processes, expand, names
+from rollcan.offline.fleet import ENTRY_FILE, config_hash, dask_processes, expand, names
 from rollcan.sim.scenarios import write_scenario
 
 ROOT = Path(__file__).parents[2]
@@ -249,3 +249,16 @@ def test_a_missing_extra_is_one_line_naming_it() -> None:
 
     with pytest.raises(FleetError, match=r"no_such_module.*pip install 'rollcan\[fleet\]'"):
         needs("no_such_module")
+
+
+def test_the_config_key_leaves_out_where_a_daemon_would_write(tmp_path, monkeypatch) -> None:
+    """The stats and state files' default places (from the environment) are no replay's
+    output: another login session must not replay a done fleet again."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "a"))
+    first = config_hash(None)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "b"))
+    monkeypatch.setenv("STATE_DIRECTORY", str(tmp_path / "state"))
+    assert config_hash(None) == first
+    config = tmp_path / "rollcan.toml"
+    config.write_text("rate_hz = 50.0\n")
+    assert config_hash(str(config)) != first  # what the outputs depend on still counts
