@@ -22,6 +22,7 @@ Run alone: .venv/bin/python scripts/bench_live.py --seconds 15 --scale 1.0 [--fi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -118,7 +119,7 @@ def run_live(seconds: float, scale: float, fifo: int = 0, channel: str = "rollca
     cache = Path(__file__).resolve().parent.parent / "out" / "bench"
     _, db = bench_log.bench_database(cache)
     traffic = bench_log.make_traffic(db, seconds, rate_scale=scale, seed=11)
-    config = load_config(None)
+    config = dataclasses.replace(load_config(None), stats_file=None)  # not the user's
     rss_before = peak_rss_mb()
 
     def open_bus(_config, filters):

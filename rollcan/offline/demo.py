@@ -117,8 +117,11 @@ def run_demo(
     files = generate(scenario, out, seed=seed, fmt="log")
     print(vehicle_line, file=stream)
     channel = f"rollcan-demo-{os.getpid()}"
+    # No stats file: the user's default one is a `rollcan run`'s, which may be running.
     config: GatewayConfig = replace(
-        with_bus(default_config(), interface="virtual", channel=channel), vehicle=params
+        with_bus(default_config(), interface="virtual", channel=channel),
+        vehicle=params,
+        stats_file=None,
     )
     daemon = Daemon(config, notifier=SystemdNotifier({}))
     daemon_thread = threading.Thread(target=daemon.run, name="rollcan-daemon", daemon=True)

@@ -9,10 +9,15 @@ from rollcan.offline.demo import levels_line, run_demo
 
 
 @pytest.mark.slow  # the fishhook in real time
-def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path):
+def test_demo_runs_the_daemon_live_and_matches_the_offline_replay(tmp_path, monkeypatch):
+    (tmp_path / "run").mkdir(mode=0o700)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "run"))
     out = io.StringIO()
     figures = run_demo(tmp_path, "fishhook", stream=out)
     text = out.getvalue()
+    # Its daemon leaves the user's stats file (a running `rollcan run`'s) alone.
+    assert not (tmp_path / "run" / "rollcan").exists()
+    assert "(the first 1 s left out)" in text  # live and offline alike
     assert "roll" in text and "warning" in text
     evaluation = figures["evaluation"]
     steps_in_log = evaluation.duration * 100
