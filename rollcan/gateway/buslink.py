@@ -25,7 +25,7 @@ from typing import Any
 import can
 
 from rollcan.gateway.counts import Counts
-from rollcan.gateway.schema import HOST_ONLY_KWARGS, BusConfig
+from rollcan.gateway.schema import BusConfig
 
 log = logging.getLogger(__name__)
 
@@ -83,9 +83,9 @@ NO_MULTICAST_ROUTE = (
 
 
 def bus_kwargs(bus: BusConfig) -> dict[str, Any]:
-    """can.Bus keyword arguments of one [bus] table: its kwargs, bitrate, fd, and the
-    interface's host-only settings unless kwargs names them (schema.HOST_ONLY_KWARGS)."""
-    kwargs = {**HOST_ONLY_KWARGS.get(bus.interface, {}), **bus.kwargs}
+    """can.Bus keyword arguments of one [bus] table: its kwargs with the interface's
+    host-only settings (BusConfig.interface_kwargs), bitrate, fd."""
+    kwargs = bus.interface_kwargs()
     if bus.bitrate is not None:
         kwargs["bitrate"] = bus.bitrate
     if bus.fd:

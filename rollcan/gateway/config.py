@@ -419,7 +419,7 @@ def check_interface(name: str, where: str) -> None:
 def _describe_bus(label: str, bus: BusConfig) -> str:
     return (
         f"{label:<8} interface={bus.interface} channel={bus.channel} bitrate={bus.bitrate} "
-        f"fd={bus.fd} kwargs={bus.kwargs} exit_on_error={bus.exit_on_error} "
+        f"fd={bus.fd} kwargs={bus.interface_kwargs()} exit_on_error={bus.exit_on_error} "
         f"(from {bus.origin})"
     )
 

@@ -83,6 +83,11 @@ class BusConfig:
     fd: bool | None = None
     origin: str = "default"
 
+    def interface_kwargs(self) -> dict[str, Any]:
+        """`kwargs` with the interface's host-only settings it does not name
+        (`HOST_ONLY_KWARGS`: udp_multicast's hop_limit 0)."""
+        return {**HOST_ONLY_KWARGS.get(self.interface, {}), **self.kwargs}
+
 
 @dataclass(frozen=True, slots=True)
 class InputMapping:

@@ -10,7 +10,9 @@ import pytest
 from rollcan.cli import main
 from rollcan.gateway.config import (
     INPUT_FLAGS,
+    config_from_dict,
     default_config,
+    describe,
     load_config,
     project_dbc_path,
     with_bus,
@@ -24,6 +26,10 @@ def test_defaults_run_on_udp_multicast_on_this_host_with_the_project_dbc() -> No
     config = default_config()
     assert (config.bus.interface, config.bus.channel) == ("udp_multicast", "239.74.163.2")
     assert config.bus.kwargs == {}  # hop_limit 0 is added when the bus opens (bus_kwargs)
+    assert config.bus.interface_kwargs() == {"hop_limit": 0}
+    assert "kwargs={'hop_limit': 0}" in describe(config)  # check-config says so
+    named = config_from_dict({"bus": {"kwargs": {"hop_limit": 1}}}, "t", Path.cwd())
+    assert named.bus.interface_kwargs() == {"hop_limit": 1}  # a config may reach the LAN
     assert config.dbc == project_dbc_path() and config.dbc.resolve().name == "rollcan.dbc"
     assert config.rate_hz == 100.0
     assert {m.name for m in config.inputs} == set(INPUT_FLAGS)
