@@ -199,6 +199,12 @@ class _Screen:
         self.shown = len(lines)
 
 
+VIRTUAL_NOTE = (
+    " (python-can's virtual bus joins the threads of one process only: a `rollcan run` in "
+    "another process is on udp_multicast with no config, the monitor's own default)"
+)
+
+
 def run_monitor(
     config: GatewayConfig,
     stream: TextIO,
@@ -253,7 +259,8 @@ def run_monitor(
         if own:
             bus.shutdown()
     if not (monitor.state.frames or monitor.warning.frames):
-        stream.write(f"no rollcan frames on {source} in {waited:.1f} s\n")
+        why = VIRTUAL_NOTE if config.bus.interface == "virtual" else ""
+        stream.write(f"no rollcan frames on {source} in {waited:.1f} s{why}\n")
         return 1
     if once or screen is None:
         _show(monitor, screen, stream, clock(), source)

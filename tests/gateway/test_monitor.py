@@ -124,7 +124,9 @@ def test_crc_and_counter_errors_are_counted(config: GatewayConfig) -> None:
 def test_no_daemon_means_status_1_and_a_reason(config: GatewayConfig) -> None:
     out = io.StringIO()
     assert run_monitor(config, out, duration=0.3) == 1
-    assert out.getvalue() == f"no rollcan frames on virtual {config.bus.channel} in 0.3 s\n"
+    said = out.getvalue()
+    assert said.startswith(f"no rollcan frames on virtual {config.bus.channel} in 0.3 s (")
+    assert "one process only" in said and said.count("\n") == 1  # why, on the virtual bus
 
 
 def test_cli_monitor_once(config: GatewayConfig, capsys) -> None:
