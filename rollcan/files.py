@@ -71,7 +71,8 @@ def private_dir(path: str | Path) -> Path:
         path.mkdir(mode=0o700)
     st = os.lstat(path)
     if not stat.S_ISDIR(st.st_mode):
-        raise UnsafeFile(f"{path}: not a folder")
+        kind = "a symlink" if stat.S_ISLNK(st.st_mode) else "not a folder"
+        raise UnsafeFile(f"{path}: {kind}, not this user's own folder")
     if st.st_uid != os.getuid() or st.st_mode & 0o077:
         raise UnsafeFile(
             f"{path}: not this user's own folder (owner uid {st.st_uid}, mode "

@@ -207,6 +207,16 @@ def test_the_default_stats_file_is_in_a_folder_of_the_users_alone(
     assert f"no stats file {tmp_path / 'shared' / 'rollcan' / 'stats.json'} or " in err
     assert "/run/rollcan/stats.json" in err
 
+    # a symlink planted where the folder goes (to a folder of ours, even): refused too
+    (tmp_path / "planted").mkdir()
+    (tmp_path / "ours").mkdir(mode=0o700)
+    (tmp_path / "planted" / "rollcan").symlink_to(tmp_path / "ours")
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "planted"))
+    linked = DaemonStats(default_stats_path())
+    linked.write(linked.build("running", Counts(), Counts(), 1.0, 1.0, stale=[], bus_up=True))
+    assert not (tmp_path / "ours" / "stats.json").exists()
+    assert any("rollcan: a symlink" in r.getMessage() for r in caplog.records)
+
 
 def test_status_without_a_file_says_where_it_looked(tmp_path: Path, capsys) -> None:
     assert main(["status", str(tmp_path / "none.json")]) == 1
