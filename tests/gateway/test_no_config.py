@@ -6,10 +6,12 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import can
@@ -97,3 +99,13 @@ def test_run_monitor_and_status_with_no_config_find_each_other(tmp_path: Path) -
     assert stats["counts"]["steps"] > 0 and stats["counts"]["sent"] > 0, log
     assert (runtime / "rollcan" / "stats.json").is_file()
     assert f"{stats['counts']['steps']} steps" in log  # the stop line: the same totals
+
+
+def test_what_the_default_bus_needs_is_a_dependency_of_rollcan() -> None:
+    """python-can packs udp_multicast's frames with msgpack but does not require it (here
+    the fleet extra's Dask brings it): rollcan must, or a wheel alone cannot open its bus."""
+    pyproject = tomllib.loads((Path(__file__).parents[2] / "pyproject.toml").read_text())
+    names = {
+        re.split(r"[<>=~!;\[ ]", r, maxsplit=1)[0] for r in pyproject["project"]["dependencies"]
+    }
+    assert "msgpack" in names
