@@ -31,6 +31,7 @@ A config file (all keys optional; see docs/gateway.md for a complete example)::
 
 from __future__ import annotations
 
+import ipaddress
 import math
 import tomllib
 from dataclasses import replace
@@ -81,6 +82,7 @@ __all__ = [
     "GatewayConfig",
     "InputMapping",
     "OutputConfig",
+    "check_channel",
     "check_interface",
     "checksum_field",
     "config_from_dict",
@@ -322,6 +324,8 @@ def with_bus(config: GatewayConfig, **overrides: Any) -> GatewayConfig:
     if "interface" in changes or "channel" in changes:
         changes["origin"] = "command line"
     bus = replace(config.bus, **changes)
+    if "interface" in changes or "channel" in changes:
+        check_channel(bus.interface, bus.channel, "--channel")
     if config.output_bus is not None and _same_bus(bus, config.output_bus):
         _check_own_frames(
             config.output,
@@ -413,6 +417,23 @@ def check_interface(name: str, where: str) -> None:
         raise ConfigError(
             f"{where} = {name!r}: no such python-can interface; known: "
             f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+        )
+
+
+def check_channel(interface: str, channel: str | int, where: str) -> None:
+    """ConfigError if `channel` cannot be one of `interface`'s: udp_multicast's is an IP
+    multicast address (a channel named for the virtual bus, with no interface, is not)."""
+    if interface != "udp_multicast":
+        return
+    try:
+        multicast = ipaddress.ip_address(str(channel)).is_multicast
+    except ValueError:
+        multicast = False
+    if not multicast:
+        raise ConfigError(
+            f"{where} = {channel!r}: udp_multicast's channel is an IP multicast group "
+            f"(default {default_channel(interface)}; IPv6 ff11:: groups stay on the host); "
+            "python-can's in-process bus is interface virtual"
         )
 
 
@@ -607,6 +628,7 @@ def _bus(table: Any, source: str, key: str, fd_used: bool) -> BusConfig:
         channel = default_channel(interface)
     if not isinstance(channel, str | int) or isinstance(channel, bool):
         raise ConfigError(f"{source}: {key}.channel = {channel!r}: must be a string or integer")
+    check_channel(interface, channel, f"{source}: {key}.channel")
     if bitrate is not None and (
         isinstance(bitrate, bool) or not isinstance(bitrate, int) or not 1 <= bitrate <= 8_000_000
     ):

@@ -38,12 +38,18 @@ def test_defaults_run_on_udp_multicast_on_this_host_with_the_project_dbc() -> No
     assert (steer.period, steer.timeout) == (0.01, 0.05)  # GenMsgCycleTime 10 ms, 5 periods
     wheel = next(m for m in config.inputs if m.name == "wheel_fl")
     assert (wheel.period, wheel.scale) == (0.02, pytest.approx(1 / 3.6))
-    assert with_bus(config, channel="x", interface=None).bus.interface == "udp_multicast"
+    assert with_bus(config, channel="239.1.2.3", interface=None).bus.interface == "udp_multicast"
+    # a channel udp_multicast cannot open (one named for the virtual bus) is refused at start
+    with pytest.raises(ConfigError, match=r"--channel = 'x': udp_multicast's channel is an IP"):
+        with_bus(config, channel="x")
+    with pytest.raises(ConfigError, match=r"bus\.channel = 'mybus': udp_multicast's channel"):
+        config_from_dict({"bus": {"channel": "mybus"}}, "t", Path.cwd())
+    assert with_bus(config, channel="ff11::1:7279").bus.channel == "ff11::1:7279"
     # A channel left at its interface's default follows a new interface; a named one stays.
     assert with_bus(config, interface="virtual").bus.channel == "rollcan"
     assert with_bus(config, interface="virtual", channel="x").bus.channel == "x"
-    virtual = with_bus(config, interface="virtual", channel="x")
-    assert with_bus(virtual, interface="udp_multicast").bus.channel == "x"
+    virtual = with_bus(config, interface="virtual", channel="239.9.9.9")
+    assert with_bus(virtual, interface="udp_multicast").bus.channel == "239.9.9.9"
 
 
 def _write(tmp_path: Path, text: str) -> Path:
