@@ -192,6 +192,10 @@ _SUBCOMMANDS += [_add_run, _add_check_config]
 # --- simulator: simulate ---------------------------------------------------------------
 
 
+_VEHICLES = "1 Ford Escort, 2 BMW 320i, 3 VW Vanagon"
+"""CommonRoad's parameter sets by number (rollcan.sim.plant.VEHICLE_NAMES, the `sim` extra)."""
+
+
 def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "simulate", help="write a reference scenario: CAN log, truth CSV, JSON sidecar"
@@ -269,9 +273,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 _SUBCOMMANDS.append(_add_simulate)
-
-_VEHICLES = "1 Ford Escort, 2 BMW 320i, 3 VW Vanagon"
-"""CommonRoad's parameter sets by number (rollcan.sim.plant.VEHICLE_NAMES, the `sim` extra)."""
 
 
 # --- offline: replay, evaluate ---------------------------------------------------------
