@@ -1,6 +1,10 @@
 """Settings for every test: the hypothesis profiles of the property tests, and the
 simulator's scenarios run once a session.
 
+Every test runs with XDG_RUNTIME_DIR in the session's temporary folder and without
+RUNTIME_DIRECTORY: a daemon a test starts with no stats_file writes its stats file there,
+never in the user's own folder.
+
 "rollcan" (the default): 300 examples a property, no deadline (a shared CI machine stalls
 threads for 100 ms and more), derandomised so that a CI run is reproducible, and no
 example database in the checkout. `pytest --hypothesis-profile=explore` searches wider
@@ -9,7 +13,7 @@ example database in the checkout. `pytest --hypothesis-profile=explore` searches
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -31,6 +35,17 @@ settings.register_profile(
     "explore", parent=settings.get_profile("rollcan"), max_examples=5000, derandomize=False
 )
 settings.load_profile("rollcan")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_runtime_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    # Session-wide and autouse: set before any other session fixture runs a daemon.
+    folder = tmp_path_factory.mktemp("xdg-runtime")
+    folder.chmod(0o700)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("XDG_RUNTIME_DIR", str(folder))
+        patch.delenv("RUNTIME_DIRECTORY", raising=False)
+        yield
 
 
 @pytest.fixture(scope="session", autouse=True)

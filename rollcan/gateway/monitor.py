@@ -23,7 +23,7 @@ import can
 from cantools.database.can import Message
 
 from rollcan.gateway import e2e
-from rollcan.gateway.buslink import open_can_bus
+from rollcan.gateway.buslink import bus_kwargs, open_can_bus
 from rollcan.gateway.checksums import Protection
 from rollcan.gateway.config import GatewayConfig, decode_numbers, load_database
 from rollcan.gateway.counts import Counts
@@ -199,6 +199,12 @@ class _Screen:
         self.shown = len(lines)
 
 
+VIRTUAL_NOTE = (
+    " (python-can's virtual bus joins the threads of one process only: a `rollcan run` in "
+    "another process is on udp_multicast with no config, the monitor's own default)"
+)
+
+
 def run_monitor(
     config: GatewayConfig,
     stream: TextIO,
@@ -220,14 +226,11 @@ def run_monitor(
     source = f"{config.bus.interface} {config.bus.channel}"
     own = bus is None
     if bus is None:
-        kwargs = dict(config.bus.kwargs)
-        if config.bus.bitrate is not None:
-            kwargs["bitrate"] = config.bus.bitrate
         bus = open_can_bus(
             config.bus.interface,
             config.bus.channel,
             can_filters=monitor.can_filters(),
-            **kwargs,
+            **bus_kwargs(config.bus),
         )
     screen = _Screen(stream) if tty else None
     start = clock()
@@ -256,7 +259,8 @@ def run_monitor(
         if own:
             bus.shutdown()
     if not (monitor.state.frames or monitor.warning.frames):
-        stream.write(f"no rollcan frames on {source} in {waited:.1f} s\n")
+        why = VIRTUAL_NOTE if config.bus.interface == "virtual" else ""
+        stream.write(f"no rollcan frames on {source} in {waited:.1f} s{why}\n")
         return 1
     if once or screen is None:
         _show(monitor, screen, stream, clock(), source)
