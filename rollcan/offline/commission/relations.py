@@ -1,0 +1,118 @@
+"""The kinematic relations between inputs that hold on any drive, as fitted slopes.
+
+Each relation is a regression y = slope * x + intercept whose slope is 1 for a correct
+mapping and scales exactly with the inputs' mapping factors (all are linear): for factors
+k (mapped = k * true) it reads the product `powers` of them.
+
+  lat       a_y,m  on  v_x r                          k_ay / (k_v k_r)
+  yaw_rear  r      on  (v_rr - v_rl) / track          k_r / k_v   (x -1 if left/right swapped)
+  yaw_front r      on  (v_fr - v_fl) / track          k_r / k_v   (the same, front axle)
+  long      dv_x/dt on a_x,m                          k_v / k_ax
+  roll      p      on  the 1-DOF model's p from a_y,m k_p / k_ay
+
+The slopes of a correct mapping are not exactly 1 (the accelerometer reads the body's roll,
+a pitching body reads gravity, the steered wheels' difference is not the rear's):
+`TOLERANCE` is the log-ratio within which a slope is taken as 1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rollcan.offline.commission import kinematics
+from rollcan.offline.commission.fits import Fit, fit
+from rollcan.offline.commission.grid import STEP, Grid
+from rollcan.vehicle import VehicleParams
+
+POWERS: dict[str, dict[str, int]] = {
+    "lat": {"ay_m": 1, "v": -1, "yaw_rate": -1},
+    "yaw_rear": {"yaw_rate": 1, "v": -1, "swap_rear": 1},
+    "yaw_front": {"yaw_rate": 1, "v": -1, "swap_front": 1},
+    "long": {"v": 1, "ax_m": -1},
+    "roll": {"roll_rate": 1, "ay_m": -1},
+}
+TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.25, "long": 0.25, "roll": 0.5}
+"""|ln(slope)| under which a relation holds (its correct-mapping spread with a margin)."""
+WHAT = {
+    "lat": "a_y,m against v_x * r",
+    "yaw_rear": "r against the rear wheels' speed difference / track",
+    "yaw_front": "r against the front wheels' speed difference / track",
+    "long": "dv_x/dt (wheels) against a_x,m",
+    "roll": "p against the 1-DOF roll model's p from a_y,m",
+}
+MIN_CORR = 0.7
+"""|correlation| a relation needs to say anything (a scale-free test of excitation)."""
+MIN_SECONDS = 10.0
+MOVING = 3.0
+"""m/s: the relations are fitted above this speed."""
+
+
+def speed(grid: Grid) -> np.ndarray:
+    """v_x, m/s: the mean of the usable wheel speeds (smoothed), NaN where none is."""
+    cols = [
+        grid.smooth[w] for w in ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr") if w in grid.smooth
+    ]
+    if not cols:
+        return np.full(grid.n, np.nan)
+    with np.errstate(invalid="ignore"):
+        return np.nanmean(np.vstack(cols), axis=0) if len(cols) > 1 else cols[0]
+
+
+def moving(grid: Grid, v: np.ndarray, physical: bool) -> np.ndarray:
+    """Steps the relations use: above `MOVING` m/s, or (not `physical`, the wheels' unit
+    not yet known) above a fifth of the drive's 95th-percentile speed."""
+    finite = np.isfinite(v)
+    if not finite.any():
+        return finite
+    limit = MOVING if physical else 0.2 * float(np.percentile(np.abs(v[finite]), 95))
+    with np.errstate(invalid="ignore"):
+        return finite & (np.abs(v) > limit)
+
+
+@dataclass(frozen=True)
+class Relation:
+    """One relation's fit, and whether the drive lets it say anything."""
+
+    name: str
+    fit: Fit | None
+
+    @property
+    def usable(self) -> bool:
+        """A fit with a strong enough correlation over enough of the drive."""
+        f = self.fit
+        return f is not None and abs(f.corr) >= MIN_CORR and f.seconds >= MIN_SECONDS
+
+    @property
+    def slope(self) -> float:
+        """The fitted slope (NaN if none)."""
+        return self.fit.coef[0] if self.fit is not None else float("nan")
+
+
+def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, Relation]:
+    """Every relation the inputs allow (see the module docstring)."""
+    s, one = grid.smooth, np.ones(grid.n)
+    v = speed(grid)
+    mov = moving(grid, v, physical)
+    out: dict[str, Relation] = {}
+
+    def put(name: str, needs: tuple[str, ...], y, xs, mask) -> None:
+        if all(n in s for n in needs):
+            out[name] = Relation(name, fit(y, xs, mask & grid.both(*needs), grid.n))
+
+    wheels = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
+    have_wheels = all(w in s for w in wheels)
+    if have_wheels:
+        put("lat", ("ay_m", "yaw_rate"), s.get("ay_m"), [v * s.get("yaw_rate", one), one], mov)
+        track = vehicle.track
+        rear = (s["wheel_rr"] - s["wheel_rl"]) / track
+        front = (s["wheel_fr"] - s["wheel_fl"]) / track
+        put("yaw_rear", ("yaw_rate", "wheel_rl", "wheel_rr"), s.get("yaw_rate"), [rear, one], mov)
+        put("yaw_front", ("yaw_rate", "wheel_fl", "wheel_fr"), s.get("yaw_rate"), [front, one], mov)
+        put("long", ("ax_m",), np.gradient(v, STEP), [s.get("ax_m", one), one], mov)
+    if "roll_rate" in s and "ay_m" in s:
+        model = kinematics.roll_rate_from_ay(vehicle, s["ay_m"], STEP)
+        all_steps = np.ones(grid.n, dtype=bool)
+        put("roll", ("roll_rate", "ay_m"), s["roll_rate"], [model, one], all_steps)
+    return out
