@@ -517,6 +517,37 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 _SUBCOMMANDS.append(_add_calibrate)
 
 
+def _add_commission(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "commission",
+        help="check a config's mapping against a recorded drive; write the corrected config",
+    )
+    p.add_argument("log", help="an ordinary drive (30 s to 10 min, turns both ways), any log")
+    p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
+    p.add_argument("-o", "--output", metavar="FIXED.toml", help="write the corrected config")
+    p.add_argument("--json", action="store_true", help="the findings and evidence as JSON")
+    p.add_argument("--plot", metavar="DIR", help="write the relations' figure into DIR")
+    p.set_defaults(func=_cmd_commission)
+
+
+def _cmd_commission(args: argparse.Namespace) -> int:
+    from rollcan.offline.commission.command import run
+    from rollcan.vehicle import ConfigError
+
+    output = output_file(args.output) if args.output else None
+    plot_dir = output_dir(args.plot) if args.plot else None
+    try:
+        status, text = run(args.log, args.config, output, args.json, plot_dir)
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(text)
+    return status
+
+
+_SUBCOMMANDS.append(_add_commission)
+
+
 def _add_vehicle_from_spec(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "vehicle-from-spec",

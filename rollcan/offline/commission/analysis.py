@@ -131,7 +131,7 @@ def _relation_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
             Finding(
                 f"relation.{name}",
                 involved,
-                Status.OK if sol.consistent else Status.PROBLEM if not sol.factors else Status.OK,
+                Status.OK if sol.consistent or rel.holds else Status.PROBLEM,
                 f"{WHAT[name]}: slope {f.coef[0]:.4g} +- {f.se[0]:.2g}, corr "
                 f"{f.corr:.3f}, {f.seconds:.0f} s ({100 * f.share:.0f} % of the drive)",
                 ev,
@@ -202,10 +202,10 @@ def _solution_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
             continue
         names = WHEELS if var == "v" else (var,)
         why = f"{'wheel speeds' if var == 'v' else var}: {what}: {said}"
-        fixes = tuple(Correction(n, factor=1.0 / k, why=why) for n in names)
+        scaled = tuple(Correction(n, factor=1.0 / k, why=why) for n in names)
         out.append(
             Finding(
-                f"{var}.scale", names, Status.PROBLEM, why, {"relations": rel_ev}, "high", fixes
+                f"{var}.scale", names, Status.PROBLEM, why, {"relations": rel_ev}, "high", scaled
             )
         )
     return out

@@ -17,6 +17,7 @@ a pitching body reads gravity, the steered wheels' difference is not the rear's)
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,7 @@ POWERS: dict[str, dict[str, int]] = {
     "long": {"v": 1, "ax_m": -1},
     "roll": {"roll_rate": 1, "ay_m": -1},
 }
-TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.25, "long": 0.25, "roll": 0.5}
+TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.35, "long": 0.25, "roll": 0.5}
 """|ln(slope)| under which a relation holds (its correct-mapping spread with a margin)."""
 WHAT = {
     "lat": "a_y,m against v_x * r",
@@ -56,8 +57,11 @@ def speed(grid: Grid) -> np.ndarray:
     ]
     if not cols:
         return np.full(grid.n, np.nan)
-    with np.errstate(invalid="ignore"):
-        return np.nanmean(np.vstack(cols), axis=0) if len(cols) > 1 else cols[0]
+    if len(cols) == 1:
+        return cols[0]
+    with warnings.catch_warnings():  # a step with no usable wheel is NaN, as it should be
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmean(np.vstack(cols), axis=0)
 
 
 def moving(grid: Grid, v: np.ndarray, physical: bool) -> np.ndarray:
@@ -83,6 +87,12 @@ class Relation:
         """A fit with a strong enough correlation over enough of the drive."""
         f = self.fit
         return f is not None and abs(f.corr) >= MIN_CORR and f.seconds >= MIN_SECONDS
+
+    @property
+    def holds(self) -> bool:
+        """The slope is positive and within its tolerance of 1."""
+        s = self.slope
+        return s > 0 and abs(float(np.log(s))) <= TOLERANCE[self.name]
 
     @property
     def slope(self) -> float:

@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from rollcan.offline.commission.findings import Correction, Finding, Status, confidence
@@ -47,7 +49,8 @@ def each_wheel(grid: Grid) -> list[Finding]:
             )
         ]
     cols = np.vstack([grid.smooth[w] for w in WHEELS])
-    with np.errstate(invalid="ignore"):
+    with warnings.catch_warnings():  # a step with no usable wheel is NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
         med = np.nanmedian(np.abs(cols), axis=0)
     mov = moving(grid, med, physical=False)
     out = []
