@@ -236,7 +236,8 @@ def commission(log: str | Path, config: GatewayConfig) -> Report:
     for f in found:
         state.apply(f.corrections)
 
-    fr = wheels.front_rear(state.grid, vehicle)
+    long = relations(state.grid, vehicle, physical=True).get("long")
+    fr = wheels.front_rear(state.grid, vehicle, long is not None and long.usable and long.holds)
     findings.append(fr)
     state.apply(fr.corrections)
 

@@ -7,8 +7,13 @@ k (mapped = k * true) it reads the product `powers` of them.
   lat       a_y,m  on  v_x r                          k_ay / (k_v k_r)
   yaw_rear  r      on  (v_rr - v_rl) / track          k_r / k_v   (x -1 if left/right swapped)
   yaw_front r      on  (v_fr - v_fl) / track          k_r / k_v   (the same, front axle)
-  long      dv_x/dt on a_x,m                          k_v / k_ax
+  long      dv_x/dt on a_x,m, both high-passed        k_v / k_ax
   roll      p      on  the 1-DOF model's p from a_y,m k_p / k_ay
+
+An accelerometer reads the road's grade (g sin theta) as well as the car's acceleration:
+`long` also compares the two less their moving averages over `GRADE_WINDOW` s, which a
+hill's grade changes too slowly to pass, and keeps whichever fit correlates better (a
+drive whose speed changes slowly, on a level road, keeps the plain one).
 
 The slopes of a correct mapping are not exactly 1 (the accelerometer reads the body's roll,
 a pitching body reads gravity, the steered wheels' difference is not the rear's):
@@ -24,7 +29,7 @@ import numpy as np
 
 from rollcan.offline.commission import kinematics
 from rollcan.offline.commission.fits import Fit, fit
-from rollcan.offline.commission.grid import STEP, Grid
+from rollcan.offline.commission.grid import STEP, Grid, smooth
 from rollcan.vehicle import VehicleParams
 
 POWERS: dict[str, dict[str, int]] = {
@@ -46,6 +51,8 @@ WHAT = {
 MIN_CORR = 0.7
 """|correlation| a relation needs to say anything (a scale-free test of excitation)."""
 MIN_SECONDS = 10.0
+GRADE_WINDOW = 4.0
+"""s: the high-pass of the `long` relation."""
 MOVING = 3.0
 """m/s: the relations are fitted above this speed."""
 
@@ -62,6 +69,17 @@ def speed(grid: Grid) -> np.ndarray:
     with warnings.catch_warnings():  # a step with no usable wheel is NaN, as it should be
         warnings.simplefilter("ignore", RuntimeWarning)
         return np.nanmean(np.vstack(cols), axis=0)
+
+
+def high_pass(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """`values` less their centred moving average over GRADE_WINDOW s (of the steps in
+    `mask` with a finite value)."""
+    ok = mask & np.isfinite(values)
+    return values - smooth(values, ok, round(GRADE_WINDOW / STEP))
+
+
+def _corr(rel: Relation) -> float:
+    return rel.fit.corr if rel.fit is not None else 0.0
 
 
 def moving(grid: Grid, v: np.ndarray, physical: bool) -> np.ndarray:
@@ -120,7 +138,14 @@ def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, R
         front = (s["wheel_fr"] - s["wheel_fl"]) / track
         put("yaw_rear", ("yaw_rate", "wheel_rl", "wheel_rr"), s.get("yaw_rate"), [rear, one], mov)
         put("yaw_front", ("yaw_rate", "wheel_fl", "wheel_fr"), s.get("yaw_rate"), [front, one], mov)
-        put("long", ("ax_m",), np.gradient(v, STEP), [s.get("ax_m", one), one], mov)
+        if "ax_m" in s:
+            dv = np.gradient(v, STEP)
+            put("long", ("ax_m",), dv, [s["ax_m"], one], mov)
+            plain = out.get("long")
+            put("long", ("ax_m",), high_pass(dv, mov), [high_pass(s["ax_m"], mov), one], mov)
+            passed = out["long"]
+            if plain is not None and abs(_corr(plain)) >= abs(_corr(passed)):
+                out["long"] = plain
     if "roll_rate" in s and "ay_m" in s:
         model = kinematics.roll_rate_from_ay(vehicle, s["ay_m"], STEP)
         all_steps = np.ones(grid.n, dtype=bool)

@@ -104,8 +104,10 @@ def each_wheel(grid: Grid) -> list[Finding]:
     return out
 
 
-def front_rear(grid: Grid, vehicle: VehicleParams) -> Finding:
-    """The driven axle's traction slip against a_x,m (see the module docstring)."""
+def front_rear(grid: Grid, vehicle: VehicleParams, ax_verified: bool) -> Finding:
+    """The driven axle's traction slip against a_x,m (see the module docstring);
+    `ax_verified`: a_x,m's sign and scale held against the wheels (else traction cannot
+    be told from braking)."""
     names = (*WHEELS, "ax_m")
     if not all(n in grid.smooth for n in names):
         return Finding(
@@ -120,6 +122,14 @@ def front_rear(grid: Grid, vehicle: VehicleParams) -> Finding:
             WHEELS,
             Status.NO_EXCITATION,
             "front/rear: an all-wheel-drive car's axles slip alike: cannot tell",
+        )
+    if not ax_verified:
+        return Finding(
+            "wheels.front_rear",
+            WHEELS,
+            Status.NO_EXCITATION,
+            "front/rear: a_x,m not verified against the wheels' speed change: cannot tell "
+            "traction from braking",
         )
     s = grid.smooth
     v = speed(grid)
