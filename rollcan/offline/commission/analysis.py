@@ -171,7 +171,8 @@ def _solution_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
                 (),
                 Status.PROBLEM,
                 "the relations fail, and no sign or unit error of up to "
-                f"{solve.MAX_CHANGES} inputs explains them (a scale or a model error): "
+                f"{solve.MAX_CHANGES} inputs explains them (a scale or a model error; a "
+                "banked road or a grade shifts the accelerometers' too): "
                 + "; ".join(f"{n} slope {e['slope']:.3g}" for n, e in evidence.items()),
                 {"relations": evidence},
                 "medium",
