@@ -7,6 +7,7 @@ k (mapped = k * true) it reads the product `powers` of them.
   lat       a_y,m  on  v_x r                          k_ay / (k_v k_r)
   yaw_rear  r      on  (v_rr - v_rl) / track          k_r / k_v   (x -1 if left/right swapped)
   yaw_front r      on  (v_fr - v_fl) / track          k_r / k_v   (the same, front axle)
+            (both over the half of the drive with the least |a_x,m|: `quiet`)
   long      dv_x/dt on a_x,m, both high-passed        k_v / k_ax
   roll      p      on  the 1-DOF model's p from a_y,m k_p / k_ay
 
@@ -39,8 +40,10 @@ POWERS: dict[str, dict[str, int]] = {
     "long": {"v": 1, "ax_m": -1},
     "roll": {"roll_rate": 1, "ay_m": -1},
 }
-TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.35, "long": 0.25, "roll": 0.5}
-"""|ln(slope)| under which a relation holds (its correct-mapping spread with a margin)."""
+TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.7, "long": 0.25, "roll": 0.5}
+"""|ln(slope)| under which a relation holds (its correct-mapping spread with a margin; the
+steered wheels' difference reads 0.6-1.0 of r * track on the simulated cars, their
+slip under a steering angle: it says left from right, not the scale)."""
 WHAT = {
     "lat": "a_y,m against v_x * r",
     "yaw_rear": "r against the rear wheels' speed difference / track",
@@ -76,6 +79,19 @@ def high_pass(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
     `mask` with a finite value)."""
     ok = mask & np.isfinite(values)
     return values - smooth(values, ok, round(GRADE_WINDOW / STEP))
+
+
+def quiet(ax: np.ndarray | None, mask: np.ndarray) -> np.ndarray:
+    """The steps of `mask` whose |a_x,m| is below its median there (scale-free): the
+    wheels' speed difference is r * track only while they roll freely, and traction or
+    braking slips them apart. All True without a_x,m."""
+    if ax is None:
+        return np.ones(mask.size, dtype=bool)
+    ok = mask & np.isfinite(ax)
+    if not ok.any():
+        return ok
+    with np.errstate(invalid="ignore"):
+        return ok & (np.abs(ax) <= float(np.median(np.abs(ax[ok]))))
 
 
 def _corr(rel: Relation) -> float:
@@ -136,8 +152,11 @@ def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, R
         track = vehicle.track
         rear = (s["wheel_rr"] - s["wheel_rl"]) / track
         front = (s["wheel_fr"] - s["wheel_fl"]) / track
-        put("yaw_rear", ("yaw_rate", "wheel_rl", "wheel_rr"), s.get("yaw_rate"), [rear, one], mov)
-        put("yaw_front", ("yaw_rate", "wheel_fl", "wheel_fr"), s.get("yaw_rate"), [front, one], mov)
+        calm = mov & quiet(s.get("ax_m"), mov)
+        put("yaw_rear", ("yaw_rate", "wheel_rl", "wheel_rr"), s.get("yaw_rate"), [rear, one], calm)
+        put(
+            "yaw_front", ("yaw_rate", "wheel_fl", "wheel_fr"), s.get("yaw_rate"), [front, one], calm
+        )
         if "ax_m" in s:
             dv = np.gradient(v, STEP)
             put("long", ("ax_m",), dv, [s["ax_m"], one], mov)

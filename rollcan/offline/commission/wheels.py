@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -26,14 +27,17 @@ TRACTION = 0.3
 MIN_SECONDS = 5.0
 
 
-def _describe_ratio(ratio: float) -> str:
+def _describe_ratio(ratio: float) -> tuple[float, str]:
+    """(mapped / true, exact where it is a sign or unit error; description) of a wheel
+    `ratio` times the others."""
+    sign = math.copysign(1.0, ratio)
     for name, k in UNIT_RATIOS.items():
         for value, what in ((k, name), (1.0 / k, _inverse(name))):
-            if abs(np.log(abs(ratio) / value)) < 0.1:
-                return what if ratio > 0 else f"sign flipped and {what}"
-    if ratio < 0 and abs(np.log(-ratio)) < SCALE_TOLERANCE:
-        return "sign flipped"
-    return f"scale {ratio:.4g} times the others"
+            if abs(math.log(abs(ratio) / value)) < 0.1:
+                return sign * value, what if ratio > 0 else f"sign flipped and {what}"
+    if ratio < 0 and abs(math.log(-ratio)) < SCALE_TOLERANCE:
+        return -1.0, "sign flipped"
+    return ratio, f"scale {ratio:.4g} times the others"
 
 
 def each_wheel(grid: Grid) -> list[Finding]:
@@ -88,7 +92,7 @@ def each_wheel(grid: Grid) -> list[Finding]:
                 )
             )
             continue
-        what = _describe_ratio(ratio)
+        k, what = _describe_ratio(ratio)
         out.append(
             Finding(
                 f"{w}.scale",
@@ -98,7 +102,7 @@ def each_wheel(grid: Grid) -> list[Finding]:
                 f"{seconds:.0f} s)",
                 ev,
                 "high",
-                (Correction(w, factor=1.0 / ratio, why=f"{what}: {ratio:.4g} x the other wheels"),),
+                (Correction(w, factor=1.0 / k, why=f"{what}: {ratio:.4g} x the other wheels"),),
             )
         )
     return out
