@@ -273,3 +273,131 @@ def test_every_case_on_every_vehicle_and_drive(
         folder = tmp_path / name
         folder.mkdir()
         check_case(case, log, wrong_config(name, vehicle, folder), folder / "fixed.toml")
+
+
+def test_the_fix_changes_only_its_keys_and_keeps_the_rest(tmp_path: Path) -> None:
+    from rollcan.offline.commission.findings import Correction
+
+    config = wrong_config("flip-yaw_rate", 3, tmp_path)
+    text = config.read_text()
+    report = Report("drive.log", str(config), "van", 60.0)
+    report.corrections = {
+        "yaw_rate": Correction("yaw_rate", factor=-1.0, why="slope -1.0"),
+        "delta_f": Correction("delta_f", offset=0.004, why="offset 0.004 rad"),
+    }
+    report.renames = {"wheel_rl": "wheel_rr", "wheel_rr": "wheel_rl"}
+    fixed = fixed_text(text, report, load_config(config), tmp_path)
+    old, new = tomllib.loads(text), tomllib.loads(fixed)
+    assert new["inputs"]["yaw_rate"]["scale"] == 1.0  # -1 flipped back
+    assert new["inputs"]["delta_f"]["offset"] == 0.004
+    assert new["inputs"]["wheel_rl"] == old["inputs"]["wheel_rr"]
+    assert new["inputs"]["wheel_rr"] == old["inputs"]["wheel_rl"]
+    for name in set(old["inputs"]) - {"yaw_rate", "delta_f", "wheel_rl", "wheel_rr"}:
+        assert new["inputs"][name] == old["inputs"][name]
+    assert {k: v for k, v in new.items() if k != "inputs"} == {
+        k: v for k, v in old.items() if k != "inputs"
+    }
+    # every line of the user's file is still there, in its order, but the replaced ones
+    kept = [line for line in fixed.splitlines() if not line.startswith(MARK)]
+    replaced = {"scale = -1.0", "[inputs.wheel_rl]", "[inputs.wheel_rr]"}
+    assert [line for line in text.splitlines() if line not in replaced] == [
+        line for line in kept if line not in replaced | {"scale = 1.0", "offset = 0.004"}
+    ]
+    assert f"{MARK} slope -1.0" in fixed and f"{MARK} offset 0.004 rad" in fixed
+
+
+def test_a_config_without_inputs_gets_the_built_in_tables(tmp_path: Path) -> None:
+    from rollcan.offline.commission.findings import Correction
+
+    config = tmp_path / "gateway.toml"
+    config.write_text("# mine\nrate_hz = 100.0\n")
+    report = Report("drive.log", str(config), "van", 60.0)
+    report.corrections = {"ay_m": Correction("ay_m", factor=-1.0, why="slope -1")}
+    fixed = fixed_text(config.read_text(), report, load_config(config), tmp_path)
+    assert fixed.startswith("# mine\nrate_hz = 100.0\n")
+    inputs = tomllib.loads(fixed)["inputs"]
+    assert set(inputs) == set(project_mapping_tables())
+    assert inputs["ay_m"]["scale"] == -1.0
+    assert load_config_text(fixed, tmp_path).inputs  # loads as a config
+
+
+def load_config_text(text: str, folder: Path):
+    path = folder / "check.toml"
+    path.write_text(text)
+    return load_config(path)
+
+
+def test_a_drive_that_cannot_tell_says_so(
+    scenario_files: Callable[..., object], tmp_path: Path
+) -> None:
+    log = scenario_files("straight").log  # type: ignore[attr-defined]
+    report = commission(log, load_config(wrong_config("flip-yaw_rate", 3, tmp_path)))
+    status = {f.check: f.status for f in report.findings}
+    for check in ("relation.lat", "relation.yaw_rear", "delta_f.scale"):
+        assert status[check] is Status.NO_EXCITATION, report.findings
+    assert "yaw_rate" not in report.corrections  # no guess
+    assert any("not enough excitation" in f.message for f in report.findings)
+
+
+def test_a_wrong_period_and_a_missing_message(
+    plant_run: Callable[[str], object], tmp_path: Path
+) -> None:
+    from rollcan.sim.scenarios import write_scenario
+
+    files = write_scenario(
+        plant_run("straight"),
+        tmp_path / "sim",
+        0,
+        "log",  # type: ignore[arg-type]
+        SensorModel(roll_rate=False),
+    )
+    config = wrong_config("correct", 3, tmp_path)
+    config.write_text(
+        config.read_text()
+        .replace('signal = "YawRate"', 'signal = "YawRate"\nperiod = 0.05')
+        .replace('signal = "LatAccel"', 'signal = "LatAccel"\nperiod = 0.05')
+        .replace('signal = "LongAccel"', 'signal = "LongAccel"\nperiod = 0.05')
+    )
+    report = commission(files.log, load_config(config))
+    problems = {f.check: f for f in report.problems}
+    assert set(problems) >= {"IMU_YAW_ACCEL.period", "IMU_ROLL.frames", "roll_rate.fresh"}
+    period = problems["IMU_YAW_ACCEL.period"].evidence["measured_period"]
+    assert period == pytest.approx(SensorModel().imu_period, rel=0.05)
+    assert report.corrections["yaw_rate"].period == pytest.approx(period, rel=1e-3)
+    fixed = tomllib.loads(fixed_text(config.read_text(), report, load_config(config), tmp_path))
+    assert fixed["inputs"]["ay_m"]["period"] == pytest.approx(period, rel=1e-3)
+
+
+def test_the_command_line(drive_log: Callable[[int, str], Path], tmp_path: Path) -> None:
+    log = drive_log(1, "linear")
+    good = wrong_config("correct", 1, tmp_path)
+    assert main(["commission", str(log), "--config", str(good)]) == 0
+    bad = wrong_config("flip-ay_m", 1, tmp_path)
+    fixed = tmp_path / "fixed.toml"
+    assert main(["commission", str(log), "--config", str(bad), "-o", str(fixed)]) == 1
+    assert tomllib.loads(fixed.read_text())["inputs"]["ay_m"]["scale"] == 1.0
+    assert main(["commission", str(log), "--config", str(fixed)]) == 0
+    assert main(["commission", str(log), "--config", str(bad), "-o", str(bad)]) == 2
+    assert main(["commission", str(tmp_path / "none.log"), "--config", str(good)]) == 2
+    broken = tmp_path / "broken.toml"
+    broken.write_text("rate_hz = 'fast'\n")
+    assert main(["commission", str(log), "--config", str(broken)]) == 2
+
+
+def test_json_and_plot(
+    drive_log: Callable[[int, str], Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("matplotlib")
+    log = drive_log(1, "linear")
+    bad = wrong_config("flip-roll_rate", 1, tmp_path)
+    status = main(
+        ["commission", str(log), "--config", str(bad), "--json", "--plot", str(tmp_path / "plots")]
+    )
+    assert status == 1
+    out = json.loads(capsys.readouterr().out)
+    assert out["consistent"] is False and out["problems"] == 1
+    finding = next(f for f in out["findings"] if f["status"] == "problem")
+    assert finding["check"] == "roll_rate.scale"
+    assert finding["evidence"]["relations"]["roll"]["slope"] < 0
+    assert out["corrections"]["roll_rate"]["factor"] == -1.0
+    assert (tmp_path / "plots" / "commission.png").stat().st_size > 1000
