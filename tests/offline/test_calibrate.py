@@ -9,7 +9,6 @@ independent noise. The calibrations on it are `slow`; the refusals run on the st
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -17,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import rollcan.sim
 from rollcan.cli import main
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.offline.calibrate import (
@@ -35,14 +33,7 @@ from rollcan.offline.replay import replay
 from rollcan.sim.scenarios import ScenarioRun, write_scenario
 from rollcan.sim.sensors import SensorModel
 from rollcan.vehicle import VehicleParams, load_vehicle, vehicle_to_toml
-
-
-def _sim_key() -> str:
-    """Hash of the simulator's sources: a changed plant or sensor model regenerates."""
-    digest = hashlib.sha256()
-    for path in sorted(Path(rollcan.sim.__file__).parent.glob("*.py")):
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
+from tests.sim_cache import sim_key
 
 
 @pytest.fixture(scope="session")
@@ -51,7 +42,7 @@ def logs(
 ) -> dict[str, Path]:
     """Log paths (truth CSV beside): linear seed 1 and 2, and the dlc and fishhook
     scenarios."""
-    root = request.config.cache.mkdir(f"rollcan-calibrate-{_sim_key()}")
+    root = request.config.cache.mkdir(f"rollcan-calibrate-{sim_key()}")
     paths = {
         "linear1": root / "linear1" / "linear.log",
         "linear2": root / "linear2" / "linear.log",

@@ -10,7 +10,6 @@ vehicles and both drives, and the correct config on the full scenarios.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import tomllib
@@ -20,7 +19,6 @@ from pathlib import Path
 
 import pytest
 
-import rollcan.sim
 from rollcan.cli import main
 from rollcan.gateway.config import load_config, project_mapping_tables
 from rollcan.offline.commission.analysis import Report, commission
@@ -29,6 +27,7 @@ from rollcan.offline.commission.fix import MARK, fixed_text, table_text
 from rollcan.resources import package_data
 from rollcan.sim.sensors import SensorModel
 from rollcan.vehicle import load_vehicle
+from tests.sim_cache import sim_key
 
 VEHICLES = {1: "ford-escort", 2: "bmw-320i", 3: "vw-vanagon"}
 DRIVES = {"linear": 40.0, "linear-multisine": 40.0}
@@ -42,14 +41,6 @@ BIAS_DEG = 1.0
 """The yaw-rate bias put in, deg/s."""
 
 
-def _sim_key() -> str:
-    """Hash of the simulator's sources: a changed plant or sensor model regenerates."""
-    digest = hashlib.sha256()
-    for path in sorted(Path(rollcan.sim.__file__).parent.glob("*.py")):
-        digest.update(path.read_bytes())
-    return digest.hexdigest()[:16]
-
-
 @pytest.fixture(scope="session")
 def drive_log(request: pytest.FixtureRequest) -> Callable[[int, str], Path]:
     """drive_log(vehicle, drive) -> a short simulated drive's log, made once."""
@@ -59,7 +50,7 @@ def drive_log(request: pytest.FixtureRequest) -> Callable[[int, str], Path]:
     from rollcan.sim.scenarios import ScenarioRun, write_scenario
     from rollcan.sim.truth import truth_from_trajectory
 
-    root = request.config.cache.mkdir(f"rollcan-commission-{_sim_key()}")
+    root = request.config.cache.mkdir(f"rollcan-commission-{sim_key()}")
 
     def get(vehicle: int, drive: str) -> Path:
         out = root / f"{drive}-{vehicle}"

@@ -59,3 +59,30 @@ def confidence(t_stat: float, seconds: float) -> str:
     if abs(t_stat) >= 4 and seconds >= 10:
         return "medium"
     return "low"
+
+
+T_MIN = 4.0
+"""An offset or bias is a finding only this many standard errors from zero."""
+
+
+def bias_finding(
+    name: str,
+    bias: float,
+    t_stat: float,
+    limit: float,
+    seconds: float,
+    text: str,
+    evidence: dict[str, Any],
+) -> Finding:
+    """Input `name`'s bias (SI, `t_stat` standard errors from zero): a problem beyond
+    `limit` and T_MIN standard errors, corrected by the offset -bias."""
+    problem = abs(bias) > limit and abs(t_stat) > T_MIN
+    return Finding(
+        f"{name}.bias",
+        (name,),
+        Status.PROBLEM if problem else Status.OK,
+        text,
+        evidence,
+        confidence(t_stat, seconds),
+        (Correction(name, offset=-bias, why=text),) if problem else (),
+    )

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rollcan.gateway.schema import InputMapping
-from rollcan.offline.commission.series import Drive
+from rollcan.offline.commission.series import DecodedDrive
 
 STEP = 0.01
 """Grid step, s."""
@@ -70,7 +70,7 @@ def smooth(values: np.ndarray, usable: np.ndarray, width: int) -> np.ndarray:
         return np.where(den > width / 2, num / np.maximum(den, 1e-12), np.nan)
 
 
-def make_grid(drive: Drive, mappings: tuple[InputMapping, ...]) -> Grid:
+def make_grid(drive: DecodedDrive, mappings: tuple[InputMapping, ...]) -> Grid:
     """The drive's inputs on a `STEP` grid from its first frame to its last."""
     t = np.arange(drive.t0, drive.t1 + STEP / 2, STEP)
     width = max(1, round(SMOOTH / STEP))

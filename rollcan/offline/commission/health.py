@@ -8,11 +8,11 @@ import math
 import numpy as np
 
 from rollcan.gateway.config import GatewayConfig
-from rollcan.offline.commission.findings import Correction, Finding, Status, confidence
+from rollcan.offline.commission.findings import Correction, Finding, Status, bias_finding
 from rollcan.offline.commission.fits import EFFECTIVE
 from rollcan.offline.commission.grid import STEP, Grid
 from rollcan.offline.commission.relations import Relation
-from rollcan.offline.commission.series import Drive
+from rollcan.offline.commission.series import DecodedDrive
 
 PERIOD_TOLERANCE = 0.2
 """A message whose median interval is more than 20 % off its inputs' period is a finding."""
@@ -25,7 +25,7 @@ AY_BIAS_LIMIT = 0.5
 """m/s^2 (about 3 deg of road cross slope, which an average over a drive does not hold)."""
 
 
-def supply(drive: Drive, grid: Grid, config: GatewayConfig) -> list[Finding]:
+def supply(drive: DecodedDrive, grid: Grid, config: GatewayConfig) -> list[Finding]:
     """Missing inputs, each message's period, stale shares and rejections by reason."""
     out: list[Finding] = []
     by_message: dict[str, list] = {}
@@ -136,29 +136,8 @@ def biases(grid: Grid, rels: dict[str, Relation]) -> list[Finding]:
             f"(its mean over {seconds:.0f} s)"
         )
         ev = {"bias": bias, "bias_se": se, "seconds": seconds}
-        if abs(bias) > ROLL_BIAS_LIMIT and abs(bias) > 4 * se:
-            out.append(
-                Finding(
-                    "roll_rate.bias",
-                    ("roll_rate",),
-                    Status.PROBLEM,
-                    text,
-                    ev,
-                    confidence(bias / se, seconds),
-                    (Correction("roll_rate", offset=-bias, why=text),),
-                )
-            )
-        else:
-            out.append(
-                Finding(
-                    "roll_rate.bias",
-                    ("roll_rate",),
-                    Status.OK,
-                    text,
-                    ev,
-                    confidence(bias / se if se else 0, seconds),
-                )
-            )
+        t_stat = bias / se if se > 0 else 0.0
+        out.append(bias_finding("roll_rate", bias, t_stat, ROLL_BIAS_LIMIT, seconds, text, ev))
     lat = rels.get("lat")
     if lat is not None and lat.usable and lat.fit is not None:
         b, se = lat.fit.coef[1], lat.fit.se[1]
@@ -167,27 +146,6 @@ def biases(grid: Grid, rels: dict[str, Relation]) -> list[Finding]:
             f"{lat.fit.seconds:.0f} s; a road's cross slope reads the same)"
         )
         ev = lat.fit.evidence(("slope", "bias"))
-        if abs(b) > AY_BIAS_LIMIT and abs(b) > 4 * se:
-            out.append(
-                Finding(
-                    "ay_m.bias",
-                    ("ay_m",),
-                    Status.PROBLEM,
-                    text,
-                    ev,
-                    confidence(b / se, lat.fit.seconds),
-                    (Correction("ay_m", offset=-b, why=text),),
-                )
-            )
-        else:
-            out.append(
-                Finding(
-                    "ay_m.bias",
-                    ("ay_m",),
-                    Status.OK,
-                    text,
-                    ev,
-                    confidence(b / se if se else 0, lat.fit.seconds),
-                )
-            )
+        t_stat = b / se if se > 0 else 0.0
+        out.append(bias_finding("ay_m", b, t_stat, AY_BIAS_LIMIT, lat.fit.seconds, text, ev))
     return out

@@ -71,7 +71,7 @@ def plot_report(log: str | Path, config: GatewayConfig, out_dir: Path) -> list[P
     fig.suptitle(f"{Path(log).name}: the relations as mapped by {config.source}")
     fig.tight_layout()
     png = io.BytesIO()
-    fig.savefig(png, format="png", dpi=80)
+    fig.savefig(png, format="png", dpi=80)  # atomic: into memory
     plt.close(fig)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "commission.png"

@@ -1,6 +1,7 @@
 """The kinematic relations between inputs that hold on any drive, as fitted slopes.
 
-Each relation is a regression y = slope * x + intercept whose slope is 1 for a correct
+Each relation is a regression y = slope * x + intercept (`Relation.slope`: its reduced
+major axis) whose slope is 1 for a correct
 mapping and scales exactly with the inputs' mapping factors (all are linear): for factors
 k (mapped = k * true) it reads the product `powers` of them.
 
@@ -40,7 +41,7 @@ POWERS: dict[str, dict[str, int]] = {
     "long": {"v": 1, "ax_m": -1},
     "roll": {"roll_rate": 1, "ay_m": -1},
 }
-TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.7, "long": 0.25, "roll": 0.5}
+TOLERANCE = {"lat": 0.3, "yaw_rear": 0.3, "yaw_front": 0.7, "long": 0.25, "roll": 0.5}
 """|ln(slope)| under which a relation holds (its correct-mapping spread with a margin; the
 steered wheels' difference reads 0.6-1.0 of r * track on the simulated cars, their
 slip under a steering angle: it says left from right, not the scale)."""
@@ -130,8 +131,13 @@ class Relation:
 
     @property
     def slope(self) -> float:
-        """The fitted slope (NaN if none)."""
-        return self.fit.coef[0] if self.fit is not None else float("nan")
+        """The reduced-major-axis slope, the least-squares one over |correlation| (NaN if
+        none): both sides are measured, with noise and slip, which pulls least squares'
+        slope towards zero by the share of x's variance they make."""
+        f = self.fit
+        if f is None or f.corr == 0:
+            return float("nan")
+        return f.coef[0] / abs(f.corr)
 
 
 def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, Relation]:

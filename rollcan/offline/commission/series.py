@@ -39,7 +39,7 @@ class InputSeries:
 
 
 @dataclass
-class Drive:
+class DecodedDrive:
     """What a log held for a config: inputs, message arrivals (s), the decoder's counts."""
 
     series: dict[str, InputSeries]
@@ -56,7 +56,7 @@ class Drive:
         return self.t1 - self.t0
 
 
-def read_drive(log: str | Path, config: GatewayConfig) -> Drive:
+def read_drive(log: str | Path, config: GatewayConfig) -> DecodedDrive:
     """Decode `log` (any format rollcan replays) with `config`'s mapping; LogError if it
     cannot be read or holds no frame."""
     db = load_database(config.dbc)
@@ -98,7 +98,7 @@ def read_drive(log: str | Path, config: GatewayConfig) -> Drive:
             np.asarray(v_of[n], dtype=float)[order],
             np.asarray(ok_of[n], dtype=bool)[order],
         )
-    return Drive(
+    return DecodedDrive(
         series=series,
         arrivals={k: np.sort(np.asarray(v, dtype=float)) for k, v in arrivals.items()},
         counts=counts,

@@ -16,8 +16,15 @@ import math
 import numpy as np
 
 from rollcan.offline.commission import kinematics
-from rollcan.offline.commission.findings import Correction, Finding, Status, confidence
-from rollcan.offline.commission.fits import fit
+from rollcan.offline.commission.findings import (
+    T_MIN,
+    Correction,
+    Finding,
+    Status,
+    bias_finding,
+    confidence,
+)
+from rollcan.offline.commission.fits import EFFECTIVE, fit
 from rollcan.offline.commission.grid import STEP, WHEELS, Grid
 from rollcan.offline.commission.relations import MIN_CORR, MIN_SECONDS, moving, speed
 from rollcan.offline.commission.solve import UNIT_RATIOS
@@ -33,8 +40,6 @@ YAW_BIAS_LIMIT = math.radians(0.5)
 STANDSTILL = 0.05
 """m/s: every wheel below it is standstill."""
 MIN_STANDSTILL = 2.0
-T_MIN = 4.0
-"""An offset or bias is a finding only this many standard errors from zero."""
 
 
 def _scale_words(beta: float) -> tuple[float, str] | None:
@@ -50,8 +55,9 @@ def _scale_words(beta: float) -> tuple[float, str] | None:
     return None
 
 
-def standstill_bias(grid: Grid) -> tuple[float, float] | None:
-    """(mean yaw rate rad/s, seconds) over standstill, or None under MIN_STANDSTILL s."""
+def standstill_bias(grid: Grid) -> tuple[float, float, float] | None:
+    """(mean yaw rate rad/s, its standard error, seconds) over standstill, or None under
+    MIN_STANDSTILL s."""
     if "yaw_rate" not in grid.raw or not all(w in grid.raw for w in WHEELS):
         return None
     still = grid.both("yaw_rate", *WHEELS)
@@ -60,7 +66,9 @@ def standstill_bias(grid: Grid) -> tuple[float, float] | None:
     seconds = float(np.count_nonzero(still)) * STEP
     if seconds < MIN_STANDSTILL:
         return None
-    return float(np.mean(grid.raw["yaw_rate"][still])), seconds
+    r = grid.raw["yaw_rate"][still]
+    se = float(np.std(r)) / math.sqrt(max(r.size / EFFECTIVE, 1.0))
+    return float(np.mean(r)), se, seconds
 
 
 def steering(grid: Grid, vehicle: VehicleParams, per_ratio: bool) -> list[Finding]:
@@ -100,25 +108,14 @@ def steering(grid: Grid, vehicle: VehicleParams, per_ratio: bool) -> list[Findin
     conf = confidence((beta - 1) / se_beta if se_beta > 0 else 0, f.seconds)
     what_scale = "steering ratio" if per_ratio else "steering scale"
     words = _scale_words(beta)
-    corrections: list[Correction] = []
+    fix: tuple[float, str, str] | None = None  # (factor, why, confidence)
     if words is not None:
         factor, what = words
         why = (
             f"{what}: yaw rate = {beta:.4g} x the single-track model's from delta_f "
             f"(corr {f.corr:.3f}, {f.seconds:.0f} s)"
         )
-        corrections.append(Correction("delta_f", factor=factor, why=why))
-        out.append(
-            Finding(
-                "delta_f.scale",
-                ("delta_f",),
-                Status.PROBLEM,
-                f"delta_f: {why}",
-                ev,
-                "high",
-                tuple(corrections),
-            )
-        )
+        fix = (factor, why, "high")
     elif abs(beta - 1) > RATIO_TOLERANCE:
         ratio = (
             f" (steering ratio {vehicle.steering_ratio / beta:.3g}, not {vehicle.steering_ratio:g})"
@@ -129,16 +126,13 @@ def steering(grid: Grid, vehicle: VehicleParams, per_ratio: bool) -> list[Findin
             f"{what_scale} off: yaw rate = {beta:.4g} +- {se_beta:.2g} x the single-track "
             f"model's{ratio} (corr {f.corr:.3f}, {f.seconds:.0f} s)"
         )
-        corrections.append(Correction("delta_f", factor=beta, why=why))
+        fix = (beta, why, conf)
+    if fix is not None:
+        factor, why, sure = fix
+        fixes = (Correction("delta_f", factor=factor, why=why),)
         out.append(
             Finding(
-                "delta_f.scale",
-                ("delta_f",),
-                Status.PROBLEM,
-                f"delta_f: {why}",
-                ev,
-                conf,
-                tuple(corrections),
+                "delta_f.scale", ("delta_f",), Status.PROBLEM, f"delta_f: {why}", ev, sure, fixes
             )
         )
     else:
@@ -154,12 +148,17 @@ def steering(grid: Grid, vehicle: VehicleParams, per_ratio: bool) -> list[Findin
             )
         )
         beta = 1.0
-    out.append(_offset_finding(c, se_c, beta, f.seconds, ev, vehicle, per_ratio))
+    out.append(_offset_finding(c, se_c, f.seconds, ev, vehicle, per_ratio))
     return out + _bias_findings(grid, b, se_b, f.seconds, ev)
 
 
 def _offset_finding(
-    c: float, se: float, beta: float, seconds: float, ev, vehicle, per_ratio
+    c: float,
+    se: float,
+    seconds: float,
+    ev: dict[str, float],
+    vehicle: VehicleParams,
+    per_ratio: bool,
 ) -> Finding:
     deg = math.degrees(c)
     hw = f", {deg * vehicle.steering_ratio:.2f} deg at the handwheel" if per_ratio else ""
@@ -195,13 +194,18 @@ def _offset_finding(
 
 
 def _bias_findings(
-    grid: Grid, b: float | None, se: float | None, seconds: float = 0.0, ev: dict | None = None
+    grid: Grid,
+    b: float | None,
+    se: float | None,
+    seconds: float = 0.0,
+    ev: dict[str, float] | None = None,
 ) -> list[Finding]:
     still = standstill_bias(grid)
     if still is not None:
-        bias, seconds = still
-        where, t_stat = f"mean at standstill over {seconds:.0f} s", 100.0
-        ev = {"bias": bias, "seconds": seconds}
+        bias, se_still, seconds = still
+        t_stat = bias / se_still if se_still > 0 else math.inf
+        where = f"mean at standstill over {seconds:.0f} s"
+        ev = {"bias": bias, "bias_se": se_still, "seconds": seconds}
     elif b is not None and se is not None:
         bias, t_stat = b, b / se if se > 0 else 0.0
         where = f"single-track fit over {seconds:.0f} s, +- {math.degrees(se):.2g} deg/s"
@@ -215,20 +219,4 @@ def _bias_findings(
             )
         ]
     text = f"yaw_rate bias {math.degrees(bias):.3f} deg/s ({where})"
-    if abs(bias) > YAW_BIAS_LIMIT and abs(t_stat) > T_MIN:
-        return [
-            Finding(
-                "yaw_rate.bias",
-                ("yaw_rate",),
-                Status.PROBLEM,
-                text,
-                ev or {},
-                confidence(t_stat, seconds),
-                (Correction("yaw_rate", offset=-bias, why=text),),
-            )
-        ]
-    return [
-        Finding(
-            "yaw_rate.bias", ("yaw_rate",), Status.OK, text, ev or {}, confidence(t_stat, seconds)
-        )
-    ]
+    return [bias_finding("yaw_rate", bias, t_stat, YAW_BIAS_LIMIT, seconds, text, ev or {})]
