@@ -113,7 +113,7 @@ def _relation_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
     for name, rel in rels.items():
         involved = tuple(v for v in POWERS[name] if not v.startswith("swap"))
         f = rel.fit
-        ev = f.evidence(("ols_slope", "intercept")) if f is not None else {}
+        ev = f.evidence(("fit_slope", "fit_intercept")) if f is not None else {}
         ev["slope"] = rel.slope
         if not rel.usable:
             corr = f"correlation {f.corr:.2f} over {f.seconds:.0f} s" if f else "no data"
@@ -133,7 +133,7 @@ def _relation_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
                 f"relation.{name}",
                 involved,
                 Status.OK if sol.consistent or rel.holds else Status.PROBLEM,
-                f"{WHAT[name]}: slope {rel.slope:.4g} +- {f.se[0]:.2g}, corr "
+                f"{WHAT[name]}: slope {rel.slope:.4g} +- {rel.slope_se:.2g}, corr "
                 f"{f.corr:.3f}, {f.seconds:.0f} s ({100 * f.share:.0f} % of the drive)",
                 ev,
                 "high" if abs(f.corr) > 0.9 else "medium",

@@ -58,9 +58,9 @@ def plot_report(log: str | Path, config: GatewayConfig, out_dir: Path) -> list[P
             xs = np.linspace(float(np.min(x[sel])), float(np.max(x[sel])), 2)
             ax.plot(
                 xs,
-                rel.fit.coef[0] * xs + rel.fit.coef[1],
+                rel.line()[0] * xs + rel.line()[1],
                 "r-",
-                label=f"slope {rel.fit.coef[0]:.3g}, corr {rel.fit.corr:.3f}",
+                label=f"slope {rel.slope:.3g}, corr {rel.fit.corr:.3f}",
             )
             ax.legend(loc="upper left", fontsize=8)
         title = WHAT.get(name, "r against the single-track model's from delta_f")

@@ -1,14 +1,16 @@
 """The kinematic relations between inputs that hold on any drive, as fitted slopes.
 
-Each relation is a regression y = slope * x + intercept (`Relation.slope`: its reduced
-major axis) whose slope is 1 for a correct
+Each relation is a regression y = slope * x + intercept whose slope is 1 for a correct
 mapping and scales exactly with the inputs' mapping factors (all are linear): for factors
 k (mapped = k * true) it reads the product `powers` of them.
 
   lat       a_y,m  on  v_x r                          k_ay / (k_v k_r)
   yaw_rear  r      on  (v_rr - v_rl) / track          k_r / k_v   (x -1 if left/right swapped)
   yaw_front r      on  (v_fr - v_fl) / track          k_r / k_v   (the same, front axle)
-            (both over the half of the drive with the least |a_x,m|: `quiet`)
+            (both over the half of the drive with the least |a_x,m|: `quiet`; fitted as
+            the wheels' difference on r, whose slope's inverse is the relation's: the
+            side with the noise and the slip is the regressand, or least squares would
+            pull the slope towards zero)
   long      dv_x/dt on a_x,m, both high-passed        k_v / k_ax
   roll      p      on  the 1-DOF model's p from a_y,m k_p / k_ay
 
@@ -32,7 +34,7 @@ import numpy as np
 from rollcan.offline.commission import kinematics
 from rollcan.offline.commission.fits import Fit, fit
 from rollcan.offline.commission.grid import STEP, Grid, smooth
-from rollcan.vehicle import VehicleParams
+from rollcan.vehicle import DrivenAxle, VehicleParams
 
 POWERS: dict[str, dict[str, int]] = {
     "lat": {"ay_m": 1, "v": -1, "yaw_rate": -1},
@@ -41,10 +43,25 @@ POWERS: dict[str, dict[str, int]] = {
     "long": {"v": 1, "ax_m": -1},
     "roll": {"roll_rate": 1, "ay_m": -1},
 }
-TOLERANCE = {"lat": 0.3, "yaw_rear": 0.3, "yaw_front": 0.7, "long": 0.25, "roll": 0.5}
-"""|ln(slope)| under which a relation holds (its correct-mapping spread with a margin; the
-steered wheels' difference reads 0.6-1.0 of r * track on the simulated cars, their
-slip under a steering angle: it says left from right, not the scale)."""
+TOLERANCE = {"lat": 0.3, "yaw_rear": 0.25, "yaw_front": 0.25, "long": 0.25, "roll": 0.5}
+"""|ln(slope)| under which a relation holds (its correct-mapping spread with a margin):
+of the wheels' difference, the un-driven axle's (`DRIVEN_TOLERANCE` for the driven one)."""
+DRIVEN_TOLERANCE = 0.7
+"""The driven axle's wheels slip apart under their drive torque even while a_x,m is small
+(the simulated cars' read 0.9-1.35 of r * track): their difference says left from right,
+not the scale. An all-wheel-drive car's axles both get half of it."""
+
+
+def tolerance(name: str, vehicle: VehicleParams) -> float:
+    """Relation `name`'s tolerance for `vehicle` (see TOLERANCE)."""
+    driven = {DrivenAxle.FRONT: "yaw_front", DrivenAxle.REAR: "yaw_rear"}.get(vehicle.driven_axle)
+    if name == driven:
+        return DRIVEN_TOLERANCE
+    if vehicle.driven_axle is DrivenAxle.ALL and name in ("yaw_front", "yaw_rear"):
+        return DRIVEN_TOLERANCE / 2
+    return TOLERANCE[name]
+
+
 WHAT = {
     "lat": "a_y,m against v_x * r",
     "yaw_rear": "r against the rear wheels' speed difference / track",
@@ -116,6 +133,9 @@ class Relation:
 
     name: str
     fit: Fit | None
+    tolerance: float
+    inverse: bool = False
+    """The fit is x on y: the relation's slope is the inverse of the fit's."""
 
     @property
     def usable(self) -> bool:
@@ -124,20 +144,35 @@ class Relation:
         return f is not None and abs(f.corr) >= MIN_CORR and f.seconds >= MIN_SECONDS
 
     @property
+    def slope_se(self) -> float:
+        """The slope's standard error (of the inverse: se / fit slope^2)."""
+        f = self.fit
+        if f is None or f.coef[0] == 0:
+            return float("nan")
+        return f.se[0] / f.coef[0] ** 2 if self.inverse else f.se[0]
+
+    def line(self) -> tuple[float, float]:
+        """(slope, intercept) of y on x as the module docstring writes the relation."""
+        f = self.fit
+        if f is None:
+            return float("nan"), float("nan")
+        if self.inverse:
+            return self.slope, -f.coef[1] / f.coef[0] if f.coef[0] else float("nan")
+        return f.coef[0], f.coef[1]
+
+    @property
     def holds(self) -> bool:
         """The slope is positive and within its tolerance of 1."""
         s = self.slope
-        return s > 0 and abs(float(np.log(s))) <= TOLERANCE[self.name]
+        return s > 0 and abs(float(np.log(s))) <= self.tolerance
 
     @property
     def slope(self) -> float:
-        """The reduced-major-axis slope, the least-squares one over |correlation| (NaN if
-        none): both sides are measured, with noise and slip, which pulls least squares'
-        slope towards zero by the share of x's variance they make."""
+        """The relation's slope: the fit's, or its inverse (`inverse`); NaN if none."""
         f = self.fit
-        if f is None or f.corr == 0:
+        if f is None or (self.inverse and f.coef[0] == 0):
             return float("nan")
-        return f.coef[0] / abs(f.corr)
+        return 1.0 / f.coef[0] if self.inverse else f.coef[0]
 
 
 def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, Relation]:
@@ -147,9 +182,10 @@ def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, R
     mov = moving(grid, v, physical)
     out: dict[str, Relation] = {}
 
-    def put(name: str, needs: tuple[str, ...], y, xs, mask) -> None:
+    def put(name: str, needs: tuple[str, ...], y, xs, mask, inverse: bool = False) -> None:
         if all(n in s for n in needs):
-            out[name] = Relation(name, fit(y, xs, mask & grid.both(*needs), grid.n))
+            found = fit(y, xs, mask & grid.both(*needs), grid.n)
+            out[name] = Relation(name, found, tolerance(name, vehicle), inverse)
 
     wheels = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
     have_wheels = all(w in s for w in wheels)
@@ -159,10 +195,9 @@ def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, R
         rear = (s["wheel_rr"] - s["wheel_rl"]) / track
         front = (s["wheel_fr"] - s["wheel_fl"]) / track
         calm = mov & quiet(s.get("ax_m"), mov)
-        put("yaw_rear", ("yaw_rate", "wheel_rl", "wheel_rr"), s.get("yaw_rate"), [rear, one], calm)
-        put(
-            "yaw_front", ("yaw_rate", "wheel_fl", "wheel_fr"), s.get("yaw_rate"), [front, one], calm
-        )
+        r = s.get("yaw_rate", one)
+        put("yaw_rear", ("yaw_rate", "wheel_rl", "wheel_rr"), rear, [r, one], calm, True)
+        put("yaw_front", ("yaw_rate", "wheel_fl", "wheel_fr"), front, [r, one], calm, True)
         if "ax_m" in s:
             dv = np.gradient(v, STEP)
             put("long", ("ax_m",), dv, [s["ax_m"], one], mov)

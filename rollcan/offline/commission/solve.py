@@ -14,7 +14,7 @@ import itertools
 import math
 from dataclasses import dataclass
 
-from rollcan.offline.commission.relations import POWERS, TOLERANCE, Relation
+from rollcan.offline.commission.relations import POWERS, Relation
 
 UNIT_RATIOS = {
     "km/h for m/s": 3.6,
@@ -64,7 +64,7 @@ def _holds(rel: Relation, factors: dict[str, float]) -> bool:
     for var, power in POWERS[rel.name].items():
         expected *= factors.get(var, 1.0) ** power
     ratio = rel.slope / expected
-    return ratio > 0 and abs(math.log(ratio)) <= TOLERANCE[rel.name]
+    return ratio > 0 and abs(math.log(ratio)) <= rel.tolerance
 
 
 def solve(rels: dict[str, Relation], present: set[str]) -> Solution:
