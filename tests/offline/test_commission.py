@@ -189,7 +189,11 @@ def _problems(report: Report) -> list[str]:
     return [f"{f.check}: {f.message}" for f in report.problems]
 
 
-def check_case(case: Case, log: Path, config: Path, out: Path) -> Report:
+SE_OF = {"delta_f.offset": "offset_se", "yaw_rate.bias": "bias_se"}
+"""The evidence key of the standard error of an offset finding's estimate."""
+
+
+def check_case(case: Case, log: Path, config: Path, out: Path, vehicle: int) -> Report:
     """Commission `config` on `log`: the case's finding with its evidence and correction;
     then the written fix commissioned again: no problem."""
     report = commission(log, load_config(config))
@@ -202,10 +206,18 @@ def check_case(case: Case, log: Path, config: Path, out: Path) -> Report:
     assert all(".rejected." in f.check for f in others), _problems(report)
     for name, factor in (case.factor or {}).items():
         got = report.corrections[name].factor
-        assert got == pytest.approx(factor, rel=0.06), (name, got, finding.message)
+        if case.name == "ratio-20pct":  # against the model's own gain on the correct config
+            correct = commission(log, load_config(wrong_config("correct", vehicle, out.parent)))
+            factor *= next(f for f in correct.findings if f.check == "delta_f.scale").evidence[
+                "beta"
+            ]
+            assert got == pytest.approx(factor, rel=0.02), (name, got, finding.message)
+        else:  # a sign or unit error: exactly
+            assert got == pytest.approx(factor, rel=1e-9), (name, got, finding.message)
     for name, offset in (case.offset or {}).items():
         got = report.corrections[name].offset
-        assert got == pytest.approx(offset, rel=0.15), (name, got, finding.message)
+        se = finding.evidence[SE_OF[case.check]]
+        assert abs(got - offset) < 4 * se, (name, got, offset, se, finding.message)
     assert report.renames == (case.renames or {})
     changed = set(case.factor or {}) | set(case.offset or {})
     assert set(report.corrections) == changed
@@ -249,6 +261,7 @@ def test_a_wrong_config_is_found_and_fixed(
         drive_log(vehicle, drive),
         wrong_config(case, vehicle, tmp_path),
         tmp_path / "fixed.toml",
+        vehicle,
     )
 
 
@@ -263,7 +276,7 @@ def test_every_case_on_every_vehicle_and_drive(
     for name, case in CASES.items():
         folder = tmp_path / name
         folder.mkdir()
-        check_case(case, log, wrong_config(name, vehicle, folder), folder / "fixed.toml")
+        check_case(case, log, wrong_config(name, vehicle, folder), folder / "fixed.toml", vehicle)
 
 
 def test_the_fix_changes_only_its_keys_and_keeps_the_rest(tmp_path: Path) -> None:
@@ -392,3 +405,41 @@ def test_json_and_plot(
     assert finding["evidence"]["relations"]["roll"]["slope"] < 0
     assert out["corrections"]["roll_rate"]["factor"] == -1.0
     assert (tmp_path / "plots" / "commission.png").stat().st_size > 1000
+
+
+ORDINARY = (
+    "linear",
+    "linear-multisine",
+    "dlc",
+    "fishhook",
+    "j-turn",
+    "sine-dwell",
+    "straight",
+    "cross-slope",
+    "grade",
+    "mountain-road",
+)
+"""The scenarios a correct config is run on (the default vehicle, full length)."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ORDINARY)
+def test_a_correct_config_has_no_finding_on_any_scenario(
+    scenario: str, scenario_files: Callable[..., object], tmp_path: Path
+) -> None:
+    log = scenario_files(scenario).log  # type: ignore[attr-defined]
+    report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
+    assert report.consistent, _problems(report)
+
+
+@pytest.mark.slow
+def test_a_banked_curve_fails_the_lateral_relation_and_nothing_is_guessed(
+    scenario_files: Callable[..., object], tmp_path: Path
+) -> None:
+    """A 7 deg banked curve is no ordinary drive: gravity along the bank takes a third of
+    a_y,m; the relation says so and no input is changed."""
+    log = scenario_files("banked-curve").log  # type: ignore[attr-defined]
+    report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
+    assert {f.check for f in report.problems} == {"relations", "relation.lat"}
+    assert "banked road" in next(f.message for f in report.problems if f.check == "relations")
+    assert not report.corrections and not report.renames
