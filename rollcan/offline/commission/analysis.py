@@ -2,9 +2,9 @@
 vehicle's kinematics, in an order where each stage rests on what the ones before fixed:
 
 1. each wheel against the other three (rollcan.offline.commission.wheels);
-2. the relations between lateral and longitudinal acceleration, yaw rate, wheel speeds
+2. front against rear wheels (the driven axle's slip, a_x,m's sign from the wheels);
+3. the relations between lateral and longitudinal acceleration, yaw rate, wheel speeds
    and roll rate (relations, solved for sign and unit errors by solve);
-3. front against rear wheels (the driven axle's slip);
 4. steering and yaw-rate bias against the single-track model (steering);
 5. the roll gyro's and lateral accelerometer's biases, and every input's supply (health).
 
@@ -14,6 +14,7 @@ fitted once more on the corrected drive (`after`), which is what the fixed confi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -226,6 +227,14 @@ def commission(log: str | Path, config: GatewayConfig) -> Report:
     for f in found:
         state.apply(f.corrections)
 
+    # Front and rear first: the wheels' yaw relations hold each axle to its own tolerance.
+    # It needs only a_x,m's sign, which the wheels' speed change gives whatever its unit.
+    long = relations(state.grid, vehicle, physical=False).get("long")
+    ax_sign = math.copysign(1.0, long.slope) if long is not None and long.usable else None
+    fr = wheels.front_rear(state.grid, vehicle, ax_sign)
+    findings.append(fr)
+    state.apply(fr.corrections)
+
     rels = relations(state.grid, vehicle, physical=False)
     present = set(state.grid.raw) | ({"v"} if all(w in state.grid.raw for w in WHEELS) else set())
     if {"wheel_rl", "wheel_rr"} <= present:
@@ -237,11 +246,6 @@ def commission(log: str | Path, config: GatewayConfig) -> Report:
     findings += found
     for f in found:
         state.apply(f.corrections)
-
-    long = relations(state.grid, vehicle, physical=True).get("long")
-    fr = wheels.front_rear(state.grid, vehicle, long is not None and long.usable and long.holds)
-    findings.append(fr)
-    state.apply(fr.corrections)
 
     per_ratio = any(m.name == "delta_f" for m in config.inputs) and _per_ratio(config)
     found = steering.steering(state.grid, vehicle, per_ratio)

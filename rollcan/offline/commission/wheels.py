@@ -108,10 +108,10 @@ def each_wheel(grid: Grid) -> list[Finding]:
     return out
 
 
-def front_rear(grid: Grid, vehicle: VehicleParams, ax_verified: bool) -> Finding:
+def front_rear(grid: Grid, vehicle: VehicleParams, ax_sign: float | None) -> Finding:
     """The driven axle's traction slip against a_x,m (see the module docstring);
-    `ax_verified`: a_x,m's sign and scale held against the wheels (else traction cannot
-    be told from braking)."""
+    `ax_sign`: a_x,m's sign as the wheels' speed change says (None: it does not, and
+    traction cannot be told from braking)."""
     names = (*WHEELS, "ax_m")
     if not all(n in grid.smooth for n in names):
         return Finding(
@@ -127,7 +127,7 @@ def front_rear(grid: Grid, vehicle: VehicleParams, ax_verified: bool) -> Finding
             Status.NO_EXCITATION,
             "front/rear: an all-wheel-drive car's axles slip alike: cannot tell",
         )
-    if not ax_verified:
+    if ax_sign is None:
         return Finding(
             "wheels.front_rear",
             WHEELS,
@@ -136,14 +136,15 @@ def front_rear(grid: Grid, vehicle: VehicleParams, ax_verified: bool) -> Finding
             "traction from braking",
         )
     s = grid.smooth
+    ax = ax_sign * s["ax_m"]
     v = speed(grid)
     front = (s["wheel_fl"] + s["wheel_fr"]) / 2
     rear = (s["wheel_rl"] + s["wheel_rr"]) / 2
     driven, other = (front, rear) if vehicle.driven_axle is DrivenAxle.FRONT else (rear, front)
     with np.errstate(invalid="ignore", divide="ignore"):
         y = (driven - other) / v
-        mask = moving(grid, v, True) & (s["ax_m"] > TRACTION) & grid.both(*names)
-    f = fit(y, [s["ax_m"], np.ones(grid.n)], mask, grid.n)
+        mask = moving(grid, v, False) & (ax > TRACTION) & grid.both(*names)
+    f = fit(y, [ax, np.ones(grid.n)], mask, grid.n)
     if f is None or f.seconds < MIN_SECONDS:
         return Finding(
             "wheels.front_rear",
