@@ -1,11 +1,12 @@
 """Which inputs' mappings explain the relations that fail: the fewest changes that do.
 
 Each input's mapping factor k (mapped = k * true) is taken from a sign and one of the
-unit ratios a mapping can get wrong (`UNIT_RATIOS`: km/h for m/s, deg for rad, g for
-m/s^2, mph for m/s); a wheel pair's left/right swap is a sign. Every combination of up to
-`MAX_CHANGES` changed factors is tried; the relations that the drive can judge must all
-hold with it. The combination with the fewest changes wins if it is the only one with
-that few; otherwise the drive cannot tell which input is wrong, and nothing is guessed.
+unit ratios a mapping of its quantity can get wrong (`UNITS_OF`: km/h or mph for m/s,
+deg for rad, g for m/s^2, and the other way round); a wheel pair's left/right swap is a
+sign. Every combination of up to `MAX_CHANGES` changed factors is tried; the relations
+that the drive can judge must all hold with it. The combination with the fewest changes
+wins if it is the only one with that few; otherwise the drive cannot tell which input is
+wrong, and nothing is guessed.
 """
 
 from __future__ import annotations
@@ -23,6 +24,14 @@ UNIT_RATIOS = {
     "mph for m/s": 1.0 / 0.44704,
 }
 """Name -> mapped / true of a mapping that took the first unit for the second."""
+UNITS_OF = {
+    "v": ("km/h for m/s", "mph for m/s"),
+    "yaw_rate": ("deg for rad",),
+    "roll_rate": ("deg for rad",),
+    "ay_m": ("g for m/s^2",),
+    "ax_m": ("g for m/s^2",),
+}
+"""The unit errors each variable can have: its own quantity's units."""
 MAX_CHANGES = 2
 SCALED = ("ay_m", "v", "yaw_rate", "ax_m", "roll_rate")
 SWAPS = ("swap_rear", "swap_front")
@@ -37,14 +46,16 @@ def _candidates(var: str) -> list[tuple[float, str]]:
     for sign in signs:
         if sign < 0:
             out.append((-1.0, "sign flipped"))
-        for name, ratio in UNIT_RATIOS.items():
-            for k, what in ((ratio, name), (1.0 / ratio, _inverse(name))):
+        for name in UNITS_OF[var]:
+            ratio = UNIT_RATIOS[name]
+            for k, what in ((ratio, name), (1.0 / ratio, inverse_name(name))):
                 desc = what if sign > 0 else f"sign flipped and {what}"
                 out.append((sign * k, desc))
     return out
 
 
-def _inverse(name: str) -> str:
+def inverse_name(name: str) -> str:
+    """'km/h for m/s' -> 'm/s for km/h'."""
     a, b = name.split(" for ")
     return f"{b} for {a}"
 

@@ -27,7 +27,7 @@ from rollcan.offline.commission.findings import (
 from rollcan.offline.commission.fits import EFFECTIVE, fit
 from rollcan.offline.commission.grid import STEP, WHEELS, Grid
 from rollcan.offline.commission.relations import MIN_CORR, MIN_SECONDS, moving, speed
-from rollcan.offline.commission.solve import UNIT_RATIOS
+from rollcan.offline.commission.solve import UNIT_RATIOS, inverse_name
 from rollcan.vehicle import VehicleParams
 
 RATIO_TOLERANCE = 0.10
@@ -46,10 +46,11 @@ def _scale_words(beta: float) -> tuple[float, str] | None:
     """(exact factor, description) if beta is a sign or unit error, else None."""
     mag = abs(beta)
     sign = "sign flipped" if beta < 0 else ""
-    for name, k in UNIT_RATIOS.items():
-        for value, what in ((1.0 / k, name), (k, " for ".join(reversed(name.split(" for "))))):
-            if abs(math.log(mag / value)) < 0.3:
-                return math.copysign(value, beta), f"{sign} and {what}" if sign else what
+    name = "deg for rad"  # an angle's one unit error
+    k = UNIT_RATIOS[name]
+    for value, what in ((1.0 / k, name), (k, inverse_name(name))):
+        if abs(math.log(mag / value)) < 0.3:
+            return math.copysign(value, beta), f"{sign} and {what}" if sign else what
     if beta < 0 and abs(mag - 1) <= RATIO_TOLERANCE:
         return -1.0, sign
     return None

@@ -18,7 +18,7 @@ from rollcan.offline.commission.findings import Correction, Finding, Status, con
 from rollcan.offline.commission.fits import fit
 from rollcan.offline.commission.grid import WHEELS, Grid
 from rollcan.offline.commission.relations import moving, speed
-from rollcan.offline.commission.solve import UNIT_RATIOS, _inverse
+from rollcan.offline.commission.solve import UNIT_RATIOS, UNITS_OF, inverse_name
 from rollcan.vehicle import DrivenAxle, VehicleParams
 
 SCALE_TOLERANCE = 0.03
@@ -31,8 +31,9 @@ def _describe_ratio(ratio: float) -> tuple[float, str]:
     """(mapped / true, exact where it is a sign or unit error; description) of a wheel
     `ratio` times the others."""
     sign = math.copysign(1.0, ratio)
-    for name, k in UNIT_RATIOS.items():
-        for value, what in ((k, name), (1.0 / k, _inverse(name))):
+    for name in UNITS_OF["v"]:
+        k = UNIT_RATIOS[name]
+        for value, what in ((k, name), (1.0 / k, inverse_name(name))):
             if abs(math.log(abs(ratio) / value)) < 0.1:
                 return sign * value, what if ratio > 0 else f"sign flipped and {what}"
     if ratio < 0 and abs(math.log(-ratio)) < SCALE_TOLERANCE:
