@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -65,17 +66,24 @@ T_MIN = 4.0
 """An offset or bias is a finding only this many standard errors from zero."""
 
 
+def margin(estimate: float, se: float, limit: float) -> float:
+    """How many standard errors `estimate` is inside `limit` (the t-statistic of a check
+    that passed: a confidence in the pass, not in a deviation)."""
+    return (limit - abs(estimate)) / se if se > 0 else math.inf
+
+
 def bias_finding(
     name: str,
     bias: float,
-    t_stat: float,
+    se: float,
     limit: float,
     seconds: float,
     text: str,
     evidence: dict[str, Any],
 ) -> Finding:
-    """Input `name`'s bias (SI, `t_stat` standard errors from zero): a problem beyond
-    `limit` and T_MIN standard errors, corrected by the offset -bias."""
+    """Input `name`'s bias (SI) with its standard error `se`: a problem beyond `limit` and
+    T_MIN standard errors, corrected by the offset -bias."""
+    t_stat = bias / se if se > 0 else math.inf
     problem = abs(bias) > limit and abs(t_stat) > T_MIN
     return Finding(
         f"{name}.bias",
@@ -83,6 +91,6 @@ def bias_finding(
         Status.PROBLEM if problem else Status.OK,
         text,
         evidence,
-        confidence(t_stat, seconds),
+        confidence(t_stat if problem else margin(bias, se, limit), seconds),
         (Correction(name, offset=-bias, why=text),) if problem else (),
     )

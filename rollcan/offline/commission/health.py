@@ -136,8 +136,7 @@ def biases(grid: Grid, rels: dict[str, Relation]) -> list[Finding]:
             f"(its mean over {seconds:.0f} s)"
         )
         ev = {"bias": bias, "bias_se": se, "seconds": seconds}
-        t_stat = bias / se if se > 0 else 0.0
-        out.append(bias_finding("roll_rate", bias, t_stat, ROLL_BIAS_LIMIT, seconds, text, ev))
+        out.append(bias_finding("roll_rate", bias, se, ROLL_BIAS_LIMIT, seconds, text, ev))
     lat = rels.get("lat")
     if lat is not None and lat.usable and lat.fit is not None:
         b, se = lat.fit.coef[1], lat.fit.se[1]
@@ -146,6 +145,5 @@ def biases(grid: Grid, rels: dict[str, Relation]) -> list[Finding]:
             f"{lat.fit.seconds:.0f} s; a road's cross slope reads the same)"
         )
         ev = lat.fit.evidence(("slope", "bias"))
-        t_stat = b / se if se > 0 else 0.0
-        out.append(bias_finding("ay_m", b, t_stat, AY_BIAS_LIMIT, lat.fit.seconds, text, ev))
+        out.append(bias_finding("ay_m", b, se, AY_BIAS_LIMIT, lat.fit.seconds, text, ev))
     return out

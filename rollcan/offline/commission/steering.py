@@ -23,6 +23,7 @@ from rollcan.offline.commission.findings import (
     Status,
     bias_finding,
     confidence,
+    margin,
 )
 from rollcan.offline.commission.fits import EFFECTIVE, fit
 from rollcan.offline.commission.grid import STEP, WHEELS, Grid
@@ -106,7 +107,8 @@ def steering(grid: Grid, vehicle: VehicleParams, per_ratio: bool) -> list[Findin
     beta, c, b = f.coef
     se_beta, se_c, se_b = f.se
     ev = f.evidence(("beta", "offset", "bias"))
-    conf = confidence((beta - 1) / se_beta if se_beta > 0 else 0, f.seconds)
+    deviation = (beta - 1) / se_beta if se_beta > 0 else 0.0
+    conf = confidence(deviation, f.seconds)
     what_scale = "steering ratio" if per_ratio else "steering scale"
     words = _scale_words(beta)
     fix: tuple[float, str, str] | None = None  # (factor, why, confidence)
@@ -145,7 +147,7 @@ def steering(grid: Grid, vehicle: VehicleParams, per_ratio: bool) -> list[Findin
                 f"delta_f: yaw rate = {beta:.3f} +- {se_beta:.2g} x the single-track "
                 f"model's (corr {f.corr:.3f}, {f.seconds:.0f} s)",
                 ev,
-                conf,
+                confidence(margin(beta - 1, se_beta, RATIO_TOLERANCE), f.seconds),
             )
         )
         beta = 1.0
@@ -190,7 +192,7 @@ def _offset_finding(
         Status.OK,
         f"delta_f offset: {text}",
         ev,
-        confidence(c / se if se > 0 else 0, seconds),
+        confidence(margin(c, se, OFFSET_LIMIT), seconds),
     )
 
 
@@ -203,12 +205,11 @@ def _bias_findings(
 ) -> list[Finding]:
     still = standstill_bias(grid)
     if still is not None:
-        bias, se_still, seconds = still
-        t_stat = bias / se_still if se_still > 0 else math.inf
+        bias, se_bias, seconds = still
         where = f"mean at standstill over {seconds:.0f} s"
-        ev = {"bias": bias, "bias_se": se_still, "seconds": seconds}
+        ev = {"bias": bias, "bias_se": se_bias, "seconds": seconds}
     elif b is not None and se is not None:
-        bias, t_stat = b, b / se if se > 0 else 0.0
+        bias, se_bias = b, se
         where = f"single-track fit over {seconds:.0f} s, +- {math.degrees(se):.2g} deg/s"
     else:
         return [
@@ -220,4 +221,4 @@ def _bias_findings(
             )
         ]
     text = f"yaw_rate bias {math.degrees(bias):.3f} deg/s ({where})"
-    return [bias_finding("yaw_rate", bias, t_stat, YAW_BIAS_LIMIT, seconds, text, ev or {})]
+    return [bias_finding("yaw_rate", bias, se_bias, YAW_BIAS_LIMIT, seconds, text, ev or {})]
