@@ -14,7 +14,8 @@ class Status(StrEnum):
     OK = "ok"
     PROBLEM = "problem"
     NO_EXCITATION = "not enough excitation"
-    MISSING = "not mapped"
+    MISSING = "no data"
+    """An input the check needs is not mapped, or has no usable value in the drive."""
 
 
 @dataclass(frozen=True)

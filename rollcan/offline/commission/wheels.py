@@ -50,7 +50,7 @@ def each_wheel(grid: Grid) -> list[Finding]:
                 "wheels.each",
                 tuple(missing),
                 Status.MISSING,
-                "wheel speeds not mapped: " + ", ".join(missing),
+                "wheel speeds not mapped or without a usable value: " + ", ".join(missing),
             )
         ]
     cols = np.vstack([grid.smooth[w] for w in WHEELS])
