@@ -7,6 +7,7 @@ and counts the rest as the gateway would), the very code the daemon runs
 (docs/design.md, "One path for live and replay"), on the log's time by the replay time rule
 (rollcan.gateway.log_time, docs/replay.md). Writes, into DIR:
 - estimates.csv: one row per loop step (ESTIMATE_COLUMNS; SI units, ISO 8855 axes);
+  or the same as estimates.parquet or estimates.mcap (`replay`'s `estimates`);
 - output.<format of the input>: the frames rollcan would have sent, stamped at their step;
 - summary.json: frames read, decoded, ignored and rejected by reason, steps, the
   intervals during which each input was faulty, each warning level change with its time,
@@ -46,6 +47,7 @@ from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.gateway.step import Gateway, StepResult, run_frames
 from rollcan.offline.columnar import run_blocks
+from rollcan.offline.estimates_mcap import McapEstimates
 from rollcan.offline.estimates_parquet import ParquetEstimates
 from rollcan.offline.frame_blocks import FrameBlock
 from rollcan.offline.log_span import last_stamp
@@ -143,7 +145,7 @@ class ReplaySummary:
     output_log: str = ""
     """The output log's name as written (.gz and all), beside summary.json."""
     estimates_file: str = ""
-    """estimates.csv or estimates.parquet, beside summary.json."""
+    """estimates.csv, estimates.parquet or estimates.mcap, beside summary.json."""
     """What was read of the file and what was lost (rollcan.offline.logfile.LogFile)."""
 
     @property
@@ -376,7 +378,7 @@ def replay(
     channel: str | None = None,
     state_file: str | Path | None = None,
     columnar: bool | None = None,
-    estimates: Literal["csv", "parquet"] = "csv",
+    estimates: Literal["csv", "parquet", "mcap"] = "csv",
     output_format: str | None = None,
 ) -> ReplaySummary:
     """Replay `log` (rollcan.offline.logfile.FORMATS, .gz too) into `out_dir`.
@@ -388,7 +390,9 @@ def replay(
     `columnar`: the frames in numpy blocks (rollcan.offline.columnar: the same steps, the
     same files) or one by one through run_frames; None: columnar unless `channel`.
     `estimates`: estimates.csv, or estimates.parquet (rollcan.offline.estimates_parquet:
-    the same values, no decimal text; needs pyarrow).
+    the same values, no decimal text; needs pyarrow), or estimates.mcap
+    (rollcan.offline.estimates_mcap: the same values, the inputs, the warning and the
+    faults, for Foxglove and PlotJuggler; needs mcap).
     `output_format`: the output log's (OUTPUT_FORMATS; default the input's). Its frames are
     rollcan's as sent (Tx) on the input's channel (`channel` if given, else the channel of
     the log's mapped frames).
@@ -504,15 +508,22 @@ class _CsvEstimates:
         self.file.close()
 
 
+_Rows = _CsvEstimates | ParquetEstimates | McapEstimates
+ESTIMATE_FORMATS = ("csv", "parquet", "mcap")
+"""What `--estimates` may be: estimates.csv, estimates.parquet, estimates.mcap."""
+
+
 @contextlib.contextmanager
-def _estimates(path: Path, kind: str) -> Iterator[_CsvEstimates | ParquetEstimates]:
+def _estimates(path: Path, kind: str) -> Iterator[_Rows]:
     """The estimates writer of `kind` on `path`."""
     if kind == "csv":
-        rows: _CsvEstimates | ParquetEstimates = _CsvEstimates(path)
+        rows: _Rows = _CsvEstimates(path)
     elif kind == "parquet":
         rows = ParquetEstimates(path, ESTIMATE_COLUMNS, _state_values)
+    elif kind == "mcap":
+        rows = McapEstimates(path, ESTIMATE_COLUMNS, _state_values)
     else:
-        raise ValueError(f"estimates: {kind!r}; csv or parquet")
+        raise ValueError(f"estimates: {kind!r}; one of {ESTIMATE_FORMATS}")
     try:
         yield rows
     finally:
@@ -526,7 +537,7 @@ class _Outputs:
         self,
         summary: ReplaySummary,
         writer: can.Listener,
-        rows: _CsvEstimates | ParquetEstimates,
+        rows: _Rows,
         bar: Progress,
         on_step: Callable[[StepResult], None] | None,
         reader: LogFile,

@@ -1,0 +1,254 @@
+"""estimates.mcap: replay's steps as MCAP, for Foxglove and PlotJuggler (drag and drop).
+
+One message per step on each of four channels, JSON messages (message encoding "json")
+described by JSON Schemas (schema encoding "jsonschema"), flat fields, every message
+stamped (log_time = publish_time) with its step's time in ns on the log's time base (the
+`t` of estimates.csv; a step before the epoch of the log's clock is stamped 0):
+
+- /rollcan/estimates: estimates.csv's row (rollcan.offline.replay.ESTIMATE_COLUMNS), each
+  float the one the CSV's text stands for (both are Python's repr of it);
+- /rollcan/inputs: the decoded inputs the step used (rollcan.estimation.signals.Inputs: SI
+  units, ISO 8855), `dt` (s) and `valid` (the Input bits);
+- /rollcan/warning: the warning level (0-3) and its name, wheel_lift (0/1) and
+  time_to_rollover (s);
+- /rollcan/faults: the faulty inputs' bits, 0/1 per input by name, and bus_fault (0/1).
+
+JSON has no NaN or infinity: a value that is not finite is left out of its message (the
+schema does not require it), and `read_columns` gives NaN for it. Needs mcap (the
+`viewers` extra).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import operator
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+import rollcan
+from rollcan.estimation.signals import Estimator, Input, Inputs, States, WarningLevel
+from rollcan.gateway.step import StepResult
+
+EXTRA = "pip install 'rollcan[viewers]'"
+ESTIMATES, INPUTS, WARNING, FAULTS = (
+    "/rollcan/estimates",
+    "/rollcan/inputs",
+    "/rollcan/warning",
+    "/rollcan/faults",
+)
+"""The channels' topics."""
+
+_INPUT_FIELDS = tuple(f.name for f in dataclasses.fields(Inputs) if f.name != "valid")
+"""The Inputs floats, in their dataclass order."""
+_INPUT_NAMES = tuple((int(flag), (flag.name or "").lower()) for flag in Input)
+_SOURCE_NAMES = [e.name for e in Estimator]
+
+
+def _mcap() -> Any:
+    """The mcap package, or ValueError naming the extra."""
+    try:
+        import mcap.reader
+        import mcap.writer
+    except ImportError:
+        raise ValueError(f"estimates.mcap needs the mcap package: {EXTRA}") from None
+    return mcap
+
+
+def _schema(title: str, fields: dict[str, dict[str, Any]], optional: Iterable[str]) -> bytes:
+    """A JSON Schema (draft 2020-12) of a flat object of `fields`; all required but
+    `optional` (the floats, which may be left out when not finite)."""
+    left_out = set(optional)
+    return json.dumps(
+        {
+            "$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": title,
+            "type": "object",
+            "properties": fields,
+            "required": [name for name in fields if name not in left_out],
+            "additionalProperties": False,
+        }
+    ).encode()
+
+
+def _number(description: str) -> dict[str, Any]:
+    return {"type": "number", "description": description}
+
+
+def _integer(description: str, lo: int, hi: int) -> dict[str, Any]:
+    return {"type": "integer", "minimum": lo, "maximum": hi, "description": description}
+
+
+_T = _number("step time, s of log time")
+_BIT = (0, 1)
+
+
+def estimates_schema(columns: tuple[str, ...]) -> bytes:
+    """/rollcan/estimates: `columns` (t, the floats, then warning_level, wheel_lift,
+    phi_source, vy_source, faults, as estimates.csv's)."""
+    floats = columns[1:-5]
+    level, lift, phi_source, vy_source, faults = columns[-5:]
+    fields: dict[str, dict[str, Any]] = {columns[0]: _T}
+    fields |= {name: _number("SI units, ISO 8855 (estimates.csv)") for name in floats}
+    fields[level] = _integer("warning level: 0 NONE, 1 CAUTION, 2 WARNING, 3 CRITICAL", 0, 3)
+    fields[lift] = _integer("1: the inner wheels estimated off the ground", *_BIT)
+    for name in (phi_source, vy_source):
+        fields[name] = {"type": "string", "enum": _SOURCE_NAMES, "description": "estimator"}
+    fields[faults] = _integer("faulty inputs' bits", 0, int(sum(Input)))
+    return _schema("rollcan.Estimates", fields, floats)
+
+
+def inputs_schema() -> bytes:
+    """/rollcan/inputs: t, dt, the Inputs floats and the valid bits."""
+    fields = {"t": _T, "dt": _number("s since the step before")}
+    fields |= {name: _number("SI units, ISO 8855 (Inputs)") for name in _INPUT_FIELDS}
+    fields["valid"] = _integer("inputs marked valid (Input bits)", 0, int(sum(Input)))
+    return _schema("rollcan.Inputs", fields, ("dt", *_INPUT_FIELDS))
+
+
+def warning_schema() -> bytes:
+    """/rollcan/warning: t, level, level_name, wheel_lift, time_to_rollover."""
+    fields = {
+        "t": _T,
+        "level": _integer("0 NONE, 1 CAUTION, 2 WARNING, 3 CRITICAL", 0, 3),
+        "level_name": {"type": "string", "enum": [w.name for w in WarningLevel]},
+        "wheel_lift": _integer("1: the inner wheels estimated off the ground", *_BIT),
+        "time_to_rollover": _number("s (left out while infinite)"),
+    }
+    return _schema("rollcan.Warning", fields, ("time_to_rollover",))
+
+
+def faults_schema() -> bytes:
+    """/rollcan/faults: t, the fault bits, 0/1 per input, bus_fault."""
+    fields = {"t": _T, "faults": _integer("faulty inputs' bits", 0, int(sum(Input)))}
+    fields |= {name: _integer("1: faulty this step", *_BIT) for _bit, name in _INPUT_NAMES}
+    fields["bus_fault"] = _integer("1: FaultBus set in this step's frames", *_BIT)
+    return _schema("rollcan.Faults", fields, ())
+
+
+def _floats(keys: tuple[str, ...], values: Iterable[float]) -> str:
+    """'"k":v,...' for finite values (repr: JSON's number for every finite float, the
+    same text estimates.csv holds); a value that is not finite is left out."""
+    texts = list(map(repr, map(float, values)))
+    if any("n" in text for text in texts):  # 'nan', 'inf': no JSON number
+        pairs = [(k, v) for k, v in zip(keys, texts, strict=True) if "n" not in v]
+        return ",".join(f"{k}{v}" for k, v in pairs)
+    return ",".join(map(str.__add__, keys, texts))
+
+
+def _keys(names: Iterable[str]) -> tuple[str, ...]:
+    return tuple(f'"{name}":' for name in names)
+
+
+def _ns(t: float) -> int:
+    """A step time, s, as MCAP's log time, ns (0 for a time before the clock's epoch)."""
+    return max(0, round(t * 1e9))
+
+
+class McapEstimates:
+    """Writes each step's four messages into `path` (already a staged path: rollcan.files).
+
+    `columns`: estimates.csv's (t, the float columns, then warning_level, wheel_lift,
+    phi_source, vy_source, faults); `values`: States -> its float fields in the columns'
+    order.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        columns: tuple[str, ...],
+        values: Callable[[States], tuple[Any, ...]],
+    ) -> None:
+        mcap = _mcap()
+        self._file: IO[bytes] = path.open("wb")  # atomic: a staged path (replay)
+        self._writer = writer = mcap.writer.Writer(self._file)
+        writer.start(profile="", library=f"rollcan {rollcan.__version__}")
+        self._channels = []
+        for topic, schema in (
+            (ESTIMATES, estimates_schema(columns)),
+            (INPUTS, inputs_schema()),
+            (WARNING, warning_schema()),
+            (FAULTS, faults_schema()),
+        ):
+            title = json.loads(schema)["title"]
+            schema_id = writer.register_schema(title, "jsonschema", schema)
+            self._channels.append(writer.register_channel(topic, "json", schema_id))
+        self._values = values
+        self._estimate_keys = _keys(columns[1:-5])
+        self._tail = _keys(columns[-5:])
+        self._input_keys = _keys(("dt", *_INPUT_FIELDS))
+        self._inputs = operator.attrgetter(*_INPUT_FIELDS)
+        self._t = f'"{columns[0]}":'
+        self._n = 0
+
+    def write(self, result: StepResult) -> None:
+        """The step's messages, stamped with its time."""
+        s, inputs, ns, seq = result.states, result.inputs, _ns(result.now), self._n
+        t = f'"t":{float(result.now)!r}'
+        level, lift, faults = int(s.warning_level), int(s.wheel_lift), int(result.faults)
+        lv, lf, ps, vs, fa = self._tail
+        ttr = float(s.time_to_rollover)
+        messages = (
+            [
+                f"{self._t}{float(result.now)!r}",
+                _floats(self._estimate_keys, self._values(s)),
+                f"{lv}{level}",
+                f"{lf}{lift}",
+                f'{ps}"{s.phi_source.name}"',
+                f'{vs}"{s.vy_source.name}"',
+                f"{fa}{faults}",
+            ],
+            [
+                t,
+                _floats(self._input_keys, (result.dt, *self._inputs(inputs))),
+                f'"valid":{int(inputs.valid)}',
+            ],
+            [
+                t,
+                f'"level":{level},"level_name":"{WarningLevel(level).name}"',
+                f'"wheel_lift":{lift}',
+                f'"time_to_rollover":{ttr!r}' if math.isfinite(ttr) else "",
+            ],
+            [
+                t,
+                f'"faults":{faults}',
+                *(f'"{name}":{int(bool(faults & bit))}' for bit, name in _INPUT_NAMES),
+                f'"bus_fault":{int(result.bus_fault)}',
+            ],
+        )
+        add = self._writer.add_message
+        for channel, parts in zip(self._channels, messages, strict=True):
+            data = ("{" + ",".join(filter(None, parts)) + "}").encode()
+            add(channel, log_time=ns, data=data, publish_time=ns, sequence=seq)
+        self._n = seq + 1
+
+    def close(self) -> None:
+        """Write the summary and the footer (an MCAP without them is unfinished)."""
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+def read_columns(path: str | Path) -> dict[str, np.ndarray]:
+    """/rollcan/estimates of an estimates.mcap as {column: float array}, as
+    rollcan.offline.evaluate.read_columns gives estimates.csv's: the numeric columns in
+    the schema's order (the estimators' names skipped), NaN where a value was left out."""
+    mcap = _mcap()
+    with Path(path).open("rb") as f:
+        reader = mcap.reader.make_reader(f)
+        names: list[str] = []
+        rows: list[dict[str, Any]] = []
+        for schema, _channel, message in reader.iter_messages(topics=[ESTIMATES]):
+            if not names and schema is not None:
+                properties = json.loads(schema.data)["properties"]
+                names = [n for n, p in properties.items() if p["type"] in ("number", "integer")]
+            rows.append(json.loads(message.data))
+    if not names:
+        raise ValueError(f"{path}: no {ESTIMATES} messages (not an estimates.mcap of replay?)")
+    nan = math.nan
+    return {name: np.array([row.get(name, nan) for row in rows], dtype=float) for name in names}
