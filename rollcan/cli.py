@@ -269,10 +269,12 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--estimates",
-        choices=("csv", "parquet"),
+        choices=("csv", "parquet", "mcap"),
         default="csv",
         help="estimates.csv (default) or estimates.parquet (the same values, faster to "
-        "write; needs pyarrow: the fleet extra)",
+        "write; needs pyarrow: the fleet extra) or estimates.mcap (the same values, the "
+        "inputs, the warning and the faults, for Foxglove or PlotJuggler; needs mcap: the "
+        "viewers extra)",
     )
     p.add_argument(
         "--per-frame",
@@ -431,10 +433,10 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from rollcan.offline.evaluate import evaluate, format_table
+    from rollcan.offline.evaluate import estimates_path, evaluate, format_table
 
     try:
-        result = evaluate(Path(args.replay_dir) / "estimates.csv", args.truth, skip=args.skip)
+        result = evaluate(estimates_path(args.replay_dir), args.truth, skip=args.skip)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

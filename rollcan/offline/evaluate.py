@@ -53,8 +53,35 @@ def true_ltr(truth: dict[str, np.ndarray]) -> np.ndarray:
     return (right - left) / (right + left)
 
 
+ESTIMATES = ("estimates.csv", "estimates.mcap")
+"""The estimates files of `rollcan replay` that evaluate reads (`--estimates csv`, `mcap`)."""
+
+
+def estimates_path(replay_dir: str | Path) -> Path:
+    """The estimates file of a replay's output folder: the one its summary.json names,
+    else the one of `ESTIMATES` that is there; FileNotFoundError naming them if none."""
+    folder = Path(replay_dir)
+    try:
+        named = json.loads((folder / "summary.json").read_text())["estimates_file"]
+    except (OSError, ValueError, KeyError, TypeError):
+        named = None
+    if isinstance(named, str) and named in ESTIMATES and (folder / named).is_file():
+        return folder / named
+    for name in ESTIMATES:
+        if (folder / name).is_file():
+            return folder / name
+    raise FileNotFoundError(
+        f"{folder}: no {' or '.join(ESTIMATES)} (the output folder of `rollcan replay`?)"
+    )
+
+
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:
-    """A CSV file with a header row as {column: array}; non-numeric columns are skipped."""
+    """A CSV file with a header row as {column: array}; non-numeric columns are skipped.
+    An estimates.mcap (`.mcap`) gives its estimates channel's columns the same way."""
+    if Path(path).suffix == ".mcap":
+        from rollcan.offline.estimates_mcap import read_columns as mcap_columns
+
+        return mcap_columns(path)
     with Path(path).open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
