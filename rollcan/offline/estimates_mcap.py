@@ -130,18 +130,21 @@ def faults_schema() -> bytes:
     return _schema("rollcan.Faults", fields, ())
 
 
-def _floats(keys: tuple[str, ...], values: Iterable[float]) -> str:
-    """'"k":v,...' for finite values (repr: JSON's number for every finite float, the
-    same text estimates.csv holds); a value that is not finite is left out."""
-    texts = list(map(repr, map(float, values)))
-    if any("n" in text for text in texts):  # 'nan', 'inf': no JSON number
-        pairs = [(k, v) for k, v in zip(keys, texts, strict=True) if "n" not in v]
-        return ",".join(f"{k}{v}" for k, v in pairs)
-    return ",".join(map(str.__add__, keys, texts))
+class _Floats:
+    """',"k":v,...' of named floats: repr, JSON's number for every finite float and the
+    text estimates.csv holds; a value that is not finite is left out."""
 
+    def __init__(self, names: Iterable[str]) -> None:
+        self.keys = tuple(f',"{name}":' for name in names)
+        self.template = "".join(f"{key}%r" for key in self.keys)
 
-def _keys(names: Iterable[str]) -> tuple[str, ...]:
-    return tuple(f'"{name}":' for name in names)
+    def text(self, values: Iterable[float]) -> str:
+        floats = tuple(map(float, values))
+        if all(map(math.isfinite, floats)):
+            return self.template % floats
+        return "".join(
+            f"{k}{v!r}" for k, v in zip(self.keys, floats, strict=True) if math.isfinite(v)
+        )
 
 
 def _ns(t: float) -> int:
@@ -178,52 +181,41 @@ class McapEstimates:
             schema_id = writer.register_schema(title, "jsonschema", schema)
             self._channels.append(writer.register_channel(topic, "json", schema_id))
         self._values = values
-        self._estimate_keys = _keys(columns[1:-5])
-        self._tail = _keys(columns[-5:])
-        self._input_keys = _keys(("dt", *_INPUT_FIELDS))
-        self._inputs = operator.attrgetter(*_INPUT_FIELDS)
-        self._t = f'"{columns[0]}":'
+        self._estimates = _Floats(columns[1:-5])
+        lv, lf, ps, vs, fa = columns[-5:]
+        self._estimates_tail = f',"{lv}":%d,"{lf}":%d,"{ps}":"%s","{vs}":"%s","{fa}":%d}}'
+        self._inputs = _Floats(("dt", *_INPUT_FIELDS))
+        self._input_values = operator.attrgetter(*_INPUT_FIELDS)
+        self._t = f'{{"{columns[0]}":'
+        self._faults: dict[tuple[int, int], str] = {}
+        """(fault bits, bus fault) -> the faults message after its t."""
         self._n = 0
 
     def write(self, result: StepResult) -> None:
         """The step's messages, stamped with its time."""
         s, inputs, ns, seq = result.states, result.inputs, _ns(result.now), self._n
-        t = f'"t":{float(result.now)!r}'
+        now = repr(float(result.now))
+        t = '{"t":' + now
         level, lift, faults = int(s.warning_level), int(s.wheel_lift), int(result.faults)
-        lv, lf, ps, vs, fa = self._tail
+        names = (s.phi_source.name, s.vy_source.name)
+        estimates = self._t + now + self._estimates.text(self._values(s))
+        estimates += self._estimates_tail % (level, lift, *names, faults)
+        values = (result.dt, *self._input_values(inputs))
+        inputs_text = f'{t}{self._inputs.text(values)},"valid":{int(inputs.valid)}}}'
         ttr = float(s.time_to_rollover)
-        messages = (
-            [
-                f"{self._t}{float(result.now)!r}",
-                _floats(self._estimate_keys, self._values(s)),
-                f"{lv}{level}",
-                f"{lf}{lift}",
-                f'{ps}"{s.phi_source.name}"',
-                f'{vs}"{s.vy_source.name}"',
-                f"{fa}{faults}",
-            ],
-            [
-                t,
-                _floats(self._input_keys, (result.dt, *self._inputs(inputs))),
-                f'"valid":{int(inputs.valid)}',
-            ],
-            [
-                t,
-                f'"level":{level},"level_name":"{WarningLevel(level).name}"',
-                f'"wheel_lift":{lift}',
-                f'"time_to_rollover":{ttr!r}' if math.isfinite(ttr) else "",
-            ],
-            [
-                t,
-                f'"faults":{faults}',
-                *(f'"{name}":{int(bool(faults & bit))}' for bit, name in _INPUT_NAMES),
-                f'"bus_fault":{int(result.bus_fault)}',
-            ],
-        )
+        warning = f'{t},"level":{level},"level_name":"{WarningLevel(level).name}"'
+        warning += f',"wheel_lift":{lift}'
+        warning += f',"time_to_rollover":{ttr!r}}}' if math.isfinite(ttr) else "}"
+        key = (faults, int(result.bus_fault))
+        tail = self._faults.get(key)
+        if tail is None:
+            bits = "".join(f',"{name}":{int(bool(faults & bit))}' for bit, name in _INPUT_NAMES)
+            tail = self._faults[key] = f',"faults":{faults}{bits},"bus_fault":{key[1]}}}'
         add = self._writer.add_message
-        for channel, parts in zip(self._channels, messages, strict=True):
-            data = ("{" + ",".join(filter(None, parts)) + "}").encode()
-            add(channel, log_time=ns, data=data, publish_time=ns, sequence=seq)
+        for channel, text in zip(
+            self._channels, (estimates, inputs_text, warning, t + tail), strict=True
+        ):
+            add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
         self._n = seq + 1
 
     def close(self) -> None:
