@@ -326,3 +326,9 @@ def test_values_that_are_not_finite_are_left_out_and_the_rest_kept_to_the_bit(tm
         values = [float(estimate_line(s).split(",")[ESTIMATE_COLUMNS.index(column)]) for s in steps]
         expected = [v if math.isfinite(v) else math.nan for v in values]
         assert np.array_equal(columns[column], expected, equal_nan=True), column
+
+
+def test_log_time_is_the_step_time_in_ns_and_never_before_zero() -> None:
+    assert estimates_mcap._ns(1.7e9 + 0.01) == round((1.7e9 + 0.01) * 1e9)
+    assert estimates_mcap._ns(12.345) == 12_345_000_000
+    assert estimates_mcap._ns(-0.5) == 0  # MCAP's times are unsigned
