@@ -114,12 +114,30 @@ _SUBCOMMANDS: list = []
 # --- gateway: run, check-config --------------------------------------------------------
 
 
+def _add_bus_overrides(p: argparse.ArgumentParser) -> None:
+    """--interface, --channel and --bitrate: the [bus] table's values, replaced."""
+    p.add_argument(
+        "--interface",
+        help="python-can interface, overrides [bus] interface (default: the config's, else "
+        "python-can's own configuration, else udp_multicast on this host)",
+    )
+    p.add_argument(
+        "--channel",
+        help="bus channel, overrides [bus] channel (default: the config's, else the "
+        "interface's: 239.74.163.2 for udp_multicast, rollcan for the others)",
+    )
+    p.add_argument(
+        "--bitrate",
+        type=int,
+        help="bit rate, bit/s, overrides [bus] bitrate (default: the config's, else the "
+        "interface's own)",
+    )
+
+
 def _add_run(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("run", help="run the gateway daemon on a CAN bus")
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
-    p.add_argument("--interface", help="python-can interface, overrides [bus] interface")
-    p.add_argument("--channel", help="bus channel, overrides [bus] channel")
-    p.add_argument("--bitrate", type=int, help="bit rate, bit/s, overrides [bus] bitrate")
+    _add_bus_overrides(p)
     p.add_argument(
         "--exit-on-bus-error",
         action="store_true",
@@ -174,30 +192,47 @@ _SUBCOMMANDS += [_add_run, _add_check_config]
 # --- simulator: simulate ---------------------------------------------------------------
 
 
+_VEHICLES = "1 Ford Escort, 2 BMW 320i, 3 VW Vanagon"
+"""CommonRoad's parameter sets by number (rollcan.sim.plant.VEHICLE_NAMES, the `sim` extra)."""
+
+
 def _add_simulate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "simulate", help="write a reference scenario: CAN log, truth CSV, JSON sidecar"
     )
     p.add_argument("scenario", nargs="?", help="scenario name (see --list)")
-    p.add_argument("-o", "--output", metavar="DIR", default=".", help="output directory")
+    p.add_argument(
+        "-o", "--output", metavar="DIR", default=".", help="output directory (default: .)"
+    )
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
-    p.add_argument("--vehicle", type=int, choices=(1, 2, 3), default=3, help="CommonRoad set")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    p.add_argument("--format", choices=("log", "asc", "blf"), default="log", help="log format")
+    p.add_argument(
+        "--vehicle",
+        type=int,
+        choices=(1, 2, 3),
+        default=3,
+        help=f"CommonRoad vehicle: {_VEHICLES} (default: %(default)s)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed (default: 0)")
+    p.add_argument(
+        "--format",
+        choices=("log", "asc", "blf"),
+        default="log",
+        help="log format: candump -L .log, Vector .asc or .blf (default: log)",
+    )
     p.add_argument("--no-roll-rate", action="store_true", help="omit the roll-rate gyro (IMU_ROLL)")
     p.add_argument(
         "--load",
         nargs=2,
         type=float,
         metavar=("KG", "M"),
-        help="extra mass on the body: KG kilograms M metres above the roof",
+        help="extra mass on the body: KG kilograms M metres above the roof (default: none)",
     )
     p.add_argument(
         "--sensors",
         choices=("default", "production"),
         default="default",
-        help="sensor profile: default (fine steps, roll-rate gyro) or production (a "
-        "production chassis bus: coarse steps, 50 Hz wheel speeds, no roll-rate gyro)",
+        help="sensor profile: default (fine steps, roll-rate gyro; the default) or production "
+        "(a production chassis bus: coarse steps, 50 Hz wheel speeds, no roll-rate gyro)",
     )
     p.set_defaults(func=_cmd_simulate)
 
@@ -210,8 +245,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from rollcan.sim.sensors import PROFILES
 
     if args.list:
+        width = max(map(len, SCENARIOS))
         for name, (description, _factory) in SCENARIOS.items():
-            print(f"{name:12s} {description}")
+            print(f"{name:{width}s}  {description}")
         return 0
     if args.scenario not in SCENARIOS:
         what = f"unknown scenario {args.scenario!r}" if args.scenario else "no scenario given"
@@ -265,7 +301,8 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--scheduler",
         metavar="ADDRESS",
-        help="fleet: run the logs on this Dask distributed scheduler (tcp://HOST:8786)",
+        help="fleet: run the logs on this Dask distributed scheduler (tcp://HOST:8786; "
+        "default: local worker processes)",
     )
     p.add_argument(
         "--estimates",
@@ -285,7 +322,8 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--channel",
         metavar="NAME",
-        help="replay only this channel of a multi-channel log and write the outputs on it",
+        help="replay only this channel of a multi-channel log and write the outputs on it "
+        "(default: every channel)",
     )
     p.add_argument(
         "--output-format",
@@ -297,7 +335,7 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
         "--state",
         metavar="FILE",
         help="what the estimators learnt of the car (as the daemon's state_file): loaded "
-        "first if it is there, saved after",
+        "first if it is there, saved after (default: none, the vehicle file's model)",
     )
     p.set_defaults(func=_cmd_replay)
 
@@ -309,7 +347,7 @@ def _one_log(logs: list[str]) -> bool:
 
 
 def _cmd_fleet(args: argparse.Namespace) -> int:
-    from rollcan.offline.fleet import FleetError, run_fleet, scan, skipped_text
+    from rollcan.offline.fleet import DONE_BEFORE, FleetError, run_fleet, scan, skipped_text
     from rollcan.vehicle import ConfigError
 
     if args.channel or args.state or args.per_frame or args.output_format:
@@ -319,8 +357,14 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
         )
         return 2
 
+    done_before = 0
+
     def progress(entry: dict) -> None:
+        nonlocal done_before
         what = entry["status"] + (f": {entry['reason']}" if entry["reason"] else "")
+        if entry[DONE_BEFORE]:
+            done_before += 1
+            what = f"not replayed, done by an earlier run of this log and config ({what})"
         print(f"{entry['name']}: {what}", file=sys.stderr)
 
     try:
@@ -343,8 +387,9 @@ def _cmd_fleet(args: argparse.Namespace) -> int:
     left_out = (
         f"; files of the folders left out: {skipped_text(inputs.skipped)}" if inputs.skipped else ""
     )
+    again = f" ({done_before} done before, not replayed)" if done_before else ""
     print(
-        f"{len(table)} logs, {failed} failed, {sum(r['episodes'] for r in table)} warning "
+        f"{len(table)} logs{again}, {failed} failed, {sum(r['episodes'] for r in table)} warning "
         f"episodes{left_out}; wrote {args.output}/fleet.json, fleet.parquet, episodes.parquet, "
         "fleet.md"
     )
@@ -379,11 +424,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         return 2
     d = summary.as_dict()
     _report_replay(args.log, d)
+    wrote = [out / d["estimates_file"], out / d["output_log"], out / "summary.json"]
+    roll_model = d.get("roll_model") or {}
+    unsaved = ""
+    if args.state and roll_model.get("state_saved"):
+        wrote.append(Path(args.state))
+    elif args.state:
+        why = "the warning above" if "state_saved" in roll_model else "adaptation is off"
+        unsaved = f"; state file {args.state} not written ({why})"
     print(
         f"{d['frames_read']} frames read ({d['frames_decoded']} decoded, "
         f"{d['frames_ignored']} ignored, {sum(d['frames_rejected'].values())} rejected), "
         f"{d['steps']} steps, {d['log_seconds']:.1f} s of log in {d['wall_seconds']:.1f} s; "
-        f"wrote {out / d['estimates_file']}, {out / d['output_log']}, {out / 'summary.json'}"
+        f"wrote {', '.join(map(str, wrote))}{unsaved}"
     )
     return 0 if summary.complete else 1
 
@@ -423,20 +476,29 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "evaluate", help="compare a replay's estimates with the simulator's truth"
     )
-    p.add_argument("replay_dir", metavar="DIR", help="output directory of `rollcan replay`")
+    p.add_argument(
+        "replay_dir",
+        metavar="DIR",
+        help="output directory of `rollcan replay` (its estimates.csv, .parquet or .mcap)",
+    )
     p.add_argument("truth", metavar="TRUTH.csv", help="truth CSV of `rollcan simulate`")
     p.add_argument(
-        "--skip", type=_non_negative, default=1.0, help="seconds left out at the start (>= 0)"
+        "--skip",
+        type=_non_negative,
+        metavar="S",
+        help="seconds left out at the start, while the filters settle (default: 1, as in the "
+        "demo and the paper's study: rollcan.offline.evaluate.DEFAULT_SKIP)",
     )
     p.add_argument("--json", action="store_true", help="the figures as JSON")
     p.set_defaults(func=_cmd_evaluate)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from rollcan.offline.evaluate import estimates_path, evaluate, format_table
+    from rollcan.offline.evaluate import DEFAULT_SKIP, estimates_path, evaluate, format_table
 
+    skip = DEFAULT_SKIP if args.skip is None else args.skip
     try:
-        result = evaluate(estimates_path(args.replay_dir), args.truth, skip=args.skip)
+        result = evaluate(estimates_path(args.replay_dir), args.truth, skip=skip)
     except (FileNotFoundError, ValueError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -444,7 +506,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         from rollcan.jsonable import dumps
 
-        print(dumps({"scenario": title, "skip": args.skip, **_fields(result)}))
+        print(dumps({"scenario": title, **_fields(result)}))
     else:
         print(format_table(result, title))
     return 0
@@ -472,7 +534,9 @@ def _add_calibrate(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("log", help="a linear-range drive with roll-rate sensor, any python-can log")
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
-    p.add_argument("-o", "--output", metavar="FILE", help="write the calibrated vehicle TOML")
+    p.add_argument(
+        "-o", "--output", metavar="FILE", help="write the calibrated vehicle TOML (default: none)"
+    )
     p.add_argument("--json", action="store_true", help="the fit and its figures as JSON")
     p.set_defaults(func=_cmd_calibrate)
 
@@ -525,7 +589,9 @@ def _add_vehicle_from_spec(subparsers: argparse._SubParsersAction) -> None:
         help="derive a vehicle file from a data sheet (masses, springs, dampers, tyres)",
     )
     p.add_argument("spec", metavar="SPEC", help="data-sheet TOML ([spec] table)")
-    p.add_argument("-o", "--output", metavar="FILE", help="write the vehicle TOML here")
+    p.add_argument(
+        "-o", "--output", metavar="FILE", help="write the vehicle TOML here (default: stdout)"
+    )
     p.set_defaults(func=_cmd_vehicle_from_spec)
 
 
@@ -543,7 +609,12 @@ def _cmd_vehicle_from_spec(args: argparse.Namespace) -> int:
         from rollcan.files import write_atomic
 
         write_atomic(output_file(args.output), text)
-        print(f"wrote {args.output}")
+        where = Path(args.output).resolve()
+        print(
+            f"wrote {where}: the vehicle file of {vehicle.name!r} (mass {vehicle.mass:.0f} kg, "
+            f"track {vehicle.track:.3f} m, CG height {vehicle.cg_height:.3f} m), derived from "
+            f'{args.spec}; a gateway config takes it as vehicle = "{where}"'
+        )
     else:
         print(text, end="")
     return 0
@@ -560,8 +631,18 @@ def _add_demo(subparsers: argparse._SubParsersAction) -> None:
         "demo",
         help="simulate a fishhook, play it onto a virtual bus in real time, run the daemon",
     )
-    p.add_argument("-o", "--output", metavar="DIR", default="rollcan-demo", help="output dir")
-    p.add_argument("--scenario", default="fishhook", help="scenario (rollcan simulate --list)")
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="DIR",
+        default="rollcan-demo",
+        help="output directory (default: %(default)s)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="fishhook",
+        help="scenario, one of rollcan simulate --list (default: %(default)s)",
+    )
     p.add_argument(
         "--vehicle",
         choices=("calibrated", "nominal"),
@@ -625,7 +706,10 @@ def _add_status(subparsers: argparse._SubParsersAction) -> None:
         "file",
         metavar="FILE",
         nargs="?",
-        help="stats file (default: $RUNTIME_DIRECTORY/stats.json, else /run/rollcan/stats.json)",
+        help="stats file (default: $RUNTIME_DIRECTORY/stats.json under systemd; else the "
+        "first there of $XDG_RUNTIME_DIR/rollcan/stats.json (without XDG_RUNTIME_DIR: "
+        "<tempdir>/rollcan-<uid>/stats.json), where `rollcan run` writes it, and "
+        "/run/rollcan/stats.json, the systemd unit's)",
     )
     p.add_argument("--json", action="store_true", help="print the file's JSON as it is")
     p.set_defaults(func=_cmd_status)
@@ -637,15 +721,22 @@ def _cmd_status(args: argparse.Namespace) -> int:
     import json
 
     from rollcan.files import UnsafeFile
-    from rollcan.gateway.stats import format_status, is_current, read_stats, status_path
+    from rollcan.gateway.stats import (
+        format_status,
+        is_current,
+        read_stats,
+        status_path,
+        status_paths,
+    )
 
     path = Path(args.file) if args.file else status_path()
     try:
         stats = read_stats(path)
     except FileNotFoundError:
+        looked = [path] if args.file else status_paths()
         print(
-            f"error: no stats file {path}: is rollcan running? (stats_file in its config; "
-            "under systemd /run/rollcan/stats.json)",
+            f"error: no stats file {' or '.join(map(str, looked))}: is rollcan running? (a "
+            "config's stats_file names another: `rollcan status FILE`)",
             file=sys.stderr,
         )
         return 1
@@ -655,7 +746,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"error: {path}: cannot read it: {exc.strerror or exc}", file=sys.stderr)
         return 1
-    print(json.dumps(stats, indent=1) if args.json else format_status(stats))
+    print(json.dumps(stats, indent=1) if args.json else f"{format_status(stats)}\nfile      {path}")
     return 0 if is_current(stats) else 3
 
 
@@ -666,13 +757,26 @@ def _add_monitor(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "monitor", help="live view of rollcan's output frames on a bus (roll, warning, faults)"
     )
-    p.add_argument("--config", metavar="FILE", help="gateway TOML: its [bus] and [output]")
-    p.add_argument("--interface", help="python-can interface, overrides [bus] interface")
-    p.add_argument("--channel", help="bus channel, overrides [bus] channel")
-    p.add_argument("--bitrate", type=int, help="bit rate, bit/s, overrides [bus] bitrate")
-    p.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help="gateway TOML: its [bus] and [output] (default: built-in defaults, the bus of "
+        "`rollcan run` without a config)",
+    )
+    _add_bus_overrides(p)
+    p.add_argument(
+        "--duration",
+        type=_positive,
+        metavar="S",
+        help="stop after S seconds (default: when interrupted; 10 with --once)",
+    )
     p.add_argument("--once", action="store_true", help="print one view once both frames came")
-    p.add_argument("--refresh", type=_positive, metavar="S", help="s between redraws or lines")
+    p.add_argument(
+        "--refresh",
+        type=_positive,
+        metavar="S",
+        help="s between redraws or lines (default: 0.2 on a terminal, else 1)",
+    )
     p.set_defaults(func=_cmd_monitor)
 
 

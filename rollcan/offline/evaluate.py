@@ -40,6 +40,10 @@ STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
 }
 """What is compared. The column `phi` (`p`, `vy`) is the primary estimate."""
 
+DEFAULT_SKIP = 1.0
+"""s at the start left out of the figures by `rollcan evaluate` and the demo (the filters
+start from zero), as by the paper's study (rollcan.offline.study.SKIP)."""
+
 JUDGE_WINDOW = 0.2
 """s either side of a level's entry in which the true LTR must reach the level."""
 LIFT_WINDOW = 0.5
@@ -53,8 +57,8 @@ def true_ltr(truth: dict[str, np.ndarray]) -> np.ndarray:
     return (right - left) / (right + left)
 
 
-ESTIMATES = ("estimates.csv", "estimates.mcap")
-"""The estimates files of `rollcan replay` that evaluate reads (`--estimates csv`, `mcap`)."""
+ESTIMATES = ("estimates.csv", "estimates.parquet", "estimates.mcap")
+"""The estimates files `rollcan replay` writes (`--estimates csv`, `parquet`, `mcap`)."""
 
 
 def estimates_path(replay_dir: str | Path) -> Path:
@@ -76,8 +80,11 @@ def estimates_path(replay_dir: str | Path) -> Path:
 
 
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:
-    """A CSV file with a header row as {column: array}; non-numeric columns are skipped.
-    An estimates.mcap (`.mcap`) gives its estimates channel's columns the same way."""
+    """A CSV file with a header row, a Parquet table (`.parquet`) or an estimates.mcap's
+    estimates channel (`.mcap`: rollcan.offline.estimates_mcap) as {column: array};
+    non-numeric columns are skipped."""
+    if Path(path).suffix == ".parquet":
+        return _parquet_columns(Path(path))
     if Path(path).suffix == ".mcap":
         from rollcan.offline.estimates_mcap import read_columns as mcap_columns
 
@@ -95,6 +102,23 @@ def read_columns(path: str | Path) -> dict[str, np.ndarray]:
         except ValueError:
             continue
     return columns
+
+
+def _parquet_columns(path: Path) -> dict[str, np.ndarray]:
+    """A Parquet table's numeric columns as float arrays (pyarrow: the fleet extra)."""
+    try:
+        import pyarrow.parquet as pq
+        import pyarrow.types as pat
+    except ImportError:
+        raise ValueError(
+            f"{path}: reading Parquet needs pyarrow: pip install 'rollcan[fleet]'"
+        ) from None
+    table = pq.read_table(path)
+    return {
+        name: table.column(name).to_numpy().astype(np.float64)
+        for name, kind in zip(table.column_names, table.schema.types, strict=True)
+        if pat.is_integer(kind) or pat.is_floating(kind)
+    }
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +179,8 @@ class Evaluation:
     duration: float
     ltr: LtrFigures | None = None
     """None when the estimates have no `ltr` column."""
+    skip: float = 0.0
+    """s at the start left out of the error figures."""
 
     def figure(self, estimate: str) -> ErrorFigure:
         """The figure of one estimate column, e.g. 'E2_phi'."""
@@ -206,7 +232,7 @@ def check_pair(
         what = "an estimates.csv" if "E1_phi" in truth else f"missing columns {missing}"
         raise ValueError(f"{truth_path}: not a truth CSV of `rollcan simulate` ({what})")
     if "t" not in est or "phi" not in est:
-        raise ValueError(f"{est_path}: not an estimates.csv of `rollcan replay`")
+        raise ValueError(f"{est_path}: not the estimates of `rollcan replay`")
     for path, table in ((truth_path, truth), (est_path, est)):
         if len(table["t"]) < 2:
             raise ValueError(f"{path}: no data rows (header only?)")
@@ -291,7 +317,7 @@ def evaluate(
             float(np.sqrt(np.mean(error**2))), float(abs(reference[peak])), float(error[peak])
         )
     warning = _warning_figures(est, truth, config or EstimatorConfig())
-    return Evaluation(errors, warning, float(t[-1] - t[0]), ltr)
+    return Evaluation(errors, warning, float(t[-1] - t[0]), ltr, skip)
 
 
 def _entries(level: np.ndarray, wl: WarningLevel) -> np.ndarray:
@@ -379,6 +405,9 @@ def format_table(evaluation: Evaluation, title: str = "") -> str:
     """The evaluation as a Markdown table, then the warning figures."""
     lines = [f"### {title}", ""] if title else []
     lines += [
+        f"errors from {evaluation.skip:g} s after the truth's start (the first "
+        f"{evaluation.skip:g} s left out) to the end, {evaluation.duration:.1f} s of estimates",
+        "",
         "| state | estimate | RMS error | max error | truth peak |",
         "|---|---|---:|---:|---:|",
     ]

@@ -46,7 +46,7 @@ import zlib
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -67,6 +67,9 @@ from rollcan.offline.replay import (
 )
 
 ENTRY_FILE = "fleet-entry.json"
+DONE_BEFORE = "done_before"
+"""The key `on_entry`'s entries carry: True for a log an earlier run had done (its
+fleet-entry.json matched the log's content and the config), which was not replayed."""
 EXTRA = "pip install 'rollcan[fleet]'"
 _HASH_CHUNK = 1 << 20
 
@@ -271,8 +274,12 @@ def names(logs: list[str]) -> list[str]:
 
 
 def config_hash(config_path: str | None) -> str:
-    """What the outputs depend on besides the log: the resolved config, its DBCs, rollcan."""
+    """What the outputs depend on besides the log: the resolved config, its DBCs, rollcan.
+
+    The daemon's own files (stats, Prometheus, state file: paths in the environment, as
+    $XDG_RUNTIME_DIR) are no replay's output and are left out."""
     config = load_config(config_path)
+    config = replace(config, stats_file=None, prometheus_file=None, state_file=None)
     h = hashlib.blake2b(digest_size=16)
     h.update(f"{__version__}\n{config!r}\n".encode())
     for dbc in sorted({config.dbc, config.output.dbc}):
@@ -424,7 +431,7 @@ def replay_one(
             content = _content_hash(path)
             saved = _recorded(out_dir, content, config_key)
             if saved is not None:
-                return {**saved, "name": name, "log": log}
+                return {**saved, "name": name, "log": log, DONE_BEFORE: True}
             (out_dir / ENTRY_FILE).unlink(missing_ok=True)
             episodes = _Episodes()
             result = replay(
@@ -488,7 +495,8 @@ def run_fleet(
 ) -> dict[str, Any]:
     """Replay every log (see the module docstring); returns the fleet summary written as
     OUT/fleet.json. `workers`: local processes (default: the core count; never more
-    than the logs); `scheduler`: a Dask distributed scheduler's address instead.
+    than the logs); `scheduler`: a Dask distributed scheduler's address instead;
+    `on_entry`: called with each log's entry as it is done (with `DONE_BEFORE`).
 
     FleetError before any work if another run holds OUT (rollcan.offline.out_lock) or a
     log is one of the files the run would write.
@@ -511,9 +519,10 @@ def run_fleet(
         entries: list[dict | None] = [None] * len(logs)
 
         def done(i: int, entry: dict) -> None:
+            before = bool(entry.pop(DONE_BEFORE, False))  # fleet.json is the same either way
             entries[i] = entry
             if on_entry is not None:
-                on_entry(entry)
+                on_entry({**entry, DONE_BEFORE: before})
 
         args = (str(out.resolve()), config_path, key, estimates)
         if client is not None:

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from rollcan.cli import main
-from rollcan.offline.fleet import ENTRY_FILE, dask_processes, expand, names
+from rollcan.offline.fleet import ENTRY_FILE, config_hash, dask_processes, expand, names
 from rollcan.sim.scenarios import write_scenario
 
 ROOT = Path(__file__).parents[2]
@@ -80,11 +80,20 @@ def test_a_second_run_skips_what_is_done_and_a_new_config_replays_again(logs, tm
     assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
     first = (out / "fleet.json").read_bytes()
     stamp = (out / "rollover" / "estimates.csv").stat().st_mtime_ns
-    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    assert main(["replay", f"@{listing}", "-o", str(out), "--workers", "1"]) == 0
+    said = capsys.readouterr()
+    # Each log says it was not replayed, not "ok" as if it had been.
+    for name in ("straight", "rollover"):
+        assert f"{name}: not replayed, done by an earlier run of this log and config (ok)" in (
+            said.err
+        )
+    assert said.out.startswith("2 logs (2 done before, not replayed), 0 failed")
     assert (out / "fleet.json").read_bytes() == first
     assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp  # skipped
     (out / "straight" / "estimates.csv").unlink()  # an output gone: that log replays again
-    assert fleet([f"@{listing}", "-o", str(out), "--workers", "1"], capsys)[0] == 0
+    assert main(["replay", f"@{listing}", "-o", str(out), "--workers", "1"]) == 0
+    said = capsys.readouterr()
+    assert "straight: ok\n" in said.err and "rollover: not replayed" in said.err
     assert (out / "straight" / "estimates.csv").is_file()
     assert (out / "rollover" / "estimates.csv").stat().st_mtime_ns == stamp
     assert (out / "fleet.json").read_bytes() == first
@@ -240,3 +249,16 @@ def test_a_missing_extra_is_one_line_naming_it() -> None:
 
     with pytest.raises(FleetError, match=r"no_such_module.*pip install 'rollcan\[fleet\]'"):
         needs("no_such_module")
+
+
+def test_the_config_key_leaves_out_where_a_daemon_would_write(tmp_path, monkeypatch) -> None:
+    """The stats and state files' default places (from the environment) are no replay's
+    output: another login session must not replay a done fleet again."""
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "a"))
+    first = config_hash(None)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path / "b"))
+    monkeypatch.setenv("STATE_DIRECTORY", str(tmp_path / "state"))
+    assert config_hash(None) == first
+    config = tmp_path / "rollcan.toml"
+    config.write_text("rate_hz = 50.0\n")
+    assert config_hash(str(config)) != first  # what the outputs depend on still counts
