@@ -49,7 +49,7 @@ _INPUT_NAMES = tuple((int(flag), (flag.name or "").lower()) for flag in Input)
 _SOURCE_NAMES = [e.name for e in Estimator]
 
 
-def _mcap() -> Any:
+def needs_mcap() -> Any:
     """The mcap package, or ValueError naming the extra."""
     try:
         import mcap.reader
@@ -166,7 +166,7 @@ class McapEstimates:
         columns: tuple[str, ...],
         values: Callable[[States], tuple[Any, ...]],
     ) -> None:
-        mcap = _mcap()
+        mcap = needs_mcap()
         self._file: IO[bytes] = path.open("wb")  # atomic: a staged path (replay)
         self._writer = writer = mcap.writer.Writer(self._file)
         writer.start(profile="", library=f"rollcan {rollcan.__version__}")
@@ -230,7 +230,7 @@ def read_columns(path: str | Path) -> dict[str, np.ndarray]:
     """/rollcan/estimates of an estimates.mcap as {column: float array}, as
     rollcan.offline.evaluate.read_columns gives estimates.csv's: the numeric columns in
     the schema's order (the estimators' names skipped), NaN where a value was left out."""
-    mcap = _mcap()
+    mcap = needs_mcap()
     with Path(path).open("rb") as f:
         reader = mcap.reader.make_reader(f)
         names: list[str] = []

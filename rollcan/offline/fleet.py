@@ -55,6 +55,7 @@ from rollcan.estimation.signals import WarningLevel
 from rollcan.files import Staged, UnsafeFile, naming, read_regular, write_atomic
 from rollcan.gateway.config import load_config
 from rollcan.gateway.step import StepResult
+from rollcan.offline.estimates_mcap import needs_mcap
 from rollcan.offline.logfile import FORMATS, LogError, TolerantGzip
 from rollcan.offline.out_lock import LockedError, out_lock
 from rollcan.offline.replay import (
@@ -499,9 +500,12 @@ def run_fleet(
     `on_entry`: called with each log's entry as it is done (with `DONE_BEFORE`).
 
     FleetError before any work if another run holds OUT (rollcan.offline.out_lock) or a
-    log is one of the files the run would write.
+    log is one of the files the run would write; ValueError naming the extra if
+    `estimates` is "mcap" and mcap is missing.
     """
     pa = needs("pyarrow")
+    if estimates == "mcap":
+        needs_mcap()  # before any log fails for it
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     key = config_hash(config_path) + ("" if estimates == "csv" else f"-{estimates}")

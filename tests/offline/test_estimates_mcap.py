@@ -262,6 +262,16 @@ def test_without_mcap_replay_and_evaluate_name_the_extra(run: McapRun, tmp_path)
         "error: estimates.mcap needs the mcap package: pip install 'rollcan[viewers]'\n"
     )
     assert estimates_mcap.EXTRA in proc.stderr
+    fleet = tmp_path / "fleet"
+    logs = str(run.log.parent)  # a folder of logs: a fleet
+    proc = _without_mcap(
+        f"sys.exit(main(['replay', {logs!r}, '-o', {str(fleet)!r}, '--estimates', 'mcap']))"
+    )
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.endswith(
+        "error: estimates.mcap needs the mcap package: pip install 'rollcan[viewers]'\n"
+    )
+    assert not list(fleet.rglob("estimates*"))  # refused before any log
 
 
 def _strict(text: str) -> float:
