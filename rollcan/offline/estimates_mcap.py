@@ -47,6 +47,8 @@ _INPUT_FIELDS = tuple(f.name for f in dataclasses.fields(Inputs) if f.name != "v
 """The Inputs floats, in their dataclass order."""
 _INPUT_NAMES = tuple((int(flag), (flag.name or "").lower()) for flag in Input)
 _SOURCE_NAMES = [e.name for e in Estimator]
+_LEVEL_NAMES = tuple(w.name for w in WarningLevel)
+"""Warning level names by value (0-3)."""
 
 
 def needs_mcap() -> Any:
@@ -115,7 +117,7 @@ def warning_schema() -> bytes:
     fields = {
         "t": _T,
         "level": _integer("0 NONE, 1 CAUTION, 2 WARNING, 3 CRITICAL", 0, 3),
-        "level_name": {"type": "string", "enum": [w.name for w in WarningLevel]},
+        "level_name": {"type": "string", "enum": list(_LEVEL_NAMES)},
         "wheel_lift": _integer("1: the inner wheels estimated off the ground", *_BIT),
         "time_to_rollover": _number("s (left out while infinite)"),
     }
@@ -203,7 +205,7 @@ class McapEstimates:
         values = (result.dt, *self._input_values(inputs))
         inputs_text = f'{t}{self._inputs.text(values)},"valid":{int(inputs.valid)}}}'
         ttr = float(s.time_to_rollover)
-        warning = f'{t},"level":{level},"level_name":"{WarningLevel(level).name}"'
+        warning = f'{t},"level":{level},"level_name":"{_LEVEL_NAMES[level]}"'
         warning += f',"wheel_lift":{lift}'
         warning += f',"time_to_rollover":{ttr!r}}}' if math.isfinite(ttr) else "}"
         key = (faults, int(result.bus_fault))
@@ -228,14 +230,16 @@ class McapEstimates:
 
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:
     """/rollcan/estimates of an estimates.mcap as {column: float array}, as
-    rollcan.offline.evaluate.read_columns gives estimates.csv's: the numeric columns in
-    the schema's order (the estimators' names skipped), NaN where a value was left out."""
+    rollcan.offline.evaluate.read_columns gives estimates.csv's: one value a step in the
+    order written, the numeric columns in the schema's order (the estimators' names
+    skipped), NaN where a value was left out."""
     mcap = needs_mcap()
     with Path(path).open("rb") as f:
         reader = mcap.reader.make_reader(f)
         names: list[str] = []
         rows: list[dict[str, Any]] = []
-        for schema, _channel, message in reader.iter_messages(topics=[ESTIMATES]):
+        steps = reader.iter_messages(topics=[ESTIMATES], log_time_order=False)
+        for schema, _channel, message in steps:  # in the order written: the steps'
             if not names and schema is not None:
                 properties = json.loads(schema.data)["properties"]
                 names = [n for n, p in properties.items() if p["type"] in ("number", "integer")]
