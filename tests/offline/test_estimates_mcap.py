@@ -9,11 +9,13 @@ import json
 import math
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
 
 from rollcan.cli import main
 from rollcan.estimation.signals import Estimator, Input, Inputs, States, WarningLevel
@@ -85,6 +87,17 @@ def test_one_message_per_step_on_each_channel_at_the_steps_times(run: McapRun) -
             assert body["t"] == t
         stamps = [m.log_time for _, _, m, _ in found]
         assert stamps == sorted(set(stamps))  # one per step, in time order
+
+
+def test_the_file_is_whole_with_its_summary_and_crcs(run: McapRun) -> None:
+    """Every record read in order with the CRCs checked; the summary (statistics, summary
+    offsets: what a viewer seeks to first) and the footer are there."""
+    with (run.mcap_dir / "estimates.mcap").open("rb") as f:
+        reader = StreamReader(f, emit_chunks=False, validate_crcs=True)
+        kinds = Counter(type(record).__name__ for record in reader.records)
+    assert kinds["Message"] == 4 * len(run.rows)
+    assert kinds["Statistics"] == kinds["Footer"] == kinds["Header"] == 1
+    assert kinds["SummaryOffset"] > 0 and kinds["ChunkIndex"] > 0
 
 
 def test_the_estimates_channel_holds_the_csv_rows_value_for_value(run: McapRun) -> None:
