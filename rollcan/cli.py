@@ -306,10 +306,12 @@ def _add_replay(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--estimates",
-        choices=("csv", "parquet"),
+        choices=("csv", "parquet", "mcap"),
         default="csv",
         help="estimates.csv (default) or estimates.parquet (the same values, faster to "
-        "write; needs pyarrow: the fleet extra)",
+        "write; needs pyarrow: the fleet extra) or estimates.mcap (the same values, the "
+        "inputs, the warning and the faults, for Foxglove or PlotJuggler; needs mcap: the "
+        "viewers extra)",
     )
     p.add_argument(
         "--per-frame",
@@ -477,7 +479,7 @@ def _add_evaluate(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "replay_dir",
         metavar="DIR",
-        help="output directory of `rollcan replay` (its estimates.csv or estimates.parquet)",
+        help="output directory of `rollcan replay` (its estimates.csv, .parquet or .mcap)",
     )
     p.add_argument("truth", metavar="TRUTH.csv", help="truth CSV of `rollcan simulate`")
     p.add_argument(

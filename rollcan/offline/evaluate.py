@@ -57,13 +57,13 @@ def true_ltr(truth: dict[str, np.ndarray]) -> np.ndarray:
     return (right - left) / (right + left)
 
 
-ESTIMATES = ("estimates.csv", "estimates.parquet")
-"""The estimates files `rollcan replay` writes (`--estimates csv`, `--estimates parquet`)."""
+ESTIMATES = ("estimates.csv", "estimates.parquet", "estimates.mcap")
+"""The estimates files `rollcan replay` writes (`--estimates csv`, `parquet`, `mcap`)."""
 
 
 def estimates_path(replay_dir: str | Path) -> Path:
     """The estimates file of a replay's output folder: the one its summary.json names,
-    else the one of `ESTIMATES` that is there; FileNotFoundError naming both if none."""
+    else the one of `ESTIMATES` that is there; FileNotFoundError naming them if none."""
     folder = Path(replay_dir)
     try:
         named = json.loads((folder / "summary.json").read_text())["estimates_file"]
@@ -80,10 +80,15 @@ def estimates_path(replay_dir: str | Path) -> Path:
 
 
 def read_columns(path: str | Path) -> dict[str, np.ndarray]:
-    """A CSV file with a header row, or a Parquet table (`.parquet`), as {column: array};
+    """A CSV file with a header row, a Parquet table (`.parquet`) or an estimates.mcap's
+    estimates channel (`.mcap`: rollcan.offline.estimates_mcap) as {column: array};
     non-numeric columns are skipped."""
     if Path(path).suffix == ".parquet":
         return _parquet_columns(Path(path))
+    if Path(path).suffix == ".mcap":
+        from rollcan.offline.estimates_mcap import read_columns as mcap_columns
+
+        return mcap_columns(path)
     with Path(path).open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
