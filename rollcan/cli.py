@@ -144,19 +144,43 @@ def _add_run(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         help="exit with status 1 on a bus error instead of reopening the bus",
     )
+    p.add_argument(
+        "--foxglove",
+        metavar="PORT",
+        nargs="?",
+        type=int,
+        const=8765,  # rollcan.offline.foxglove_live.DEFAULT_PORT: imported only when used
+        default=None,
+        help="a live view for Foxglove on ws://127.0.0.1:PORT (default port 8765; extra "
+        "foxglove): the channels of estimates.mcap, each step",
+    )
     p.set_defaults(func=_cmd_run)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from rollcan.gateway.daemon import run
 
-    return run(
-        args.config,
-        interface=args.interface,
-        channel=args.channel,
-        bitrate=args.bitrate,
-        exit_on_error=args.exit_on_bus_error,
-    )
+    view = None
+    if args.foxglove is not None:
+        from rollcan.offline.foxglove_live import FoxgloveLive
+
+        try:
+            view = FoxgloveLive(args.foxglove)
+        except (ValueError, RuntimeError, OSError) as exc:  # no extra, or the port is taken
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    try:
+        return run(
+            args.config,
+            interface=args.interface,
+            channel=args.channel,
+            bitrate=args.bitrate,
+            exit_on_error=args.exit_on_bus_error,
+            on_step=view.publish if view is not None else None,
+        )
+    finally:
+        if view is not None:
+            view.close()
 
 
 def _add_check_config(subparsers: argparse._SubParsersAction) -> None:
@@ -590,9 +614,13 @@ def _add_commission(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("log", help="an ordinary drive (30 s to 10 min, turns both ways), any log")
     p.add_argument("--config", metavar="FILE", help="gateway TOML (default: built-in defaults)")
-    p.add_argument("-o", "--output", metavar="FIXED.toml", help="write the corrected config")
+    p.add_argument(
+        "-o", "--output", metavar="FIXED.toml", help="write the corrected config (default: none)"
+    )
     p.add_argument("--json", action="store_true", help="the findings and evidence as JSON")
-    p.add_argument("--plot", metavar="DIR", help="write the relations' figure into DIR")
+    p.add_argument(
+        "--plot", metavar="DIR", help="write the relations' figure into DIR (default: none)"
+    )
     p.set_defaults(func=_cmd_commission)
 
 

@@ -103,8 +103,12 @@ class Daemon:
         clock: Callable[[], float] = time.monotonic,
         sleep: Callable[[float], None] = time.sleep,
         wall: Callable[[], float] = time.time,
+        on_step: Callable[[StepResult], None] | None = None,
     ) -> None:
         self.config = config
+        self.on_step = on_step
+        """Called with each step's result after its frames are sent (a live view); one
+        that raises is dropped and logged, and the gateway runs on."""
         self.config_path = config_path
         self.bus_overrides = bus_overrides or {}
         self._open_bus = open_bus
@@ -364,6 +368,8 @@ class Daemon:
                     )
                 k += 1
                 continue
+            if self.on_step is not None:
+                self._observe(result)
             fatal = link.fatal or out_link.fatal
             if fatal is not None:
                 log.error("exiting on bus error (exit_on_error): %s", fatal)
@@ -407,6 +413,14 @@ class Daemon:
         self._publish(state, health_before, now - last_health, now - started, result)
         return _RESTART if restart else 0
 
+    def _observe(self, result: StepResult) -> None:
+        assert self.on_step is not None
+        try:
+            self.on_step(result)
+        except Exception:
+            log.exception("the step's observer failed: it is dropped, the gateway runs on")
+            self.on_step = None
+
     def _publish(
         self, state: str, before: Counts, interval: float, uptime: float, result: StepResult | None
     ) -> None:
@@ -439,8 +453,10 @@ def run(
     channel: str | None = None,
     bitrate: int | None = None,
     exit_on_error: bool | None = None,
+    on_step: Callable[[StepResult], None] | None = None,
 ) -> int:
-    """`rollcan run`: load the config, apply command-line bus overrides, run until a signal."""
+    """`rollcan run`: load the config, apply command-line bus overrides, run until a signal;
+    `on_step` sees each step (Daemon.on_step)."""
     overrides = {
         "interface": interface,
         "channel": channel,
@@ -452,6 +468,6 @@ def run(
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    daemon = Daemon(config, config_path=config_path, bus_overrides=overrides)
+    daemon = Daemon(config, config_path=config_path, bus_overrides=overrides, on_step=on_step)
     daemon.install_signal_handlers()
     return daemon.run()

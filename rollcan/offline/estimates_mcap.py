@@ -149,13 +149,10 @@ class _Floats:
         )
 
 
-def _ns(t: float) -> int:
-    """A step time, s, as MCAP's log time, ns (0 for a time before the clock's epoch)."""
-    return max(0, round(t * 1e9))
-
-
-class McapEstimates:
-    """Writes each step's four messages into `path` (already a staged path: rollcan.files).
+class StepMessages:
+    """The four channels (topic, schema title, JSON Schema) and each step's messages on
+    them, as JSON text: what estimates.mcap holds and the live view
+    (rollcan.offline.foxglove_live) sends.
 
     `columns`: estimates.csv's (t, the float columns, then warning_level, wheel_lift,
     phi_source, vy_source, faults); `values`: States -> its float fields in the columns'
@@ -163,25 +160,17 @@ class McapEstimates:
     """
 
     def __init__(
-        self,
-        path: Path,
-        columns: tuple[str, ...],
-        values: Callable[[States], tuple[Any, ...]],
+        self, columns: tuple[str, ...], values: Callable[[States], tuple[Any, ...]]
     ) -> None:
-        mcap = needs_mcap()
-        self._file: IO[bytes] = path.open("wb")  # atomic: a staged path (replay)
-        self._writer = writer = mcap.writer.Writer(self._file)
-        writer.start(profile="", library=f"rollcan {rollcan.__version__}")
-        self._channels = []
-        for topic, schema in (
-            (ESTIMATES, estimates_schema(columns)),
-            (INPUTS, inputs_schema()),
-            (WARNING, warning_schema()),
-            (FAULTS, faults_schema()),
-        ):
-            title = json.loads(schema)["title"]
-            schema_id = writer.register_schema(title, "jsonschema", schema)
-            self._channels.append(writer.register_channel(topic, "json", schema_id))
+        self.channels: tuple[tuple[str, str, bytes], ...] = tuple(
+            (topic, json.loads(schema)["title"], schema)
+            for topic, schema in (
+                (ESTIMATES, estimates_schema(columns)),
+                (INPUTS, inputs_schema()),
+                (WARNING, warning_schema()),
+                (FAULTS, faults_schema()),
+            )
+        )
         self._values = values
         self._estimates = _Floats(columns[1:-5])
         lv, lf, ps, vs, fa = columns[-5:]
@@ -191,11 +180,10 @@ class McapEstimates:
         self._t = f'{{"{columns[0]}":'
         self._faults: dict[tuple[int, int], str] = {}
         """(fault bits, bus fault) -> the faults message after its t."""
-        self._n = 0
 
-    def write(self, result: StepResult) -> None:
-        """The step's messages, stamped with its time."""
-        s, inputs, ns, seq = result.states, result.inputs, _ns(result.now), self._n
+    def texts(self, result: StepResult) -> tuple[str, str, str, str]:
+        """The step's messages, one per channel in the order of `channels`."""
+        s, inputs = result.states, result.inputs
         now = repr(float(result.now))
         t = '{"t":' + now
         level, lift, faults = int(s.warning_level), int(s.wheel_lift), int(result.faults)
@@ -213,10 +201,43 @@ class McapEstimates:
         if tail is None:
             bits = "".join(f',"{name}":{int(bool(faults & bit))}' for bit, name in _INPUT_NAMES)
             tail = self._faults[key] = f',"faults":{faults}{bits},"bus_fault":{key[1]}}}'
+        return estimates, inputs_text, warning, t + tail
+
+
+def stamp_ns(t: float) -> int:
+    """A step time, s, as MCAP's (and Foxglove's) log time, ns (0 for a time before the
+    clock's epoch)."""
+    return max(0, round(t * 1e9))
+
+
+class McapEstimates:
+    """Writes each step's four messages into `path` (already a staged path: rollcan.files).
+
+    `columns` and `values`: as StepMessages'.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        columns: tuple[str, ...],
+        values: Callable[[States], tuple[Any, ...]],
+    ) -> None:
+        mcap = needs_mcap()
+        self._file: IO[bytes] = path.open("wb")  # atomic: a staged path (replay)
+        self._writer = writer = mcap.writer.Writer(self._file)
+        writer.start(profile="", library=f"rollcan {rollcan.__version__}")
+        self._messages = StepMessages(columns, values)
+        self._channels = []
+        for topic, title, schema in self._messages.channels:
+            schema_id = writer.register_schema(title, "jsonschema", schema)
+            self._channels.append(writer.register_channel(topic, "json", schema_id))
+        self._n = 0
+
+    def write(self, result: StepResult) -> None:
+        """The step's messages, stamped with its time."""
+        ns, seq = stamp_ns(result.now), self._n
         add = self._writer.add_message
-        for channel, text in zip(
-            self._channels, (estimates, inputs_text, warning, t + tail), strict=True
-        ):
+        for channel, text in zip(self._channels, self._messages.texts(result), strict=True):
             add(channel, log_time=ns, data=text.encode(), publish_time=ns, sequence=seq)
         self._n = seq + 1
 

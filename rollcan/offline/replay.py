@@ -102,7 +102,8 @@ primary roll's and v_y's estimators by name, and the faulty inputs' bits."""
 
 _STATE_FIELDS = tuple(column.lower() for column in _FLOAT_COLUMNS)
 
-_state_values = operator.attrgetter(*_STATE_FIELDS)
+state_values = operator.attrgetter(*_STATE_FIELDS)
+"""States -> its floats in the order of estimates.csv's float columns."""
 
 
 def estimate_line(result: StepResult) -> str:
@@ -114,7 +115,7 @@ def estimate_line(result: StepResult) -> str:
     compares the two).
     """
     s: States = result.states
-    floats = ",".join(map(repr, map(float, _state_values(s))))
+    floats = ",".join(map(repr, map(float, state_values(s))))
     return (
         f"{float(result.now)!r},{floats},{int(s.warning_level)},{int(s.wheel_lift)},"
         f"{s.phi_source.name},{s.vy_source.name},{int(result.faults)}\r\n"
@@ -519,9 +520,9 @@ def _estimates(path: Path, kind: str) -> Iterator[_Rows]:
     if kind == "csv":
         rows: _Rows = _CsvEstimates(path)
     elif kind == "parquet":
-        rows = ParquetEstimates(path, ESTIMATE_COLUMNS, _state_values)
+        rows = ParquetEstimates(path, ESTIMATE_COLUMNS, state_values)
     elif kind == "mcap":
-        rows = McapEstimates(path, ESTIMATE_COLUMNS, _state_values)
+        rows = McapEstimates(path, ESTIMATE_COLUMNS, state_values)
     else:
         raise ValueError(f"estimates: {kind!r}; one of {ESTIMATE_FORMATS}")
     try:

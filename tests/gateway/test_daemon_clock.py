@@ -23,7 +23,7 @@ DURATION = 2.0  # s of fake time
 LATE_AT = 1.0  # s after the start: one wake-up 2.5 periods late
 
 
-def _run(config, channel: str, late: bool):
+def _run(config, channel: str, late: bool, on_step=None):
     """Run the daemon for DURATION s of fake time; (daemon, clock, output frames seen)."""
     log = synthesise(config, left_turn, DURATION)
     period = config.period
@@ -51,6 +51,7 @@ def _run(config, channel: str, late: bool):
         clock=clock,
         sleep=clock.sleep,
         wall=clock,  # the bus's real stamps are then on another clock: used at the deadline
+        on_step=on_step,
     )
     try:
         with recorder(channel) as seen:
@@ -117,3 +118,25 @@ def test_a_late_wake_up_is_counted_as_the_deadlines_it_missed(config, channel) -
     assert len(long) == 1
     assert dts[long[0]] == pytest.approx(3 * period, abs=1e-9)  # the true elapsed dt
     assert len(dts) == round(DURATION / period) + 1 - 2
+
+
+def test_the_step_observer_sees_every_step_and_one_that_fails_is_dropped(config, channel):
+    seen: list[float] = []
+    daemon, _clock, _frames = _run(
+        config, channel, late=False, on_step=lambda r: seen.append(r.now)
+    )
+    steps = [e[1] for e in daemon.gateway.journal if e[0] == "step"]
+    assert len(steps) > 100 and seen == steps  # each step, after its frames, in order
+
+    calls = 0
+
+    def failing(_result) -> None:
+        nonlocal calls
+        calls += 1
+        if calls == 3:
+            raise RuntimeError("a viewer went away")
+
+    daemon, _clock, frames = _run(config, channel, late=False, on_step=failing)
+    assert calls == 3 and daemon.on_step is None  # dropped, not called again
+    assert len([e for e in daemon.gateway.journal if e[0] == "step"]) == len(steps)
+    assert daemon.gateway.counts.loop_errors == 0 and len(frames) > 0

@@ -24,7 +24,7 @@ from rollcan.jsonable import dumps, jsonable
 from rollcan.offline import estimates_mcap
 from rollcan.offline.evaluate import estimates_path, evaluate, read_columns
 from rollcan.offline.fleet import ENTRY_FILE, replay_one
-from rollcan.offline.replay import ESTIMATE_COLUMNS, _state_values, estimate_line, replay
+from rollcan.offline.replay import ESTIMATE_COLUMNS, estimate_line, replay, state_values
 
 TOPICS = ("/rollcan/estimates", "/rollcan/inputs", "/rollcan/warning", "/rollcan/faults")
 SOURCES = ("phi_source", "vy_source")
@@ -309,7 +309,7 @@ def test_values_that_are_not_finite_are_left_out_and_the_rest_kept_to_the_bit(tm
         states.phi_source, states.vy_source = Estimator(k % 9), Estimator((k + 4) % 9)
         steps.append(StepResult(1.7e9 + k / 100, 0.01, inputs, states, Input((k * 7) % 512)))
     path = tmp_path / "estimates.mcap"
-    writer = estimates_mcap.McapEstimates(path, ESTIMATE_COLUMNS, _state_values)
+    writer = estimates_mcap.McapEstimates(path, ESTIMATE_COLUMNS, state_values)
     for step in steps:
         writer.write(step)
     writer.close()
@@ -352,6 +352,6 @@ def test_values_that_are_not_finite_are_left_out_and_the_rest_kept_to_the_bit(tm
 
 
 def test_log_time_is_the_step_time_in_ns_and_never_before_zero() -> None:
-    assert estimates_mcap._ns(1.7e9 + 0.01) == round((1.7e9 + 0.01) * 1e9)
-    assert estimates_mcap._ns(12.345) == 12_345_000_000
-    assert estimates_mcap._ns(-0.5) == 0  # MCAP's times are unsigned
+    assert estimates_mcap.stamp_ns(1.7e9 + 0.01) == round((1.7e9 + 0.01) * 1e9)
+    assert estimates_mcap.stamp_ns(12.345) == 12_345_000_000
+    assert estimates_mcap.stamp_ns(-0.5) == 0  # MCAP's times are unsigned
