@@ -4,8 +4,8 @@ passing; correct configs passing.
 Each wrong config is the project DBC's built-in mapping with one error put in
 (`WRONG`), on short drives of two vehicles (40 s of the linear drive on the Ford Escort,
 40 s of the multisine drive on the VW Vanagon), simulated once and kept in pytest's
-cache keyed by the simulator's sources. The slow sweep runs every case on all three
-vehicles and both drives, and the correct config on the full scenarios.
+cache keyed by the simulator's sources. The slow sweep runs every case on the other four
+pairs of the three vehicles and both drives, and the correct config on the full scenarios.
 """
 
 from __future__ import annotations
@@ -266,8 +266,10 @@ def test_a_wrong_config_is_found_and_fixed(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("vehicle", list(VEHICLES))
-@pytest.mark.parametrize("drive", list(DRIVES))
+@pytest.mark.parametrize(
+    "vehicle,drive",
+    [(v, d) for d in DRIVES for v in VEHICLES if (v, d) not in QUICK],  # QUICK: above
+)
 def test_every_case_on_every_vehicle_and_drive(
     vehicle: int, drive: str, drive_log: Callable[[int, str], Path], tmp_path: Path
 ) -> None:

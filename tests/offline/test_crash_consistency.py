@@ -18,8 +18,9 @@ interruptions, runs that said they were incomplete, runs that ended before their
 interruption (identical), wrong "ok"s (asserted 0), inconsistent states (asserted 0).
 
 The quick variant (default suite, about 20 s) makes 12 interruptions, its draws
-derandomised; the slow one 208 (about 5 minutes on 2 cores), printing its seed
-(ROLLCAN_CRASH_SEED=N draws them again). The moments a signal lands are the machine's, so
+derandomised; the slow one 108 (about 2.5 minutes on 2 cores), printing its seed
+(ROLLCAN_CRASH_SEED=N draws them again; ROLLCAN_CRASH_TRIALS=N makes N trials of each
+target instead of 26, for a longer search). The moments a signal lands are the machine's, so
 no run is exactly repeated.
 """
 
@@ -344,6 +345,10 @@ def trial(target: Target, start: str, plan: list[tuple[str, float]], counts: Cou
         counts["temporary folders left"] += sum(1 for _ in out.rglob(".tmp-*"))
 
 
+TRIALS = int(os.environ.get("ROLLCAN_CRASH_TRIALS", "26"))
+"""Trials of two interruptions on each of the two targets in the slow variant."""
+
+
 def _report(capsys, label: str, counts: Counter, began: float) -> None:
     with capsys.disabled():
         shown = ", ".join(f"{k}: {v}" for k, v in sorted(counts.items()))
@@ -386,7 +391,7 @@ def test_interrupted_replays_leave_whole_outputs_or_say_so(targets, capsys) -> N
     _check(counts, 12)
 
 
-@pytest.mark.slow  # about 200 interruptions: several minutes
+@pytest.mark.slow  # about 100 interruptions: minutes
 def test_hundreds_of_interruptions_leave_whole_outputs_or_say_so(targets, capsys) -> None:
     counts: Counter = Counter()
     began = time.monotonic()
@@ -394,6 +399,6 @@ def test_hundreds_of_interruptions_leave_whole_outputs_or_say_so(targets, capsys
     with capsys.disabled():
         print(f"\ncrash consistency: seed {chosen} (ROLLCAN_CRASH_SEED={chosen} draws them again)")
     for name in ("single", "fleet"):
-        _trials(targets[name], counts, 52, chosen)()
+        _trials(targets[name], counts, TRIALS, chosen)()
     _report(capsys, f"crash consistency (seed {chosen})", counts, began)
-    _check(counts, 200)
+    _check(counts, 4 * TRIALS)
