@@ -48,7 +48,8 @@ def _hits(pattern: re.Pattern[str], paths: list[Path]) -> list[str]:
 
 def test_the_house_reads_its_own_tree() -> None:
     names = {p.relative_to(ROOT).as_posix() for p in _files()}
-    assert {"README.md", "rollcan/cli.py", "docs/design.md", "tests/test_house.py"} <= names
+    expected = {"README.md", "rollcan/cli/__init__.py", "docs/design.md", "tests/test_house.py"}
+    assert expected <= names
 
 
 # A path that starts at one of the repository's top-level folders.

@@ -1,0 +1,33 @@
+"""`rollcan check-config`: a gateway config validated against its DBC, and its mapping."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "check-config", help="validate a gateway config against its DBC, print the mapping"
+    )
+    p.add_argument("config", metavar="FILE", nargs="?", help="gateway TOML (default: defaults)")
+    p.add_argument("--json", action="store_true", help="the resolved config as JSON")
+    p.set_defaults(func=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    from rollcan.gateway.config import describe, load_config
+    from rollcan.vehicle import ConfigError
+
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        from rollcan.jsonable import dumps
+
+        print(dumps(config))
+    else:
+        print(describe(config))
+    return 0
