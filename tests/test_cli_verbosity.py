@@ -61,6 +61,6 @@ def test_errors_are_said_at_every_level(tmp_path) -> None:
         )
 
     plain, quiet = run(), run("-q")
-    assert plain.returncode == quiet.returncode == 1
+    assert plain.returncode == quiet.returncode == 2
     assert plain.stderr.startswith("error: no stats file")
     assert quiet.stderr == plain.stderr  # errors are said at any level

@@ -75,10 +75,6 @@ def _command(argv: Sequence[str]) -> str | None:
     return None
 
 
-_EXTRAS = {"vehiclemodels": "sim", "matplotlib": "plots"}
-"""Top-level module of an optional dependency -> the extra that installs it."""
-
-
 def log_level(command: str, verbose: int, quiet: int) -> int:
     """The logging level for `-v` (info), `-vv` (debug) and `-q` (one level quieter).
 
@@ -94,12 +90,12 @@ def log_level(command: str, verbose: int, quiet: int) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `rollcan` console script; returns the exit status."""
+    """Entry point of the `rollcan` console script; returns the exit status (Exit)."""
     argv = sys.argv[1:] if argv is None else argv
     args = build_parser(_command(argv)).parse_args(argv)  # --help and bad usage exit here
     import logging
 
-    from rollcan.cli.common import UsageError
+    from rollcan.cli.errors import Exit, as_user_error, internal_error
 
     logging.basicConfig(
         level=log_level(args.command, args.verbose, args.quiet),
@@ -115,43 +111,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Python from failing again on flushing stdout at exit.
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-        return 141  # as a shell reports a command ended by SIGPIPE
-    except UsageError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return Exit.BROKEN_PIPE
     except KeyboardInterrupt:
-        return 130
-    except ModuleNotFoundError as exc:
-        extra = _EXTRAS.get((exc.name or "").partition(".")[0])
-        if extra is None:
-            return _internal_error(args.command, exc)
-        print(
-            f"error: rollcan {args.command} needs the {extra!r} extra: "
-            f'pip install "rollcan[{extra}]"',
-            file=sys.stderr,
-        )
-        return 2
-    except (OSError, ValueError) as exc:  # a file that cannot be written, a bad input file
-        logging.getLogger("rollcan").debug("rollcan %s failed", args.command, exc_info=True)
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except Exception as exc:  # a bug: said in one line (the daemon logs its traceback)
-        return _internal_error(args.command, exc)
-
-
-def _internal_error(command: str, exc: BaseException) -> int:
-    """Exit status 1 for an unexpected exception: one line, the traceback in the debug log
-    (`-v`), or in the log at once for the daemon, whose log is what an operator reads."""
-    import logging
-
-    logger = logging.getLogger("rollcan")
-    if command == "run":
-        logger.error("rollcan run failed", exc_info=exc)
-    else:
-        logger.debug("rollcan %s failed", command, exc_info=exc)
-    print(
-        f"error: internal error in rollcan {command}: {type(exc).__name__}: {exc} "
-        "(rollcan -vv shows the traceback)",
-        file=sys.stderr,
-    )
-    return 1
+        return Exit.INTERRUPTED
+    except Exception as exc:
+        error = as_user_error(exc, args.command)
+        if error is None:  # a bug: said in one line (the daemon logs its traceback)
+            return internal_error(args.command, exc)
+        logging.getLogger("rollcan").debug("rollcan %s failed", args.command, exc_info=exc)
+        print(f"error: {error}", file=sys.stderr)
+        return error.status

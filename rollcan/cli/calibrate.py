@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from rollcan.cli.common import add_config_argument, fields, output_file
+from rollcan.cli.errors import RollcanError, user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -31,21 +31,19 @@ def handle(args: argparse.Namespace) -> int:
         format_report,
         write_vehicle,
     )
+    from rollcan.offline.logfile import LogError
     from rollcan.vehicle import ConfigError
 
     output = output_file(args.output) if args.output else None  # before the fit, not after
+    if not Path(args.log).is_file():
+        raise RollcanError(f"no such log file: {args.log}")
     try:
-        if not Path(args.log).is_file():
-            raise FileNotFoundError(f"no such log file: {args.log}")
-        result = calibrate(
-            args.log, load_config(args.config), progress=None if args.quiet else "stderr"
-        )
+        with user_errors(ConfigError, LogError):
+            result = calibrate(
+                args.log, load_config(args.config), progress=None if args.quiet else "stderr"
+            )
     except CalibrationRefused as exc:
-        print(f"error: calibration refused ({exc.reason}): {exc}", file=sys.stderr)
-        return 2
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise RollcanError(f"calibration refused ({exc.reason}): {exc}") from exc
     written = write_vehicle(result, output) if output is not None else None
     if args.json:
         from rollcan.estimation.adaptation import roll_parameters

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import sys
+
+from rollcan.cli.errors import user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -19,11 +20,8 @@ def handle(args: argparse.Namespace) -> int:
     from rollcan.gateway.config import describe, load_config
     from rollcan.vehicle import ConfigError
 
-    try:
+    with user_errors(ConfigError):
         config = load_config(args.config)
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     if args.json:
         from rollcan.jsonable import dumps
 

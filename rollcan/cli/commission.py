@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from rollcan.cli.common import add_config_argument, output_dir, output_file
+from rollcan.cli.errors import user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -27,14 +27,14 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     from rollcan.offline.commission.command import run
+    from rollcan.offline.commission.fix import FixError
+    from rollcan.offline.logfile import LogError
+    from rollcan.offline.replay import OutputError
     from rollcan.vehicle import ConfigError
 
     output = output_file(args.output) if args.output else None
     plot_dir = output_dir(args.plot) if args.plot else None
-    try:
+    with user_errors(ConfigError, LogError, FixError, OutputError, FileNotFoundError):
         status, text = run(args.log, args.config, output, args.json, plot_dir)
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     print(text)
     return status

@@ -6,6 +6,8 @@ import argparse
 import os
 from pathlib import Path
 
+from rollcan.cli.errors import UsageError
+
 TYPE_CHECKING = False  # typing.TYPE_CHECKING without importing typing for `rollcan --help`
 if TYPE_CHECKING:
     from typing import Any
@@ -73,10 +75,6 @@ def add_bus_arguments(p: argparse.ArgumentParser) -> None:
 def bus_overrides(args: argparse.Namespace) -> dict[str, Any]:
     """The bus arguments of `add_bus_arguments`, as `with_bus` and `daemon.run` take them."""
     return {"interface": args.interface, "channel": args.channel, "bitrate": args.bitrate}
-
-
-class UsageError(Exception):
-    """A command-line value that cannot work; main() prints it and exits with status 2."""
 
 
 def output_dir(path: str) -> Path:

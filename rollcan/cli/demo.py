@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from rollcan.cli.common import UsageError, output_dir
+from rollcan.cli.common import output_dir
+from rollcan.cli.errors import UsageError
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:

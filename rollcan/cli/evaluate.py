@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from rollcan.cli.common import fields, non_negative
+from rollcan.cli.errors import user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -34,11 +34,10 @@ def handle(args: argparse.Namespace) -> int:
     from rollcan.offline.evaluate import DEFAULT_SKIP, estimates_path, evaluate, format_table
 
     skip = DEFAULT_SKIP if args.skip is None else args.skip
-    try:
+    # evaluate() says what is wrong with the files in a ValueError: not told apart from
+    # one of a bug until it raises a type of its own.
+    with user_errors(FileNotFoundError, ValueError):
         result = evaluate(estimates_path(args.replay_dir), args.truth, skip=skip)
-    except (FileNotFoundError, ValueError, KeyError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     title = Path(args.truth).name.removesuffix(".truth.csv")
     if args.json:
         from rollcan.jsonable import dumps

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from rollcan.cli.common import add_bus_arguments, bus_overrides, positive
+from rollcan.cli.errors import RollcanError, user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -42,11 +43,8 @@ def handle(args: argparse.Namespace) -> int:
     from rollcan.gateway.monitor import run_monitor
     from rollcan.vehicle import ConfigError
 
-    try:
+    with user_errors(ConfigError):
         config = with_bus(load_config(args.config), **bus_overrides(args))
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     duration = args.duration
     if args.once and duration is None:
         duration = 10.0  # s: --once gives up when rollcan is not on the bus
@@ -54,9 +52,7 @@ def handle(args: argparse.Namespace) -> int:
         return run_monitor(
             config, sys.stdout, duration=duration, once=args.once, refresh=args.refresh
         )
-    except (can.CanError, OSError, ValueError) as exc:
-        print(
-            f"error: cannot open {config.bus.interface} {config.bus.channel}: {exc}",
-            file=sys.stderr,
-        )
-        return 1
+    except (can.CanError, OSError, ValueError) as exc:  # python-can's, opening the bus
+        raise RollcanError(
+            f"cannot open {config.bus.interface} {config.bus.channel}: {exc}"
+        ) from exc

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from rollcan.cli.common import add_config_argument, output_dir, positive_int
+from rollcan.cli.errors import UsageError, user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -82,12 +83,8 @@ def _fleet(args: argparse.Namespace) -> int:
     from rollcan.vehicle import ConfigError
 
     if args.channel or args.state or args.per_frame or args.output_format:
-        print(
-            "error: --channel, --state, --per-frame and --output-format are for one log",
-            file=sys.stderr,
-        )
-        return 2
-
+        raise UsageError("--channel, --state, --per-frame and --output-format are for one log")
+    _needs_extra(args.estimates)
     done_before = 0
 
     def progress(entry: dict) -> None:
@@ -98,8 +95,8 @@ def _fleet(args: argparse.Namespace) -> int:
             what = f"not replayed, done by an earlier run of this log and config ({what})"
         print(f"{entry['name']}: {what}", file=sys.stderr)
 
-    try:
-        out = output_dir(args.output)
+    out = output_dir(args.output)
+    with user_errors(ConfigError, FleetError):
         inputs = scan(args.log, out)
         summary = run_fleet(
             inputs.logs,
@@ -110,9 +107,6 @@ def _fleet(args: argparse.Namespace) -> int:
             progress,
             estimates=args.estimates,
         )
-    except (ConfigError, FleetError, ValueError, OSError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     table = summary["table"]
     failed = sum(r["status"] == "failed" for r in table)
     left_out = (
@@ -129,30 +123,30 @@ def _fleet(args: argparse.Namespace) -> int:
 
 def handle(args: argparse.Namespace) -> int:
     from rollcan.gateway.config import load_config
+    from rollcan.offline.logfile import LogError
     from rollcan.offline.out_lock import LockedError, out_lock
-    from rollcan.offline.replay import replay
+    from rollcan.offline.replay import OutputError, output_suffix, replay
     from rollcan.vehicle import ConfigError
 
     if not _one_log(args.log) or args.workers or args.scheduler:
         return _fleet(args)
     args.log = args.log[0]
+    _needs_extra(args.estimates)
+    with user_errors(ValueError):  # an --output-format the replay does not write
+        output_suffix(Path(args.log), args.output_format)
     out = output_dir(args.output)
-    try:
-        with out_lock(out):
-            summary = replay(
-                args.log,
-                out,
-                load_config(args.config),
-                channel=args.channel,
-                state_file=args.state,
-                columnar=False if args.per_frame else None,
-                estimates=args.estimates,
-                output_format=args.output_format,
-                progress=None if args.quiet else "stderr",
-            )
-    except (ConfigError, FileNotFoundError, ValueError, LockedError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    with user_errors(ConfigError, LogError, OutputError, LockedError), out_lock(out):
+        summary = replay(
+            args.log,
+            out,
+            load_config(args.config),
+            channel=args.channel,
+            state_file=args.state,
+            columnar=False if args.per_frame else None,
+            estimates=args.estimates,
+            output_format=args.output_format,
+            progress=None if args.quiet else "stderr",
+        )
     d = summary.as_dict()
     _report_replay(args.log, d)
     wrote = [out / d["estimates_file"], out / d["output_log"], out / "summary.json"]
@@ -170,6 +164,17 @@ def handle(args: argparse.Namespace) -> int:
         f"wrote {', '.join(map(str, wrote))}{unsaved}"
     )
     return 0 if summary.complete else 1
+
+
+def _needs_extra(estimates: str) -> None:
+    """Refuse an --estimates whose extra is not installed before any work, naming it."""
+    if estimates == "mcap":
+        from rollcan.offline.estimates_mcap import needs_mcap
+
+        with user_errors(ValueError):  # its message names the viewers extra
+            needs_mcap()
+    elif estimates == "parquet":
+        import pyarrow  # noqa: F401 (if missing, main() names the fleet extra)
 
 
 def _report_replay(log: str, summary: dict, shown: int = 10) -> None:

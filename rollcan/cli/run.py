@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from rollcan.cli.common import add_bus_arguments, add_config_argument, bus_overrides
+from rollcan.cli.errors import user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -38,11 +38,8 @@ def handle(args: argparse.Namespace) -> int:
     if args.foxglove is not None:
         from rollcan.offline.foxglove_live import FoxgloveLive
 
-        try:
+        with user_errors(ValueError, RuntimeError, OSError):  # no extra, the port is taken
             view = FoxgloveLive(args.foxglove)
-        except (ValueError, RuntimeError, OSError) as exc:  # no extra, or the port is taken
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
     try:
         return run(
             args.config,

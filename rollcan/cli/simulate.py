@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from rollcan.cli.common import output_dir
+from rollcan.cli.common import non_negative, output_dir
+from rollcan.cli.errors import UsageError
 
 _VEHICLES = "1 Ford Escort, 2 BMW 320i, 3 VW Vanagon"
 """CommonRoad's parameter sets by number (rollcan.sim.plant.VEHICLE_NAMES, the `sim` extra)."""
@@ -38,7 +39,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--load",
         nargs=2,
-        type=float,
+        type=non_negative,
         metavar=("KG", "M"),
         help="extra mass on the body: KG kilograms M metres above the roof (default: none)",
     )
@@ -66,8 +67,7 @@ def handle(args: argparse.Namespace) -> int:
         return 0
     if args.scenario not in SCENARIOS:
         what = f"unknown scenario {args.scenario!r}" if args.scenario else "no scenario given"
-        print(f"error: {what}; known: {', '.join(SCENARIOS)}", file=sys.stderr)
-        return 2
+        raise UsageError(f"{what}; known: {', '.join(SCENARIOS)}")
     files = generate(
         args.scenario,
         output_dir(args.output),

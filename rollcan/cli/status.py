@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+
+from rollcan.cli.errors import Exit, RollcanError
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -24,7 +25,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 def handle(args: argparse.Namespace) -> int:
     """0: running and current; 3: stopped, not written lately, written in the future, or
-    its pid gone; 1: no readable stats file (missing, not a regular file, malformed)."""
+    its pid gone; 2: no readable stats file (missing, not a regular file, malformed)."""
     import json
 
     from rollcan.files import UnsafeFile
@@ -41,17 +42,13 @@ def handle(args: argparse.Namespace) -> int:
         stats = read_stats(path)
     except FileNotFoundError:
         looked = [path] if args.file else status_paths()
-        print(
-            f"error: no stats file {' or '.join(map(str, looked))}: is rollcan running? (a "
-            "config's stats_file names another: `rollcan status FILE`)",
-            file=sys.stderr,
-        )
-        return 1
-    except (UnsafeFile, ValueError) as exc:  # the message names the file and what is wrong
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        raise RollcanError(
+            f"no stats file {' or '.join(map(str, looked))}: is rollcan running? (a "
+            "config's stats_file names another: `rollcan status FILE`)"
+        ) from None
+    except (UnsafeFile, ValueError) as exc:  # read_stats's: names the file and what is wrong
+        raise RollcanError(str(exc)) from exc
     except OSError as exc:
-        print(f"error: {path}: cannot read it: {exc.strerror or exc}", file=sys.stderr)
-        return 1
+        raise RollcanError(f"{path}: cannot read it: {exc.strerror or exc}") from exc
     print(json.dumps(stats, indent=1) if args.json else f"{format_status(stats)}\nfile      {path}")
-    return 0 if is_current(stats) else 3
+    return Exit.OK if is_current(stats) else Exit.NOT_RUNNING

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -21,10 +20,7 @@ def handle(args: argparse.Namespace) -> int:
     from rollcan.gateway.systemd_files import install, report, rollcan_command
 
     command = rollcan_command()
-    try:
-        done = install(args.root, vcan=args.vcan, force=args.force, command=command)
-    except OSError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    # An OSError (not root, a read-only --root) is the user's to fix: main() says it.
+    done = install(args.root, vcan=args.vcan, force=args.force, command=command)
     print(report(done, args.root, command))
     return 0

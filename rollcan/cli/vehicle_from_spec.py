@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from rollcan.cli.common import output_file
+from rollcan.cli.errors import user_errors
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -25,11 +25,8 @@ def handle(args: argparse.Namespace) -> int:
     from rollcan.spec_sheet import load_spec, vehicle_from_spec
     from rollcan.vehicle import ConfigError, vehicle_to_toml
 
-    try:
+    with user_errors(ConfigError):
         vehicle = vehicle_from_spec(load_spec(args.spec))
-    except ConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
     text = f"# derived from {args.spec} by rollcan vehicle-from-spec\n{vehicle_to_toml(vehicle)}"
     if args.output:
         from rollcan.files import write_atomic

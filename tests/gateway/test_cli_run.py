@@ -175,7 +175,7 @@ def test_monitor_on_a_kernel_without_can_says_so() -> None:
         text=True,
         timeout=60,
     )
-    assert proc.returncode == 1
+    assert proc.returncode == 2
     assert "the kernel has no CAN support" in proc.stderr
     assert "modprobe can-raw" in proc.stderr
     assert "--interface udp_multicast" in proc.stderr and "virtual" not in proc.stderr

@@ -226,7 +226,7 @@ def test_status_refuses_a_stats_file_that_is_not_a_small_regular_file(tmp_path, 
         with path.open("wb") as f:
             f.truncate(64 << 20)
     done = _rollcan("status", str(path), timeout=30.0, preexec_fn=_two_gigabytes)
-    assert done.returncode == 1
+    assert done.returncode == 2
     assert done.stderr.count("\n") == 1 and str(path) in done.stderr
     assert ("larger than" if kind == "huge" else "not a regular file") in done.stderr
     assert "internal error" not in done.stderr
@@ -319,7 +319,7 @@ def test_status_of_a_malformed_file_says_what_is_wrong(tmp_path, change, what):
         del data["bus"]
     path.write_text(json.dumps(data))
     done = _rollcan("status", str(path))
-    assert done.returncode == 1
+    assert done.returncode == 2
     assert done.stderr.count("\n") == 1, done.stderr
     assert done.stderr.startswith(f"error: {path}: not a rollcan stats file")
     assert what in done.stderr and "internal error" not in done.stderr

@@ -202,7 +202,7 @@ def test_the_default_stats_file_is_in_a_folder_of_the_users_alone(
     refused.write(refused.build("running", Counts(), Counts(), 1.0, 1.0, stale=[], bus_up=True))
     assert not (tmp_path / "shared" / "rollcan" / "stats.json").exists()
     assert any("not this user's own folder" in r.getMessage() for r in caplog.records)
-    assert main(["status"]) == 1
+    assert main(["status"]) == 2
     err = capsys.readouterr().err
     assert f"no stats file {tmp_path / 'shared' / 'rollcan' / 'stats.json'} or " in err
     assert "/run/rollcan/stats.json" in err
@@ -219,7 +219,7 @@ def test_the_default_stats_file_is_in_a_folder_of_the_users_alone(
 
 
 def test_status_without_a_file_says_where_it_looked(tmp_path: Path, capsys) -> None:
-    assert main(["status", str(tmp_path / "none.json")]) == 1
+    assert main(["status", str(tmp_path / "none.json")]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"error: no stats file {tmp_path / 'none.json'}: is rollcan running?")
     assert err.count("\n") == 1
