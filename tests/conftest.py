@@ -52,10 +52,10 @@ def _own_runtime_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]
 def shared_simulator_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """One folder of the simulator's runs for the session: a run the studies' worker
     processes or `plant_run` simulated is not simulated again (it takes 5-40 s)."""
-    from rollcan.offline import study
+    from rollcan.studies import accuracy
 
-    study.SIM_CACHE = tmp_path_factory.mktemp("simulator-runs")
-    return study.SIM_CACHE
+    accuracy.SIM_CACHE = tmp_path_factory.mktemp("simulator-runs")
+    return accuracy.SIM_CACHE
 
 
 @pytest.fixture(scope="session")

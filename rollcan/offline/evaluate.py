@@ -42,7 +42,7 @@ STATE_COLUMNS: dict[str, tuple[str, float, str, tuple[str, ...]]] = {
 
 DEFAULT_SKIP = 1.0
 """s at the start left out of the figures by `rollcan evaluate` and the demo (the filters
-start from zero), as by the paper's study (rollcan.offline.study.SKIP)."""
+start from zero), as by the paper's study (rollcan.studies.accuracy.SKIP)."""
 
 JUDGE_WINDOW = 0.2
 """s either side of a level's entry in which the true LTR must reach the level."""

@@ -13,8 +13,8 @@ from rollcan.estimation import Estimator
 from rollcan.gateway.config import load_config
 from rollcan.offline.evaluate import read_columns
 from rollcan.offline.replay import replay
-from rollcan.offline.study import VEHICLES
 from rollcan.resources import package_data
+from rollcan.studies.accuracy import VEHICLES
 from rollcan.vehicle import load_vehicle
 
 pytest.importorskip("vehiclemodels", reason="the simulator needs the sim extra")

@@ -1,6 +1,6 @@
 """The studies' pinning of missed targets: what a study test lets through and refuses."""
 
-from rollcan.offline.study_checks import Target, regressions
+from rollcan.studies.accuracy_checks import Target, regressions
 
 
 def test_a_pinned_miss_may_not_get_worse_and_an_unpinned_one_is_refused():

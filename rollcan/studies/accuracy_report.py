@@ -7,7 +7,7 @@ from pathlib import Path
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.files import write_atomic
 from rollcan.offline.evaluate import JUDGE_WINDOW, LIFT_WINDOW, format_table
-from rollcan.offline.study import (
+from rollcan.studies.accuracy import (
     CALIBRATION_SCENARIO,
     CALIBRATION_SEED,
     EVALUATION_SEED,
@@ -21,7 +21,7 @@ from rollcan.offline.study import (
     Study,
     write_calibrated_vehicles,
 )
-from rollcan.offline.study_checks import PAPER_VEHICLE, findings, targets
+from rollcan.studies.accuracy_checks import PAPER_VEHICLE, findings, targets
 
 LIMITS = """\
 What limits the targets the study misses (measured while building it):
@@ -149,7 +149,7 @@ def results_markdown(study: Study) -> str:
     parts = [
         "# Results on the reference simulator",
         "",
-        "Made by `scripts/reproduce-paper` (`rollcan.offline.study`): every figure below is "
+        "Made by `scripts/reproduce-paper` (`rollcan.studies.accuracy`): every figure below is "
         "computed by it, nothing is typed in. Plants: CommonRoad's multi-body model, "
         "vehicles 1 (Ford Escort), 2 (BMW 320i) and 3 (VW Vanagon). Each is run as a user of "
         "that car would: the **data sheet** vehicle file is derived from its data sheet "

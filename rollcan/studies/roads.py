@@ -21,9 +21,9 @@ import numpy as np
 from rollcan.gateway.config import default_config
 from rollcan.offline.evaluate import Evaluation, evaluate, read_columns, true_ltr
 from rollcan.offline.replay import replay
-from rollcan.offline.study import VEHICLE_NAMES, VEHICLES, sensor_model, simulated
-from rollcan.offline.study_pool import map_parts, portable_log
 from rollcan.resources import package_data
+from rollcan.studies.accuracy import VEHICLE_NAMES, VEHICLES, sensor_model, simulated
+from rollcan.studies.pool import map_parts, portable_log
 from rollcan.vehicle import load_vehicle
 
 ROAD_SCENARIOS = ("cross-slope", "banked-curve", "grade", "mountain-road")

@@ -34,15 +34,15 @@ from rollcan.gateway.config import GatewayConfig, default_config
 from rollcan.gateway.step import Gateway
 from rollcan.offline.evaluate import WarningFigures, evaluate, read_columns
 from rollcan.offline.replay import replay, steps
-from rollcan.offline.study import (
+from rollcan.resources import package_data
+from rollcan.studies.accuracy import (
     EVALUATION_SEED,
     VEHICLE_NAMES,
     VEHICLES,
     data_sheet_vehicle,
     simulated,
 )
-from rollcan.offline.study_pool import map_parts, portable_log
-from rollcan.resources import package_data
+from rollcan.studies.pool import map_parts, portable_log
 from rollcan.vehicle import VehicleParams, load_vehicle
 
 WARM_SCENARIOS = (
@@ -398,7 +398,7 @@ FROZEN_SHARE = 0.8
 def _warmed_level_targets(out: list, r: VehicleAdaptation) -> None:
     """The warmed state's levels, judged as the accuracy study judges the data sheet's and
     the calibration's: none without cause, and the lifting scenarios' lead."""
-    from rollcan.offline.study_checks import LIFTING_SCENARIOS, Target, lift_targets
+    from rollcan.studies.accuracy_checks import LIFTING_SCENARIOS, Target, lift_targets
 
     def add(name: str, value: float, limit: float, figure: str, at_least: bool = False) -> None:
         out.append(Target(r.vehicle, name, value, limit, figure, at_least))
@@ -419,9 +419,9 @@ def _warmed_level_targets(out: list, r: VehicleAdaptation) -> None:
             lift_targets(add, f"{scenario}, warmed by the linear drive", w)
 
 
-def adaptation_targets(results: list[VehicleAdaptation]):  # -> list[study_checks.Target]
+def adaptation_targets(results: list[VehicleAdaptation]):  # -> list[accuracy_checks.Target]
     """Every target of the adaptation study, per vehicle."""
-    from rollcan.offline.study_checks import Target
+    from rollcan.studies.accuracy_checks import Target
 
     out = []
     for r in results:

@@ -1,6 +1,6 @@
 """The accuracy study: three vehicles, two vehicle files, three sensor sets, every scenario.
 
-    study = run_study(out_dir)          # scripts/reproduce-paper; tests/offline/test_study.py
+    study = run_study(out_dir)          # scripts/reproduce-paper; tests/studies/test_accuracy.py
 
 For each CommonRoad vehicle (1 Ford Escort, 2 BMW 320i, 3 VW Vanagon), as a user of that
 car would:
@@ -180,7 +180,7 @@ def run_study(
 ) -> Study:
     """Run the study into `out_dir` (logs, truths, replays); returns every figure. The
     vehicles on up to `workers` processes (default: `study_workers`)."""
-    from rollcan.offline.study_pool import map_parts, portable_log
+    from rollcan.studies.pool import map_parts, portable_log
 
     part = functools.partial(
         _vehicle_study, out=Path(out_dir), scenarios=scenarios, log=portable_log(log)

@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from rollcan.offline.adaptation_study import adaptation_targets, run_adaptation_study
-from rollcan.offline.study import VEHICLES
-from rollcan.offline.study_checks import regressions
+from rollcan.studies.accuracy import VEHICLES
+from rollcan.studies.accuracy_checks import regressions
+from rollcan.studies.adaptation import adaptation_targets, run_adaptation_study
 
 pytestmark = pytest.mark.slow
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import functools
 import os
 
-from rollcan.offline.study_pool import map_parts, portable_log, study_workers, to_stderr
+from rollcan.studies.pool import map_parts, portable_log, study_workers, to_stderr
 
 
 def _pid_and_square(x: int, offset: int) -> tuple[int, int]:

@@ -12,7 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from rollcan.offline.evaluate import WarningFigures
-from rollcan.offline.study import (
+from rollcan.studies.accuracy import (
     LIMIT_SCENARIOS,
     SCENARIOS,
     SENSOR_SETS,

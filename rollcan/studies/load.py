@@ -34,11 +34,11 @@ from rollcan.estimation.bank import EstimatorBank
 from rollcan.files import write_atomic
 from rollcan.gateway.adapted_state import read_state
 from rollcan.gateway.config import GatewayConfig, default_config
-from rollcan.offline.adaptation_study import LOAD_ABOVE_ROOF, LOAD_KG, write_sim_log, write_truth
 from rollcan.offline.evaluate import evaluate
 from rollcan.offline.replay import replay
-from rollcan.offline.study import EVALUATION_SEED, VEHICLE_NAMES, VEHICLES, data_sheet_vehicle
-from rollcan.offline.study_pool import map_parts, portable_log
+from rollcan.studies.accuracy import EVALUATION_SEED, VEHICLE_NAMES, VEHICLES, data_sheet_vehicle
+from rollcan.studies.adaptation import LOAD_ABOVE_ROOF, LOAD_KG, write_sim_log, write_truth
+from rollcan.studies.pool import map_parts, portable_log
 from rollcan.vehicle import VehicleParams
 
 MANOEUVRES = ("dlc", "fishhook", "rollover")
@@ -72,8 +72,8 @@ class LoadCase:
 
 def _sim_log(name: str, vehicle: int, load, folder: Path, seed: int) -> tuple[Path, Path]:
     """(log, truth CSV) of a scenario, written under `folder`."""
-    from rollcan.offline.study import simulated
     from rollcan.sim.sensors import SensorModel
+    from rollcan.studies.accuracy import simulated
 
     truth = simulated(name, vehicle, load).truth
     csv = write_truth(truth, folder / "truth.csv")

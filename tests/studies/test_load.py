@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from rollcan.offline.load_study import CASES, run_case
+from rollcan.studies.load import CASES, run_case
 
 pytestmark = pytest.mark.slow
 

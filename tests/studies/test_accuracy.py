@@ -8,9 +8,9 @@ import math
 
 import pytest
 
-from rollcan.offline.study import SCENARIOS, VEHICLES, run_study
-from rollcan.offline.study_checks import findings, regressions, targets
-from rollcan.offline.study_report import results_markdown, write_results
+from rollcan.studies.accuracy import SCENARIOS, VEHICLES, run_study
+from rollcan.studies.accuracy_checks import findings, regressions, targets
+from rollcan.studies.accuracy_report import results_markdown, write_results
 from rollcan.vehicle import load_vehicle
 
 pytestmark = pytest.mark.slow

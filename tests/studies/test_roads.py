@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import pytest
 
-from rollcan.offline.road_study import run_road_study
-from rollcan.offline.study import VEHICLES
+from rollcan.studies.accuracy import VEHICLES
+from rollcan.studies.roads import run_road_study
 
 pytestmark = pytest.mark.slow
 
