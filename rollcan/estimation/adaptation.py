@@ -35,7 +35,7 @@ from scipy.linalg import solve_discrete_lyapunov
 from rollcan.estimation.config import EstimatorConfig
 from rollcan.estimation.discretize import zoh
 from rollcan.estimation.kalman import StepSizeCache, flat
-from rollcan.vehicle import RollCoefficients
+from rollcan.vehicle import G, RollCoefficients
 
 ADAPT_HIGH_PASS = 0.05
 """Hz: the state-variable filter's high-pass corner (biases and road bank below it)."""
@@ -417,6 +417,26 @@ class RollChoice:
     @property
     def any_adapted(self) -> bool:
         return any(self.adapted)
+
+    def adapted_names(self) -> list[str]:
+        """The adapted parameters' names, of "K", "w_n", "zeta"."""
+        return [n for n, a in zip(("K", "w_n", "zeta"), self.adapted, strict=True) if a]
+
+    def summary(self) -> dict[str, object]:
+        """K (rad per m/s^2), w_n (rad/s), zeta, and which of them are adapted: the
+        "roll_model" of a replay's summary.json."""
+        gain, w_n, zeta = roll_parameters(self.coefficients)
+        return {"K": gain, "w_n": w_n, "zeta": zeta, "adapted": self.adapted_names()}
+
+    def describe(self) -> str:
+        """One line for a log: where the model comes from, K in deg/g, w_n in Hz, zeta."""
+        gain, w_n, zeta = roll_parameters(self.coefficients)
+        names = self.adapted_names()
+        source = f"adapted ({', '.join(names)})" if names else "the vehicle file's"
+        return (
+            f"{source}: K {math.degrees(gain) * G:.2f} deg/g, w_n "
+            f"{w_n / (2 * math.pi):.2f} Hz, zeta {zeta:.3f}"
+        )
 
 
 def choose(

@@ -32,14 +32,13 @@ from typing import Any
 
 import can
 
-from rollcan.estimation.adaptation import roll_parameters
 from rollcan.gateway.adapted_state import SAVE_INTERVAL, StateFile
 from rollcan.gateway.buslink import DRAIN_MAX, BusLink, bus_kwargs, open_can_bus
 from rollcan.gateway.config import BusConfig, GatewayConfig, load_config, with_bus
 from rollcan.gateway.counts import Counts, summary
 from rollcan.gateway.notify import SystemdNotifier
 from rollcan.gateway.stats import DaemonStats, states_dict, stop_summary
-from rollcan.gateway.step import Bank, Gateway, StepResult
+from rollcan.gateway.step import Bank, Gateway, StepResult, adaptive
 from rollcan.vehicle import ConfigError
 
 log = logging.getLogger(__name__)
@@ -244,34 +243,26 @@ class Daemon:
                 "no roll-rate sensor mapped: the roll model cannot be learnt while driving "
                 "(the vehicle file's is used); the accelerometer's bias still is"
             )
-        restore = getattr(gateway.bank, "restore_adaptation", None)
-        if config.state_file is None or restore is None:
+        bank = adaptive(gateway.bank)
+        if config.state_file is None or bank is None:
             return
         self._state_file = StateFile(config.state_file, config.vehicle)
-        if self._state_file.load_into(restore):
+        if self._state_file.load_into(bank.restore_adaptation):
             log.info("adapted state loaded from %s: %s", config.state_file, self.roll_model())
 
     def save_adapted(self) -> bool:
         """Write what the estimators learnt to the state file (if there is one, and it was
         not refused at start and left in place: `StateFile`)."""
         config, gateway, state_file = self.config, self.gateway, self._state_file
-        take = getattr(gateway.bank, "adaptation_state", None) if gateway else None
-        if state_file is None or take is None or not config.estimator.adapt:
+        bank = adaptive(gateway.bank) if gateway else None
+        if state_file is None or bank is None or not config.estimator.adapt:
             return False
-        return state_file.save(take())
+        return state_file.save(bank.adaptation_state())
 
     def roll_model(self) -> str:
         """Which roll model the estimators use, for the log: adapted or the vehicle file's."""
-        choice = getattr(self.gateway.bank if self.gateway else None, "roll_choice", None)
-        if choice is None:
-            return "the vehicle file's"
-        gain, w_n, zeta = roll_parameters(choice.coefficients)
-        names = [n for n, a in zip(("K", "w_n", "zeta"), choice.adapted, strict=True) if a]
-        source = f"adapted ({', '.join(names)})" if names else "the vehicle file's"
-        return (
-            f"{source}: K {math.degrees(gain) * 9.81:.2f} deg/g, w_n "
-            f"{w_n / (2 * math.pi):.2f} Hz, zeta {zeta:.3f}"
-        )
+        bank = adaptive(self.gateway.bank if self.gateway else None)
+        return "the vehicle file's" if bank is None else bank.roll_choice.describe()
 
     def _shutdown(self) -> None:
         if self.link is not None:

@@ -15,11 +15,12 @@ import math
 import threading
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import can
 
 from rollcan.estimation import EstimatorBank, EstimatorConfig
+from rollcan.estimation.adaptation import RollChoice
 from rollcan.estimation.signals import Input, Inputs, States, input_set
 from rollcan.gateway.config import GatewayConfig, load_database
 from rollcan.gateway.counts import Counts
@@ -36,6 +37,23 @@ class Bank(Protocol):
     def step(self, inputs: Inputs, dt: float) -> States: ...
 
     def reset(self) -> None: ...
+
+
+@runtime_checkable
+class AdaptiveBank(Bank, Protocol):
+    """A Bank that learns the car while driving (EstimatorBank): what the daemon and
+    replay keep in the state file and report of the roll model."""
+
+    roll_choice: RollChoice
+
+    def adaptation_state(self) -> dict[str, object]: ...
+
+    def restore_adaptation(self, state: dict[str, object], new_drive: bool = True) -> None: ...
+
+
+def adaptive(bank: Bank | None) -> AdaptiveBank | None:
+    """`bank` if it learns the car (`AdaptiveBank`), else None (a test's stand-in)."""
+    return bank if isinstance(bank, AdaptiveBank) else None
 
 
 def make_bank(vehicle: VehicleParams, estimator: EstimatorConfig) -> Bank:

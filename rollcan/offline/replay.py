@@ -39,13 +39,12 @@ from typing import Any, Literal, NoReturn, TextIO
 import can
 from can.typechecking import Channel
 
-from rollcan.estimation.adaptation import roll_parameters
 from rollcan.estimation.signals import Input, States, WarningLevel
 from rollcan.files import Staged, named_error, naming
 from rollcan.gateway.adapted_state import StateFile
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.log_time import LogClock, gap_limit
-from rollcan.gateway.step import Gateway, StepResult, run_frames
+from rollcan.gateway.step import Bank, Gateway, StepResult, adaptive, run_frames
 from rollcan.offline.columnar import run_blocks
 from rollcan.offline.estimates_mcap import McapEstimates
 from rollcan.offline.estimates_parquet import ParquetEstimates
@@ -405,9 +404,10 @@ def replay(
     gateway = Gateway(config)
     summary = ReplaySummary(log=str(log))
     state = None
-    if state_file is not None and config.estimator.adapt:
+    learning = adaptive(gateway.bank)
+    if state_file is not None and config.estimator.adapt and learning is not None:
         state = StateFile(Path(state_file), config.vehicle)
-        state.load_into(gateway.bank.restore_adaptation)  # type: ignore[attr-defined]
+        state.load_into(learning.restore_adaptation)
     # sys.stderr as it is now, not as it was at import (a test's capture may have ended).
     bar = Progress("replay", sys.stderr if progress == "stderr" else progress)
     started = time.perf_counter()
@@ -465,9 +465,8 @@ def replay(
         summary.counts = _counts_dict(gateway)
         summary.time = clock.report.as_dict()
         summary.roll_model = roll_model_dict(gateway.bank, state is not None and state.loaded)
-        if state is not None:
-            learnt = gateway.bank.adaptation_state()  # type: ignore[attr-defined]
-            summary.roll_model["state_saved"] = state.save(learnt)
+        if state is not None and learning is not None:
+            summary.roll_model["state_saved"] = state.save(learning.adaptation_state())
         summary_path = out_dir / summary_name
         with naming(summary_path):
             staged.path(summary_path).write_text(json.dumps(summary.as_dict(), indent=2) + "\n")
@@ -477,21 +476,13 @@ def replay(
     return summary
 
 
-def roll_model_dict(bank: object, state_loaded: bool = False) -> dict[str, Any]:
+def roll_model_dict(bank: Bank, state_loaded: bool = False) -> dict[str, Any]:
     """Which roll model the bank ended on: K (rad per m/s^2), w_n (rad/s), zeta, and which
-    of them are adapted (summary.json's "roll_model")."""
-    choice = getattr(bank, "roll_choice", None)
-    if choice is None:
+    of them are adapted (summary.json's "roll_model"; {} for a bank that learns nothing)."""
+    learning = adaptive(bank)
+    if learning is None:
         return {}
-    gain, w_n, zeta = roll_parameters(choice.coefficients)
-    names = ("K", "w_n", "zeta")
-    return {
-        "K": gain,
-        "w_n": w_n,
-        "zeta": zeta,
-        "adapted": [n for n, a in zip(names, choice.adapted, strict=True) if a],
-        "state_loaded": state_loaded,
-    }
+    return {**learning.roll_choice.summary(), "state_loaded": state_loaded}
 
 
 class _CsvEstimates:
