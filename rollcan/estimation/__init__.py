@@ -5,7 +5,8 @@ bank = EstimatorBank(default_vehicle)
 states = bank.step(Inputs(ay_m=2.0, valid=Input.LAT_ACCEL), dt=0.01)
 """
 
-from rollcan.estimation.bank import EstimatorBank
+from typing import TYPE_CHECKING
+
 from rollcan.estimation.config import EstimatorConfig, estimator_config_from_dict
 from rollcan.estimation.signals import (
     ALL_INPUTS,
@@ -27,3 +28,16 @@ __all__ = [
     "WarningLevel",
     "estimator_config_from_dict",
 ]
+
+if TYPE_CHECKING:
+    from rollcan.estimation.bank import EstimatorBank
+
+
+def __getattr__(name: str) -> object:
+    # The bank pulls in scipy (some 0.3 s): `rollcan status` and the other tools that
+    # need only the signal types do not pay for it.
+    if name == "EstimatorBank":
+        from rollcan.estimation.bank import EstimatorBank
+
+        return EstimatorBank
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
