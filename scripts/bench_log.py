@@ -83,16 +83,13 @@ def bench_database(cache_dir: Path) -> tuple[Path, Database]:
 
 _J1850 = CRC_ALGORITHMS["crc8_sae_j1850"]
 assert isinstance(_J1850, TableCrc8)
-_CRC_TABLE = np.array(_J1850.table, dtype=np.uint8)
 
 
 def crc8_sae_j1850_rows(rows: np.ndarray) -> np.ndarray:
-    """CRC-8 SAE J1850 of every row of uint8 `rows`: rollcan's table (rollcan.gateway.e2e)
-    run across all rows at once; tests/equivalence checks it against crccheck's."""
-    crc = np.full(rows.shape[0], _J1850.init, dtype=np.uint8)
-    for col in range(rows.shape[1]):
-        crc = _CRC_TABLE[crc ^ rows[:, col]]
-    return crc ^ np.uint8(_J1850.xorout)
+    """CRC-8 SAE J1850 of every row of uint8 `rows`: rollcan's table CRC in its block form
+    (rollcan.gateway.e2e.TableCrc8.skipping_block); tests/equivalence checks it against
+    crccheck's."""
+    return _J1850.skipping_block(rows, -1, None).astype(np.uint8)
 
 
 def pack_little_endian(message, raw: dict[str, np.ndarray], n: int) -> np.ndarray:

@@ -26,7 +26,7 @@ from rollcan.gateway.candump import CandumpLog, read_candump
 from rollcan.gateway.config import load_config
 from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.gateway.step import Gateway, run_frames
-from rollcan.offline.columnar import run_blocks
+from rollcan.offline.columnar import ColumnStore, run_blocks
 from rollcan.offline.logfile import LogFile
 from rollcan.offline.replay import replay
 
@@ -223,7 +223,7 @@ def _breakdown(log: Path, config, start: float, seconds: float, db) -> list[Figu
             return sum(len(block) for block in log.blocks()) + log.skipped
 
     def columnar_steps() -> int:
-        gateway = Gateway(config)
+        gateway = Gateway(config, store=ColumnStore)
         with LogFile(head, only) as log:
             clock = LogClock(
                 config.period, gap_limit(m.timeout for m in config.inputs), log.position

@@ -15,9 +15,11 @@ length). Sums run over the payload with the checksum field zeroed: Toyota, Subar
 Honda (4-bit nibble sum) and VW PQ (XOR).
 
 The CRCs use 256-entry tables (`e2e.TableCrc8`, `TableCrc16`): one lookup per byte on the
-hot path. tests/gateway/test_checksums.py checks every algorithm against cantools,
-autosar-e2e or opendbc on random payloads, and against known answers where published ones
-exist (autosar-e2e's for the profiles, opendbc's for VW MQB and Honda).
+hot path. The table CRC-8s also have a block form (`Protection.compute_block`: the same
+CRC over the rows of an array of payloads, for the columnar replay).
+tests/gateway/test_checksums.py checks every algorithm against cantools, autosar-e2e or
+opendbc on random payloads, and against known answers where published ones exist
+(autosar-e2e's for the profiles, opendbc's for VW MQB and Honda).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from crccheck.crc import Crc8Autosar, Crc8SaeJ1850
 
 from rollcan.gateway.e2e import TableCrc8
@@ -34,6 +37,10 @@ DataId = int | tuple[int, ...] | None
 
 Compute = Callable[[bytes | bytearray, int], int]
 """compute(payload, counter) -> the checksum field's value."""
+
+BlockCompute = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""compute_block(payloads, counters) -> each row's checksum field value: `Compute` over the
+rows of a uint8 array (frames x payload bytes) and their alive counters (int64)."""
 
 
 class TableCrc16:
@@ -117,8 +124,8 @@ class Algorithm:
     must be whole bytes (it is skipped); `data_id`: which data IDs it takes (a subset of
     "none", "byte", "list", "word" for 0..65535), `default_data_id` when none is given
     ("frame": the frame ID's low byte); `needs_counter`: it reads the alive counter;
-    `table`: the CRC-8 whose table it runs over the payload without the field and then
-    the data ID (what a columnar decoder can run on arrays), None for any other kind."""
+    `build_block`: the same checksum over arrays of payloads (`BlockCompute`), where it
+    has that form (the table CRC-8s), else None."""
 
     name: str
     build: Callable[[Binding], Compute]
@@ -127,7 +134,7 @@ class Algorithm:
     data_id: frozenset[str] = frozenset({"none"})
     default_data_id: str = "none"
     needs_counter: bool = False
-    table: TableCrc8 | None = None
+    build_block: Callable[[Binding], BlockCompute] | None = None
 
 
 def _id_bytes(frame_id: int) -> list[int]:
@@ -147,17 +154,36 @@ def _kept(binding: Binding) -> Callable[[bytes | bytearray], bytes]:
     return lambda data: bytes(data[:lo]) + bytes(data[hi:])
 
 
+def _crc8_skip(binding: Binding) -> int:
+    """The byte a CRC-8 skips: its field's."""
+    byte_range = binding.field.byte_range
+    assert byte_range is not None
+    return byte_range.start
+
+
 def _crc8(table: TableCrc8) -> Callable[[Binding], Compute]:
+    """A table CRC-8 over the payload without its field, then the data ID (16 of them:
+    the one at the alive counter's value)."""
+
     def build(binding: Binding) -> Compute:
-        did = binding.data_id
-        byte_range = binding.field.byte_range
-        assert byte_range is not None
-        skip = byte_range.start
-        skipping = table.skipping
+        did, skip, skipping = binding.data_id, _crc8_skip(binding), table.skipping
         if isinstance(did, tuple):
             ids = did
             return lambda data, counter: skipping(data, skip, ids[counter & 0xF])
         return lambda data, counter: skipping(data, skip, did)
+
+    return build
+
+
+def _crc8_block(table: TableCrc8) -> Callable[[Binding], BlockCompute]:
+    """`_crc8`'s checksum over the rows of an array (`TableCrc8.skipping_block`)."""
+
+    def build(binding: Binding) -> BlockCompute:
+        did, skip, skipping = binding.data_id, _crc8_skip(binding), table.skipping_block
+        if isinstance(did, tuple):
+            ids = np.array(did, dtype=np.int64)
+            return lambda rows, counter: skipping(rows, skip, ids[counter & 0xF])
+        return lambda rows, counter: skipping(rows, skip, did)
 
     return build
 
@@ -252,30 +278,44 @@ def _honda(binding: Binding) -> Compute:
 
 
 _CRC8_IDS = frozenset({"none", "byte", "list"})
+
+
+def _table_crc8(
+    name: str,
+    table: TableCrc8,
+    data_id: frozenset[str] = frozenset({"none"}),
+    default_data_id: str = "none",
+    needs_counter: bool = False,
+) -> Algorithm:
+    """A table CRC-8 algorithm: its per-frame and block forms side by side."""
+    return Algorithm(
+        name,
+        _crc8(table),
+        data_id=data_id,
+        default_data_id=default_data_id,
+        needs_counter=needs_counter,
+        build_block=_crc8_block(table),
+    )
+
+
 ALGORITHMS: dict[str, Algorithm] = {
     a.name: a
     for a in (
-        Algorithm(
-            "crc8_sae_j1850", _crc8(J1850), data_id=_CRC8_IDS, default_data_id="frame", table=J1850
-        ),
-        Algorithm(
-            "crc8_autosar", _crc8(H2F), data_id=_CRC8_IDS, default_data_id="frame", table=H2F
-        ),
+        _table_crc8("crc8_sae_j1850", J1850, data_id=_CRC8_IDS, default_data_id="frame"),
+        _table_crc8("crc8_autosar", H2F, data_id=_CRC8_IDS, default_data_id="frame"),
         Algorithm("autosar_p01", _profile1("both"), data_id=frozenset({"word"})),
         Algorithm(
             "autosar_p01_alt", _profile1("alt"), data_id=frozenset({"word"}), needs_counter=True
         ),
         Algorithm("autosar_p01_low", _profile1("low"), data_id=frozenset({"word"})),
         Algorithm("autosar_p01_nibble", _profile1("nibble"), data_id=frozenset({"word"})),
-        Algorithm(
-            "autosar_p02", _crc8(H2F), data_id=frozenset({"list"}), needs_counter=True, table=H2F
-        ),
+        _table_crc8("autosar_p02", H2F, data_id=frozenset({"list"}), needs_counter=True),
         Algorithm("autosar_p05", _profile5, bits=16, data_id=frozenset({"word"})),
         Algorithm("autosar_p11", _profile1("both"), data_id=frozenset({"word"})),
         Algorithm("autosar_p11_nibble", _profile1("nibble"), data_id=frozenset({"word"})),
-        Algorithm("vw_mqb", _crc8(H2F), data_id=frozenset({"none", "list"}), table=H2F),
+        _table_crc8("vw_mqb", H2F, data_id=frozenset({"none", "list"})),
         Algorithm("vw_pq", _xor, whole_bytes=False),
-        Algorithm("chrysler", _crc8(J1850), table=J1850),
+        _table_crc8("chrysler", J1850),
         Algorithm("toyota", _toyota, whole_bytes=False),
         Algorithm("subaru", _subaru, whole_bytes=False),
         Algorithm("honda", _honda, bits=4, whole_bytes=False),
@@ -303,6 +343,8 @@ class Protection:
     compute: Compute
     byte: int | None
     """The field's byte when it is one whole byte (the fast read), else None."""
+    compute_block: BlockCompute | None = None
+    """`compute` over arrays of payloads and counters, where the algorithm has that form."""
 
     def read(self, data: bytes | bytearray) -> int:
         """The checksum the frame carries."""
@@ -322,4 +364,6 @@ def bind(name: str, frame_id: int, field: Field, data_id: DataId) -> Protection:
     binding = Binding(frame_id, field, data_id)
     byte_range = field.byte_range
     byte = byte_range.start if byte_range is not None and len(byte_range) == 1 else None
-    return Protection(name, binding, ALGORITHMS[name].build(binding), byte)
+    algorithm = ALGORITHMS[name]
+    block = algorithm.build_block(binding) if algorithm.build_block is not None else None
+    return Protection(name, binding, algorithm.build(binding), byte, block)

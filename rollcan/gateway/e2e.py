@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
 from crccheck.crc import Crc8Autosar, Crc8Base, Crc8SaeJ1850
 
 
@@ -20,9 +21,11 @@ class TableCrc8:
     every mapped frame received and every frame sent. The table is built from the class's
     own polynomial, initial value and output XOR (its public getters), so the values are
     crccheck's (tests/equivalence/test_e2e_crc.py checks every algorithm against crccheck).
+    `skipping` runs it over one payload, `skipping_block` over the rows of an array at
+    once (the columnar replay's form of the same CRC).
     """
 
-    __slots__ = ("init", "library", "table", "xorout")
+    __slots__ = ("array", "init", "library", "table", "xorout")
 
     def __init__(self, crc: type[Crc8Base]) -> None:
         if crc.reflect_input() or crc.reflect_output():
@@ -38,13 +41,11 @@ class TableCrc8:
                 reg = ((reg << 1) ^ poly) & 0xFF if reg & 0x80 else (reg << 1) & 0xFF
             table.append(reg)
         self.table = tuple(table)
+        self.array = np.array(table, dtype=np.int64)
 
     def __call__(self, data: bytes | bytearray) -> int:
         """The CRC of `data`, as crccheck's calc gives it."""
-        table, reg = self.table, self.init
-        for byte in data:
-            reg = table[reg ^ byte]
-        return reg ^ self.xorout
+        return self.skipping(data, -1, None)
 
     def skipping(self, data: bytes | bytearray, skip: int, data_id: int | None) -> int:
         """The CRC of `data` without byte `skip`, then `data_id & 0xFF` if given."""
@@ -55,6 +56,21 @@ class TableCrc8:
         if data_id is not None:
             reg = table[reg ^ (data_id & 0xFF)]
         return reg ^ self.xorout
+
+    def skipping_block(
+        self, rows: np.ndarray, skip: int, data_id: int | np.ndarray | None
+    ) -> np.ndarray:
+        """`skipping` of each row of the uint8 array `rows` (frames x payload bytes), the
+        data ID one for all rows or one per row (int64 per row)."""
+        table = self.array
+        reg = np.full(rows.shape[0], self.init, dtype=np.int64)
+        for i in range(rows.shape[1]):
+            if i != skip:
+                reg = table[reg ^ rows[:, i]]
+        if data_id is not None:
+            reg = table[reg ^ (data_id & 0xFF)]
+        result: np.ndarray = reg ^ self.xorout
+        return result
 
 
 CRC_ALGORITHMS: dict[str, Callable[[bytes], int]] = {

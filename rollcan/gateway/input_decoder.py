@@ -1,12 +1,11 @@
 """Input frames -> SI values: decode only the mapped messages, check them, count every frame.
 
-Each mapped message has one `MessageState` (rollcan.gateway.message_state): its rules in
-order, first failure rejects the frame: CAN FD only on a CAN FD message, length, decode,
-checksum, alive counter (whose accepted step a frame rejected for its length, decode or
-checksum widens by one: `MessageState.check_counter`). Before them the arrival time
-must be finite. Then per signal: not finite, outside the DBC [min, max], implausible
-(beyond the largest magnitude a vehicle can show, in SI units:
-rollcan.estimation.signals.PLAUSIBLE_LIMIT), the sensor's valid bit clear.
+Each mapped message has one `MessageState` (rollcan.gateway.message_state), whose
+`receive` runs the receive rules on a frame (rollcan.gateway.receive_rules, which says
+them in order: CAN FD only on a CAN FD message, length, decode, checksum, alive counter;
+then per signal: not finite, outside the DBC [min, max], implausible, the sensor's valid
+bit clear). Before them the arrival time must be finite, and error and remote frames are
+counted apart.
 
 Frames are found by (arbitration ID, extended) for ordinary messages and by (PGN, source
 address) for J1939 ones (priority ignored; any source address unless the mapping names
@@ -17,30 +16,17 @@ counted as ignored (`ignored_mux`), after its checks.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import can
 from cantools.database.can import Database
 
 from rollcan.gateway.counts import Counts, Reject
-from rollcan.gateway.message_state import Decoded, MessageState, j1939_filter, j1939_pgn
+from rollcan.gateway.message_state import MessageState, j1939_filter, j1939_pgn
+from rollcan.gateway.receive_rules import Decoded, SignalValue
 from rollcan.gateway.schema import InputMapping
 from rollcan.gateway.unpacker import Unpacker
 
 __all__ = ["InputDecoder", "MessageState", "SignalValue", "Unpacker"]
-
-
-class SignalValue(NamedTuple):
-    """One decoded input: SI value and whether the sensor marked it valid."""
-
-    name: str
-    value: float
-    sensor_valid: bool
-
-
-new_value = tuple.__new__
-"""SignalValue(*fields) without the NamedTuple's Python-level __new__ (a call a value
-on the per-frame path)."""
 
 
 class InputDecoder:
@@ -56,9 +42,10 @@ class InputDecoder:
         self._j1939: dict[tuple[int, int | None], MessageState] = {}
         """J1939 messages by (PGN, source address or None for any)."""
         self._rejected: set[str] = set()
+        """Inputs with a frame or signal rejected since the last step (each state adds)."""
         for name, group in by_message.items():
             message = db.get_message_by_name(name)
-            state = MessageState(message, group, counts)
+            state = MessageState(message, group, counts, self._rejected)
             if state.j1939:
                 self._j1939[(j1939_pgn(message.frame_id), state.source_address)] = state
             else:
@@ -130,60 +117,7 @@ class InputDecoder:
         if dec is None or msg.is_remote_frame:
             counts.ignored += 1
             return []
-        # MessageState.accepts, inlined: this is the per-frame path (docs/performance.md).
-        data = bytes(msg.data)
-        reason = None
-        if msg.is_fd and not dec.is_fd:
-            reason = Reject.FD_NOT_MAPPED  # not this message's frame: the counter ignores it
-        elif len(data) != dec.length:
-            reason = Reject.DLC
-            dec.unjudged += 1  # received: the next counter may step over it
-        elif dec.unpack is None:
-            reason, decoded = dec.accepts(msg.is_fd, data, now)
-        else:
-            decoded = dec.unpack(data)  # the length is checked: nothing here can fail
-            counter = dec.counter
-            value = int(decoded[counter]) if counter is not None else 0
-            compute = dec.crc_compute
-            if compute is not None and (
-                data[dec.crc_byte] if dec.crc_byte is not None else dec.crc_read(data)
-            ) != compute(data, value):
-                reason = Reject.CRC
-                dec.unjudged += 1
-            elif counter is not None:
-                reason = dec.check_counter(value, now)
-        if reason is not None:
-            counts.rejected[reason] += 1
-            self._rejected.update(m.name for m in dec.mappings)
-            return []
-        rules = dec.inputs if dec.mux_signal is None else dec.rules_for(decoded)
-        if rules is None:
-            counts.ignored += 1
-            counts.ignored_mux[dec.name] += 1
-            return []
-        counts.decoded += 1
-        counts.decoded_by_message[dec.name] += 1
-        values = []
-        for name, signal, lo, hi, valid_signal, scale, offset, plausible, sign in rules:
-            raw = float(decoded[signal])
-            si = (-raw if sign is not None and decoded[sign] else raw) * scale + offset
-            if not math.isfinite(raw):
-                reason = Reject.NOT_FINITE
-            elif (lo is not None and raw < lo) or (hi is not None and raw > hi):
-                reason = Reject.RANGE
-            elif not abs(si) <= plausible:
-                reason = Reject.IMPLAUSIBLE
-            elif valid_signal is not None and not decoded[valid_signal]:
-                reason = Reject.SENSOR_INVALID
-            else:
-                values.append(new_value(SignalValue, (name, si, True)))
-                continue
-            counts.signal_rejected[(name, reason)] += 1
-            self._rejected.add(name)
-            if reason is Reject.SENSOR_INVALID:
-                # The sensor says "do not use": that is fresh news, not silence.
-                values.append(new_value(SignalValue, (name, si, False)))
-        return values
+        return dec.receive(msg.is_fd, bytes(msg.data), now)
 
     def mark_rejected(self, names: list[str]) -> None:
         """Count inputs as rejected for the next step (a columnar reader's frames)."""
@@ -191,5 +125,6 @@ class InputDecoder:
 
     def take_rejected(self) -> set[str]:
         """Inputs with a frame or signal rejected since the last call."""
-        rejected, self._rejected = self._rejected, set()
+        rejected = self._rejected.copy()  # the states hold this set: emptied, not replaced
+        self._rejected.clear()
         return rejected

@@ -26,7 +26,8 @@ from rollcan.gateway.counts import Counts
 from rollcan.gateway.input_decoder import InputDecoder
 from rollcan.gateway.log_time import RESTART, SAME, LogClock, gap_limit
 from rollcan.gateway.output_encoder import OutputEncoder
-from rollcan.gateway.store import SignalStore, Store
+from rollcan.gateway.receive_rules import step_of
+from rollcan.gateway.store import SignalStore, Store, StoreFactory
 from rollcan.vehicle import VehicleParams
 
 
@@ -64,18 +65,25 @@ class StepResult:
 class Gateway:
     """Codec + signal store + estimator bank + encoder for one configuration.
 
-    `on_frame`, `step` and the count and fault methods may be called from different
-    threads (the daemon receives and steps in one; a caller may read counts from another):
-    they hold one lock. The estimator runs outside it.
+    `bank`: the estimator bank (default: an EstimatorBank for the config); `store`: what
+    builds the signal store (default SignalStore; the columnar replay gives its
+    ColumnStore). `on_frame`, `step` and the count and fault methods may be called from
+    different threads (the daemon receives and steps in one; a caller may read counts from
+    another): they hold one lock. The estimator runs outside it.
     """
 
-    def __init__(self, config: GatewayConfig, bank: Bank | None = None) -> None:
+    def __init__(
+        self,
+        config: GatewayConfig,
+        bank: Bank | None = None,
+        store: StoreFactory = SignalStore,
+    ) -> None:
         self.config = config
         self.counts = Counts()
         self._lock = threading.Lock()
         db = load_database(config.dbc)
         self.decoder = InputDecoder(db, config.inputs, self.counts)
-        self.store: Store = SignalStore(config.inputs, self.counts, self.decoder.states)
+        self.store: Store = store(config.inputs, self.counts, self.decoder.states)
         self.encoder = OutputEncoder(load_database(config.output.dbc), config.output, self.counts)
         self.bank = bank if bank is not None else make_bank(config.vehicle, config.estimator)
         self._mapped = Input(0)
@@ -187,11 +195,11 @@ def run_frames(
 
     Step k runs at t0 + k / rate_hz (t0 = the first frame's time, rate_hz defaults to the
     config's), after every frame that arrived at or before it has been fed with its
-    arrival time. Arrival times follow the replay time rule of rollcan.gateway.log_time
-    (`clock`, made here if not given; its report says what it did): for a log whose clock
-    runs forward they are the frames' own timestamps. A restart (a gap in the log) resets
-    the gateway and starts the steps anew at the frame after the gap. Stops at the first
-    step at or after the last frame.
+    arrival time (`receive_rules.step_of`). Arrival times follow the replay time rule of
+    rollcan.gateway.log_time (`clock`, made here if not given; its report says what it
+    did): for a log whose clock runs forward they are the frames' own timestamps. A
+    restart (a gap in the log) resets the gateway and starts the steps anew at the frame
+    after the gap. Stops at the first step at or after the last frame.
     """
     period = 1.0 / (rate_hz or gateway.config.rate_hz)
     if clock is None:
@@ -205,7 +213,8 @@ def run_frames(
                 gateway.reset()
             t0, k, started = t, 0, True
         # Deadlines are t0 + k * period, never a running sum, so long logs do not drift.
-        while t0 + k * period < t:
+        due = step_of(t, t0, period, k)
+        while k < due:
             yield gateway.step(t0 + k * period, period)
             k += 1
         gateway.on_frame(msg, t)

@@ -1,18 +1,20 @@
 """The signal store: the inputs' latest good values, gathered from the messages' states.
 
 Each value lives in its message's receive state (rollcan.gateway.message_state: an
-`InputSlot`, judged stale there by its timeout); the store is the per-step view of all of
-them. Not thread-safe on its own: `Gateway` holds one lock around every call.
+`InputSlot`, judged stale by its timeout with the rule of rollcan.gateway.receive_rules);
+the store is the per-step view of all of them. Not thread-safe on its own: `Gateway`
+holds one lock around every call.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Protocol
 
 from rollcan.estimation.signals import Input, Inputs
 from rollcan.gateway.counts import Counts
-from rollcan.gateway.message_state import InputSlot, MessageState
+from rollcan.gateway.message_state import MessageState
+from rollcan.gateway.receive_rules import InputSlot
 from rollcan.gateway.schema import InputMapping
 
 
@@ -26,6 +28,11 @@ class Store(Protocol):
     def stale_names(self) -> list[str]: ...
 
     def clear(self) -> None: ...
+
+
+StoreFactory = Callable[[tuple[InputMapping, ...], Counts, list[MessageState]], Store]
+"""What `Gateway` builds its store with: (the mapped inputs, the counts, the decoder's
+message states) -> the store (SignalStore; the columnar replay's ColumnStore)."""
 
 
 class SignalStore:

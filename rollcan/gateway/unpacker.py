@@ -4,11 +4,13 @@ cantools' Message.decode does a lot of per-signal Python work a frame; the Unpac
 each signal's layout once and then int.from_bytes, shift, mask, raw * scale + offset
 (cantools' own formula). tests/equivalence/test_input_unpacker.py checks the values equal
 cantools' on random payloads. A multiplexed message's signals are read regardless of the
-multiplexer value: the caller uses those of the frame's value only.
+multiplexer value: the caller uses those of the frame's value only. `block` is the same
+decode over the rows of an array of payloads (the columnar replay's form).
 """
 
 from __future__ import annotations
 
+import numpy as np
 from cantools.database.can import Message
 
 from rollcan.gateway.layout import lsb_shift
@@ -23,7 +25,7 @@ class Unpacker:
     """
 
     def __init__(self, message: Message, names: list[str]) -> None:
-        n = message.length
+        n = self.length = message.length
         self.big_endian = False
         fields = []
         for name in dict.fromkeys(names):
@@ -59,4 +61,28 @@ class Unpacker:
             if raw & sign:
                 raw -= sign << 1
             values[name] = raw * scale + offset
+        return values
+
+    def block(self, data: np.ndarray) -> dict[str, np.ndarray]:
+        """`__call__` over each row of the uint8 array `data` (frames x the message's
+        length, at most 8 bytes): each signal's values as float64, raw * scale + offset.
+        Exact where the raws and the conversion are exact in float64 (the columnar
+        replay's `block_problem` checks)."""
+        n = self.length
+        padded = np.zeros((data.shape[0], 8), dtype=np.uint8)
+        padded[:, :n] = data[:, :n]
+        little = padded.view("<u8")[:, 0]
+        big = None
+        if self.big_endian:  # the payload reversed, read little-endian: the big-endian int
+            flipped = np.zeros_like(padded)
+            flipped[:, :n] = data[:, n - 1 :: -1] if n else data[:, :0]
+            big = flipped.view("<u8")[:, 0]
+        values = {}
+        for name, is_big, shift, mask, sign, scale, offset in self.fields:
+            word = big if is_big else little
+            assert word is not None  # the big-endian words exist where a field is big-endian
+            raw = ((word >> np.uint64(shift)) & np.uint64(mask)).astype(np.int64)
+            if sign:
+                raw = np.where(raw & sign, raw - (sign << 1), raw)
+            values[name] = raw.astype(np.float64) * scale + offset
         return values

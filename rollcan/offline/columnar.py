@@ -6,13 +6,15 @@ outputs byte for byte). What it does differently is only how the frames get into
 
 - the replay time rule (`LogClock`) takes runs of ordinary stamps at once
   (`LogClock.ordinary`) and anything else frame by frame (`push`);
-- each frame is given the step it is fed before: the first step whose deadline
-  t0 + k P is not earlier than its arrival (as run_frames' loop does);
-- the frames of each message `message_columns.problem` accepts are checked and decoded
-  as arrays (`MessageColumns`), and the store's snapshot of each step (the last good value
-  of each input, its staleness, its valid bit) is found by searching the steps' indices
-  (`ColumnStore`); a classical payload over 8 bytes on their IDs is one of them too
-  (its length rejects it, in order with the message's other frames);
+- each frame is given the step it is fed before (`receive_rules.step_of_block`, the block
+  form of run_frames' `step_of`);
+- the frames of each message `receive_rules.block_problem` accepts are checked and
+  decoded as arrays (`receive_rules.receive_block`, the block form of the rules the
+  decoder runs per frame), and the store's snapshot of each step (the last good value of
+  each input, its staleness, its valid bit: `receive_rules.collect_block`) is found by
+  searching the steps' indices (`ColumnStore`, the gateway's store: `Gateway(config,
+  store=ColumnStore)`); a classical payload over 8 bytes on their IDs is one of them
+  too (its length rejects it, in order with the message's other frames);
 - everything else (error, remote and CAN FD frames; messages that are multiplexed, J1939,
   with another checksum; unmapped frames a reader built) goes through `Gateway.on_frame`
   right before the step it belongs to, as in run_frames; unmapped plain frames are only
@@ -31,8 +33,16 @@ import can
 import numpy as np
 
 from rollcan.estimation.signals import AGE_FIELD, Input, Inputs
+from rollcan.gateway.counts import Counts
 from rollcan.gateway.log_time import RESTART, SAME, LogClock
-from rollcan.gateway.message_columns import MessageColumns, problem
+from rollcan.gateway.message_state import MessageState
+from rollcan.gateway.receive_rules import (
+    InputSlot,
+    block_problem,
+    collect_block,
+    receive_block,
+    step_of_block,
+)
 from rollcan.gateway.schema import INPUT_FLAGS, InputMapping
 from rollcan.gateway.step import Gateway, StepResult
 from rollcan.gateway.store import SignalStore
@@ -44,13 +54,33 @@ _PUSHED_AFTER_ANOMALY = 64
 """Frames taken one at a time after one the rule must look at, before trying runs again."""
 
 
+def columnar_states(states: Iterable[MessageState]) -> dict[str, str | None]:
+    """Message name -> why its frames stay per frame (None: they go in blocks). A J1939
+    message is matched by PGN, its IDs vary: per frame."""
+    return {s.name: "J1939 (matched by PGN)" if s.j1939 else block_problem(s) for s in states}
+
+
 class ColumnStore:
-    """The gateway's store on the columnar path: each step's snapshot of the columnar
-    inputs comes precomputed (`load`); the other inputs live in a SignalStore that
+    """The gateway's store on the columnar path (`Gateway(config, store=ColumnStore)`):
+    each step's snapshot of the inputs of the messages taken in blocks comes precomputed
+    (`load`) from their slots; the other inputs live in a SignalStore that
     `Gateway.on_frame` updates as usual."""
 
-    def __init__(self, mappings: tuple[InputMapping, ...], columnar: set[str], counts) -> None:
-        self.fallback = SignalStore(tuple(m for m in mappings if m.name not in columnar), counts)
+    def __init__(
+        self, mappings: tuple[InputMapping, ...], counts: Counts, states: list[MessageState]
+    ) -> None:
+        in_blocks = {name for name, why in columnar_states(states).items() if why is None}
+        owned = {
+            name: slot for st in states if st.name in in_blocks for name, slot in st.slots.items()
+        }
+        self.slots: dict[str, InputSlot] = {
+            m.name: owned[m.name] for m in mappings if m.name in owned
+        }
+        """The inputs taken in blocks: their latest value, between the steps computed."""
+        columnar = set(self.slots)
+        self.fallback = SignalStore(
+            tuple(m for m in mappings if m.name not in columnar), counts, states
+        )
         self._fallback_names = [m.name for m in mappings if m.name not in columnar]
         # an input's sample age comes with it, from whichever store holds the input
         self._from_rows = [
@@ -102,46 +132,41 @@ class ColumnStore:
 
     def clear(self) -> None:
         self.fallback.clear()
-
-
-@dataclasses.dataclass
-class _Carried:
-    """An input's last stored value in the current segment (none: stamp -inf)."""
-
-    value: float = 0.0
-    stamp: float = -np.inf
-    sensor_valid: bool = False
+        for slot in self.slots.values():
+            slot.clear()
 
 
 class ColumnarRun:
-    """Steps `gateway` over FrameBlocks on the log's clock (see the module docstring)."""
+    """Steps `gateway` over FrameBlocks on the log's clock (see the module docstring).
+
+    The gateway must have been built with `store=ColumnStore` to run; any gateway tells
+    which messages would stay per frame (`fallback`)."""
 
     def __init__(self, gateway: Gateway, clock: LogClock) -> None:
         self.gateway = gateway
         self.clock = clock
         self.period = 1.0 / gateway.config.rate_hz
         decoder = gateway.decoder
-        self.columns: dict[int, MessageColumns] = {}
+        self.columns: dict[int, MessageState] = {}
+        """Frame key (ID, bit 32 for extended) -> the state of a message taken in blocks."""
         self.fallback: dict[str, str] = {}
         """Message name -> why it stays on the per-frame path."""
         self.per_frame_keys: set[int] = set()
+        why_of = columnar_states(decoder.states)
         for state in decoder.states:
-            why = "J1939 (matched by PGN)" if state.j1939 else problem(state)
+            why = why_of[state.name]
             key = state.message.frame_id + (1 << 32 if state.message.is_extended_frame else 0)
             if why is None:
-                self.columns[key] = MessageColumns(state, gateway.counts)
+                self.columns[key] = state
             else:
                 self.fallback[state.name] = why
                 if not state.j1939:
                     self.per_frame_keys.add(key)
         self.j1939 = decoder.has_j1939()
-        columnar = {rule[0] for c in self.columns.values() for rule in c.state.inputs}
-        self.mappings = {m.name: m for m in gateway.config.inputs if m.name in columnar}
-        self.store = ColumnStore(gateway.config.inputs, columnar, gateway.counts)
-        gateway.store = self.store
+        store = gateway.store
+        self.store = store if isinstance(store, ColumnStore) else None
+        """The gateway's ColumnStore (None: this gateway cannot run in blocks)."""
         self.bits = {m.name: int(INPUT_FLAGS[m.name]) for m in gateway.config.inputs}
-        self.carried = {name: _Carried() for name in self.mappings}
-        self.stale_before = {name: True for name in self.mappings}
         self.pending = 0  # rejected bits of frames fed after the last step
         self.t0 = 0.0
         self.k = 0
@@ -218,6 +243,8 @@ class ColumnarRun:
 
     def run(self, blocks: Iterable[FrameBlock]) -> Iterator[StepResult]:
         """Every step, as run_frames yields them."""
+        if self.store is None:
+            raise TypeError("the columnar run needs a gateway built with store=ColumnStore")
         for block in blocks:
             self._grow_pool(block)
             refs, times, kinds = self._release(block)
@@ -239,23 +266,10 @@ class ColumnarRun:
         for a, b in itertools.pairwise(bounds):
             if a in starts:  # a new segment of the step clock
                 if kinds[a] == RESTART:
-                    self.gateway.reset()
-                    self.carried = {name: _Carried() for name in self.mappings}
+                    self.gateway.reset()  # the store's slots cleared with the rest
                 self.t0, self.k, self.started = float(t[a]), 0, True
             yield from self._piece(np.arange(a, b), t, frames=frames)
         self._shrink_pool(int(refs.max()) + 1 if refs.size else self._pool_first)
-
-    def _step_of(self, t: np.ndarray) -> np.ndarray:
-        """For arrivals `t` (s): the first k with t0 + k P >= t (run_frames' loop)."""
-        t0, period = self.t0, self.period
-        k = np.maximum(np.ceil((t - t0) / period).astype(np.int64), 0)
-        for _ in range(4):
-            down = (k > 0) & (t0 + (k - 1) * period >= t)
-            up = t0 + k * period < t
-            if not (down.any() or up.any()):
-                break
-            k = k - down + up
-        return np.maximum(k, self.k)
 
     def _piece(
         self,
@@ -266,9 +280,10 @@ class ColumnarRun:
     ) -> Iterator[StepResult]:
         """Frames `positions` of a batch, all in the current segment, and the steps they
         make run (with `final`, the last step of the log too)."""
-        gateway, counts = self.gateway, self.gateway.counts
+        gateway, counts, store = self.gateway, self.gateway.counts, self.store
+        assert store is not None
         tp = t[positions]
-        kf = self._step_of(tp) if tp.size else np.zeros(0, np.int64)
+        kf = step_of_block(tp, self.t0, self.period, self.k) if tp.size else np.zeros(0, np.int64)
         k_lo = self.k
         k_hi = max(k_lo, int(kf[-1])) if kf.size else k_lo
         if final:
@@ -276,7 +291,7 @@ class ColumnarRun:
         n_steps = k_hi - k_lo
         items: list[tuple[int, int, can.Message]] = []  # (step, position, message)
         rejected = np.zeros(n_steps + 1, dtype=np.int64)  # the last: after the steps
-        updates: dict[str, list] = {name: [] for name in self.mappings}
+        updates: dict[str, list] = {name: [] for name in store.slots}
         if frames is not None and positions.size:
             self._frames(frames, positions, tp, kf - k_lo, items, rejected, updates)
         rejected[0] |= self.pending
@@ -286,8 +301,7 @@ class ColumnarRun:
         values = np.tile(np.array(_DEFAULTS, dtype=np.float64), (n_steps, 1))
         valid = np.zeros(n_steps, dtype=np.int64)
         stale_bits = np.zeros(n_steps, dtype=np.int64)
-        for name, mapping in self.mappings.items():
-            carried = self.carried[name]
+        for name, slot in store.slots.items():
             parts = updates[name]
             if parts:
                 k_u = np.concatenate([p[0] for p in parts])
@@ -299,31 +313,26 @@ class ColumnarRun:
                 idx = np.searchsorted(k_u, steps - k_lo, side="right") - 1
                 has = idx >= 0
                 at = np.maximum(idx, 0)
-                v_at = np.where(has, val[at], carried.value)
-                s_at = np.where(has, stamp[at], carried.stamp)
-                sv_at = np.where(has, sv[at], carried.sensor_valid)
-                self.carried[name] = _Carried(float(val[-1]), float(stamp[-1]), bool(sv[-1]))
+                v_at = np.where(has, val[at], slot.value)
+                s_at = np.where(has, stamp[at], slot.stamp)
+                sv_at = np.where(has, sv[at], slot.sensor_valid)
+                slot.value, slot.stamp = float(val[-1]), float(stamp[-1])
+                slot.sensor_valid = bool(sv[-1])
             else:
-                v_at = np.full(n_steps, carried.value)
-                s_at = np.full(n_steps, carried.stamp)
-                sv_at = np.full(n_steps, carried.sensor_valid)
-            stale = ~(deadlines - s_at <= mapping.timeout)
-            bit = self.bits[name]
+                v_at = np.full(n_steps, slot.value)
+                s_at = np.full(n_steps, slot.stamp)
+                sv_at = np.full(n_steps, slot.sensor_valid)
+            stale, valid_at, age = collect_block(
+                slot, deadlines, v_at, s_at, sv_at, counts.went_stale
+            )
             column = _FIELDS.index(name)
             values[:, column] = np.where(stale, _DEFAULTS[column], v_at)
-            age_field = AGE_FIELD.get(name)
-            if age_field is not None:  # as InputSlot.collect: the step's time less the frame's
-                age_column = _FIELDS.index(age_field)
-                values[:, age_column] = np.where(stale, _DEFAULTS[age_column], deadlines - s_at)
-            valid |= np.where(~stale & sv_at & np.isfinite(v_at), bit, 0)
-            stale_bits |= np.where(stale, bit, 0)
-            if n_steps:
-                before = np.concatenate(([self.stale_before[name]], stale))
-                went = int(np.count_nonzero(~before[:-1] & before[1:]))
-                if went:
-                    counts.went_stale[name] += went
-                self.stale_before[name] = bool(stale[-1])
-        self.store.load(values.tolist(), valid.tolist(), stale_bits.tolist())
+            if slot.age_field is not None:
+                age_column = _FIELDS.index(slot.age_field)
+                values[:, age_column] = np.where(stale, _DEFAULTS[age_column], age)
+            valid |= np.where(valid_at, slot.bit, 0)
+            stale_bits |= np.where(stale, slot.bit, 0)
+        store.load(values.tolist(), valid.tolist(), stale_bits.tolist())
         rejected_list = rejected.tolist()
         period, t0 = self.period, self.t0
         decoder = gateway.decoder
@@ -380,10 +389,10 @@ class ColumnarRun:
         unmapped = np.zeros(positions.size, dtype=bool)
         for k in unique.tolist():
             sel = (key == k) & ~special
-            columns = self.columns.get(k)
-            if columns is not None:
+            state = self.columns.get(k)
+            if state is not None:
                 self._columnar(
-                    columns, np.flatnonzero(sel), positions, frames, tp, step, rejected, updates
+                    state, np.flatnonzero(sel), positions, frames, tp, step, rejected, updates
                 )
             elif k in self.per_frame_keys:
                 per_frame |= sel
@@ -416,7 +425,7 @@ class ColumnarRun:
 
     def _columnar(
         self,
-        columns: MessageColumns,
+        state: MessageState,
         sel: np.ndarray,
         positions: np.ndarray,
         frames: FrameBlock,
@@ -426,7 +435,7 @@ class ColumnarRun:
         updates: dict[str, list],
     ) -> None:
         rows = positions[sel]
-        got = columns.receive(tp[sel], frames.length[rows], frames.data[rows])
+        got = receive_block(state, tp[sel], frames.length[rows], frames.data[rows])
         for name, mask in got.rejected.items():
             if mask.any():
                 np.bitwise_or.at(rejected, step[sel][mask], self.bits[name])

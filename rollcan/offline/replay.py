@@ -46,7 +46,7 @@ from rollcan.gateway.adapted_state import StateFile
 from rollcan.gateway.config import GatewayConfig, load_config
 from rollcan.gateway.log_time import LogClock, gap_limit
 from rollcan.gateway.step import Gateway, StepResult, run_frames
-from rollcan.offline.columnar import run_blocks
+from rollcan.offline.columnar import ColumnStore, run_blocks
 from rollcan.offline.estimates_mcap import McapEstimates
 from rollcan.offline.estimates_parquet import ParquetEstimates
 from rollcan.offline.frame_blocks import FrameBlock
@@ -402,7 +402,11 @@ def replay(
     """
     log, out_dir = Path(log), Path(out_dir)
     config = config or load_config(None)
-    gateway = Gateway(config)
+    if columnar is None:
+        columnar = channel is None
+    if columnar and channel is not None:
+        raise ValueError("the columnar replay reads every channel: give no channel")
+    gateway = Gateway(config, store=ColumnStore) if columnar else Gateway(config)
     summary = ReplaySummary(log=str(log))
     state = None
     if state_file is not None and config.estimator.adapt:
@@ -415,10 +419,6 @@ def replay(
     output_path = out_dir / output_name
     summary.output_log = output_path.name
     summary.estimates_file = estimates_name
-    if columnar is None:
-        columnar = channel is None
-    if columnar and channel is not None:
-        raise ValueError("the columnar replay reads every channel: give no channel")
     inputs = [log, config.dbc, config.output.dbc]
     if state_file is not None:
         inputs.append(Path(state_file))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 
+import numpy as np
 import pytest
 from crccheck.crc import Crc8Autosar, Crc8SaeJ1850, Crc16CcittFalse, Crc16Xmodem
 
@@ -99,3 +100,32 @@ def test_bound_crc8_with_each_data_id_kind_matches_crccheck(name, kind):
         assert p.compute(data, counter) == LIBRARY[name](bytes(expected))
         framed = p.apply(data, counter)
         assert framed[byte] == LIBRARY[name](bytes(expected)) and p.ok(framed, counter)
+
+
+@pytest.mark.parametrize("name", sorted(LIBRARY))
+@pytest.mark.parametrize("kind", ["none", "byte", "list"])
+def test_the_block_form_of_a_bound_crc8_is_crcchecks_on_every_row(name, kind):
+    """Protection.compute_block (the columnar replay's CRC) on random rows, CRC byte
+    positions and data IDs: crccheck's value for each row, as `compute` gives it."""
+    rng = np.random.default_rng(len(name) + 3 * len(kind))
+    for length in (1, 4, 8, 12, 64):
+        rows = rng.integers(0, 256, size=(300, length), dtype=np.uint8)
+        counters = rng.integers(0, 16, size=300)
+        byte = int(rng.integers(length))
+        field = checksums.Field(shift=8 * byte, bits=8, big_endian=False, length=length)
+        ids = tuple(int(i) for i in rng.integers(0, 256, size=16))
+        data_id = {"none": None, "byte": ids[0], "list": ids}[kind]
+        p = checksums.bind(name, 0x1A5, field, data_id)
+        assert p.compute_block is not None
+        got = p.compute_block(rows, counters).tolist()
+        for row, counter, value in zip(rows, counters.tolist(), got, strict=True):
+            expected = bytearray(row.tobytes())
+            del expected[byte]
+            if kind != "none":
+                expected.append(ids[counter] if kind == "list" else ids[0])
+            assert value == LIBRARY[name](bytes(expected)) == p.compute(row.tobytes(), counter)
+
+
+def test_only_the_table_crc8s_have_a_block_form():
+    with_block = {n for n, a in checksums.ALGORITHMS.items() if a.build_block is not None}
+    assert with_block == {"crc8_sae_j1850", "crc8_autosar", "autosar_p02", "vw_mqb", "chrysler"}

@@ -10,7 +10,7 @@ from rollcan.estimation.signals import Input
 from rollcan.gateway.config import config_from_dict, load_database
 from rollcan.gateway.counts import Counts, Reject, summary
 from rollcan.gateway.input_frame_encoder import InputFrameEncoder
-from rollcan.gateway.message_columns import FRAME_REASONS, MessageColumns
+from rollcan.gateway.receive_rules import FRAME_REASONS, receive_block
 from rollcan.gateway.step import Gateway
 from rollcan.vehicle import ConfigError
 from tests.gateway.scenario import left_turn
@@ -178,10 +178,10 @@ def test_max_delta_counter_repeated_within_and_beyond_each_counted_by_reason(tmp
     # The columnar decoder (replay over arrays) gives the same verdicts and counts.
     columnar = Gateway(config)
     (state,) = [s for s in columnar.decoder.states if s.name == "STEERING"]
-    counts = Counts()
+    counts = columnar.counts
     data = np.array([list(f.data) + [0] * (8 - len(f.data)) for f in frames], dtype=np.uint8)
-    got = MessageColumns(state, counts).receive(
-        np.arange(len(frames)) * 0.01, np.array([len(f.data) for f in frames]), data
+    got = receive_block(
+        state, np.arange(len(frames)) * 0.01, np.array([len(f.data) for f in frames]), data
     )
     assert [FRAME_REASONS.get(int(r)) for r in got.reason] == MAX_DELTA_VERDICTS
     assert counts.rejected == gw.counts.rejected
@@ -209,13 +209,12 @@ rejected for its CRC or length widens the next counter's window by one."""
 
 
 def _judge_in_batches(state, frames, t, split: int) -> list[Reject | None]:
-    """MessageColumns' verdicts on `frames` received at `t` (s), `split` frames a batch."""
-    columns = MessageColumns(state, state.counts)
+    """The block rules' verdicts on `frames` received at `t` (s), `split` frames a batch."""
     verdicts: list[Reject | None] = []
     for a in range(0, len(frames), split):
         part = frames[a : a + split]
         data = np.array([list(f.data) + [0] * (8 - len(f.data)) for f in part], dtype=np.uint8)
-        got = columns.receive(t[a : a + split], np.array([len(f.data) for f in part]), data)
+        got = receive_block(state, t[a : a + split], np.array([len(f.data) for f in part]), data)
         verdicts += [FRAME_REASONS.get(int(r)) for r in got.reason]
     return verdicts
 

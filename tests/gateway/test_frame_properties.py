@@ -484,12 +484,12 @@ _COUNTER_EVENTS = st.lists(
 def test_the_counter_rule_is_one_frame_by_frame_through_cantools_and_in_columns(
     max_delta, events, in_sequence, batch
 ) -> None:
-    """The decoder's inlined rules, MessageState.accepts (cantools' decode) and
-    MessageColumns (in batches of `batch` frames) give each frame the same verdict and
-    end in the same state; a sender stepping by 1 loses exactly its bad frames."""
+    """The per-frame rules (with the Unpacker and with cantools' decode) and their block
+    form (in batches of `batch` frames) give each frame the same verdict and end in the
+    same state; a sender stepping by 1 loses exactly its bad frames."""
     from rollcan.gateway.counts import Counts
     from rollcan.gateway.input_decoder import InputDecoder
-    from rollcan.gateway.message_columns import FRAME_REASONS, MessageColumns
+    from rollcan.gateway.receive_rules import FRAME_REASONS, receive_block
 
     if in_sequence:
         events = [(1, fault, 0.01) for _step, fault, _gap in events]
@@ -503,7 +503,7 @@ def test_the_counter_rule_is_one_frame_by_frame_through_cantools_and_in_columns(
         name: next(s for s in decoder.states if s.name == "STEERING")
         for name, decoder in decoders.items()
     }
-    states["cantools"].unpack = None  # MessageState.accepts, not the decoder's inlined copy
+    states["cantools"].unpack = None  # the per-frame rules on cantools' decode
     verdicts: dict[str, list] = {name: [] for name in decoders}
     for name in ("frames", "cantools"):
         decoder = decoders[name]
@@ -512,10 +512,10 @@ def test_the_counter_rule_is_one_frame_by_frame_through_cantools_and_in_columns(
             decoder.decode(msg, t)
             new = [r for r, n in decoder.counts.rejected.items() if n != before.get(r, 0)]
             verdicts[name].append(new[0] if new else None)
-    columns = MessageColumns(states["columns"], decoders["columns"].counts)
     for a in range(0, len(log), batch):
         part = log[a : a + batch]
-        got = columns.receive(
+        got = receive_block(
+            states["columns"],
             np.array([t for t, _ in part]),
             np.array([len(m.data) for _, m in part]),
             np.array([list(m.data) + [0] * (8 - len(m.data)) for _, m in part], dtype=np.uint8),

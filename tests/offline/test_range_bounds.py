@@ -24,7 +24,7 @@ from rollcan.gateway.config import (
     project_mapping_tables,
 )
 from rollcan.gateway.input_frame_encoder import InputFrameEncoder
-from rollcan.gateway.message_columns import problem
+from rollcan.gateway.receive_rules import block_problem
 from rollcan.gateway.signal_range import decoded_range
 from rollcan.gateway.step import Gateway
 from rollcan.offline.replay import replay
@@ -106,7 +106,7 @@ def test_the_bounds_are_what_the_dbc_gives_widened_by_half_a_step(case) -> None:
 def test_a_raw_at_its_bound_is_in_range_and_one_beyond_is_not(case, tmp_path, columnar) -> None:
     config, log = case
     state = next(s for s in Gateway(config).decoder.states if s.name == IMU)
-    assert problem(state) is None  # so the columnar run takes the IMU in columns
+    assert block_problem(state) is None  # so the columnar run takes the IMU in columns
     replay(log, tmp_path, config, progress=None, columnar=columnar)
     summary = json.loads((tmp_path / "summary.json").read_text())
     beyond = sum(1 for k in range(STEPS) if abs(AY_RAWS[k % len(AY_RAWS)]) == 308)
