@@ -409,6 +409,16 @@ def test_json_and_plot(
     assert (tmp_path / "plots" / "commission.png").stat().st_size > 1000
 
 
+def test_a_drive_shorter_than_the_averages_is_commissioned(
+    scenario_files: Callable[..., object], tmp_path: Path
+) -> None:
+    """The fast rollover's 2.3 s: shorter than the 4 s grade window, which averages over
+    the drive instead (it was a traceback)."""
+    log = scenario_files("fast-rollover").log  # type: ignore[attr-defined]
+    report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
+    assert report.consistent, _problems(report)
+
+
 ORDINARY = (
     "linear",
     "linear-multisine",

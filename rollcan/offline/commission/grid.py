@@ -59,7 +59,9 @@ class Grid:
 
 
 def smooth(values: np.ndarray, usable: np.ndarray, width: int) -> np.ndarray:
-    """Centred moving average of the usable values over `width` steps (NaN where none)."""
+    """Centred moving average of the usable values over `width` steps (NaN where none); a
+    drive shorter than `width` is averaged over its length."""
+    width = min(width, values.size)
     if width <= 1:
         return np.where(usable, values, np.nan)
     v = np.where(usable, values, 0.0)
