@@ -5,7 +5,9 @@ Each wrong config is the project DBC's built-in mapping with one error put in
 (`WRONG`), on short drives of two vehicles (40 s of the linear drive on the Ford Escort,
 40 s of the multisine drive on the VW Vanagon), simulated once and kept in pytest's
 cache keyed by the simulator's sources. The slow sweep runs every case on the other four
-pairs of the three vehicles and both drives, and the correct config on the full scenarios.
+pairs of the three vehicles and both drives, the correct config on the full scenarios of
+all three vehicles (tilted roads among them), and the wrong configs the lateral relation
+and the steering fit judge on the banked curve and the mountain road.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from rollcan.gateway.config import load_config, project_mapping_tables
 from rollcan.offline.commission.analysis import Report, commission
 from rollcan.offline.commission.findings import Status
 from rollcan.offline.commission.fix import MARK, fixed_text, table_text
+from rollcan.offline.commission.relations import TOLERANCE
 from rollcan.resources import package_data
 from rollcan.sim.sensors import SensorModel
 from rollcan.vehicle import load_vehicle
@@ -409,16 +412,6 @@ def test_json_and_plot(
     assert (tmp_path / "plots" / "commission.png").stat().st_size > 1000
 
 
-def test_a_drive_shorter_than_the_averages_is_commissioned(
-    scenario_files: Callable[..., object], tmp_path: Path
-) -> None:
-    """The fast rollover's 2.3 s: shorter than the 4 s grade window, which averages over
-    the drive instead (it was a traceback)."""
-    log = scenario_files("fast-rollover").log  # type: ignore[attr-defined]
-    report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
-    assert report.consistent, _problems(report)
-
-
 ORDINARY = (
     "linear",
     "linear-multisine",
@@ -428,30 +421,93 @@ ORDINARY = (
     "sine-dwell",
     "straight",
     "cross-slope",
+    "banked-curve",
     "grade",
     "mountain-road",
 )
-"""The scenarios a correct config is run on (the default vehicle, full length)."""
+"""The scenarios a correct config is run on (every vehicle, full length)."""
+
+
+@pytest.fixture(scope="session")
+def scenario_log(
+    request: pytest.FixtureRequest, shared_simulator_runs: Path
+) -> Callable[[int, str], Path]:
+    """scenario_log(vehicle, name) -> the full scenario's log on that vehicle (sensor seed
+    0), kept in pytest's cache keyed by the simulator's sources."""
+    from rollcan.sim.scenarios import run_scenario, write_scenario
+
+    root = request.config.cache.mkdir(f"rollcan-commission-scenarios-{sim_key()}")
+
+    def get(vehicle: int, name: str) -> Path:
+        out = root / f"{name}-{vehicle}"
+        log = out / f"{name}.log"
+        if not log.is_file():
+            write_scenario(run_scenario(name, vehicle, cache=shared_simulator_runs), out, 0)
+        return log
+
+    return get
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("vehicle", list(VEHICLES))
 @pytest.mark.parametrize("scenario", ORDINARY)
 def test_a_correct_config_has_no_finding_on_any_scenario(
-    scenario: str, scenario_files: Callable[..., object], tmp_path: Path
+    scenario: str, vehicle: int, scenario_log: Callable[[int, str], Path], tmp_path: Path
 ) -> None:
-    log = scenario_files(scenario).log  # type: ignore[attr-defined]
-    report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
+    log = scenario_log(vehicle, scenario)
+    report = commission(log, load_config(wrong_config("correct", vehicle, tmp_path)))
     assert report.consistent, _problems(report)
 
 
 @pytest.mark.slow
-def test_a_banked_curve_fails_the_lateral_relation_and_nothing_is_guessed(
+def test_a_banked_curve_is_explained_by_its_bank(
+    scenario_log: Callable[[int, str], Path], tmp_path: Path
+) -> None:
+    """A 7 deg banked curve: gravity along the bank takes a third of a_y,m (a plain fit of
+    a_y,m on v_x r reads 0.70), and the lateral relation's road term, a bank of at most
+    8 deg, explains it at slope 1."""
+    log = scenario_log(3, "banked-curve")
+    report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
+    assert report.consistent, _problems(report)
+    assert not report.corrections and not report.renames
+    lat = next(f for f in report.findings if f.check == "relation.lat")
+    assert lat.status is Status.OK
+    ev = lat.evidence
+    assert ev["fit_slope"] < math.exp(-TOLERANCE["lat"])  # the plain fit alone would fail
+    assert ev["road_slope"] == 1.0 and 5.0 < ev["road_bank_deg"] < 7.5
+    assert 0.3 < ev["road_share_over_1deg"] < 0.6  # the cross slope and the banked curve
+    assert "road bank" in lat.message
+
+
+TILTED = ("banked-curve", "mountain-road")
+LATERAL_CASES = ("flip-ay_m", "flip-yaw_rate", "kmh-as-ms", "rad-for-deg-yaw_rate")
+"""The wrong configs the lateral relation judges: its road term must explain none."""
+STEERING_CASES = ("ratio-20pct", "steering-offset", "yaw-bias")
+"""The wrong configs of the steering fit: on the mountain road (speeds 13-19 m/s) it
+measures the car's understeer and finds them."""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("vehicle", list(VEHICLES))
+@pytest.mark.parametrize("scenario", TILTED)
+def test_a_wrong_config_on_a_tilted_road_is_found_and_fixed(
+    scenario: str, vehicle: int, scenario_log: Callable[[int, str], Path], tmp_path: Path
+) -> None:
+    log = scenario_log(vehicle, scenario)
+    cases = LATERAL_CASES + (STEERING_CASES if scenario == "mountain-road" else ())
+    for name in cases:
+        folder = tmp_path / name
+        folder.mkdir()
+        check_case(
+            CASES[name], log, wrong_config(name, vehicle, folder), folder / "fixed.toml", vehicle
+        )
+
+
+def test_a_drive_shorter_than_the_averages_is_commissioned(
     scenario_files: Callable[..., object], tmp_path: Path
 ) -> None:
-    """A 7 deg banked curve is no ordinary drive: gravity along the bank takes a third of
-    a_y,m; the relation says so and no input is changed."""
-    log = scenario_files("banked-curve").log  # type: ignore[attr-defined]
+    """The fast rollover's 2.3 s: shorter than the 4 s grade window and the 2 s road term,
+    which average over the drive instead (it was a traceback)."""
+    log = scenario_files("fast-rollover").log  # type: ignore[attr-defined]
     report = commission(log, load_config(wrong_config("correct", 3, tmp_path)))
-    assert {f.check for f in report.problems} == {"relations", "relation.lat"}
-    assert "banked road" in next(f.message for f in report.problems if f.check == "relations")
-    assert not report.corrections and not report.renames
+    assert report.consistent, _problems(report)

@@ -10,7 +10,7 @@ import pytest
 
 from rollcan.gateway.config import load_config
 from rollcan.gateway.counts import Counts
-from rollcan.offline.commission import health, solve, steering
+from rollcan.offline.commission import health, kinematics, road, solve, steering
 from rollcan.offline.commission.findings import Status
 from rollcan.offline.commission.fits import Fit, fit
 from rollcan.offline.commission.grid import STEP, WHEELS, Grid
@@ -113,3 +113,60 @@ def test_each_message_period_against_the_config() -> None:
     assert found["WHEEL_SPEEDS.period"].status is Status.PROBLEM
     assert {c.period for c in found["WHEEL_SPEEDS.period"].corrections} == {0.04}
     assert found["STEERING.period"].status is Status.OK
+
+
+def _banked_drive(ay_peak: float, bank_deg: float, wiggle: float = 0.3, seconds: float = 60.0):
+    """v_x r of curves both ways (ay_peak m/s^2, 20 s each way) with lane keeping (wiggle
+    m/s^2 at 0.7 Hz), and a_y,m = 1.05 v_x r + g sin of a bank that follows each curve to
+    its inside (bank_deg), ramping with it."""
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, seconds, STEP)
+    curve = np.clip(1.5 * np.sin(2 * np.pi * 0.05 * t), -1, 1)
+    vr = ay_peak * curve + wiggle * np.sin(2 * np.pi * 0.7 * t)
+    bank = -math.radians(bank_deg) * curve
+    ay = 1.05 * vr + 9.81 * np.sin(bank) + rng.normal(0, 0.05, t.size)
+    return ay, vr, np.ones(t.size, dtype=bool)
+
+
+def _lat(ay: np.ndarray, vr: np.ndarray, mask: np.ndarray) -> Relation:
+    f = fit(ay, [vr, np.ones(ay.size)], mask, ay.size)
+    return Relation("lat", f, TOLERANCE["lat"], road=road.road_allowance(ay, vr, mask))
+
+
+def test_a_bank_is_explained_and_a_flipped_sign_or_a_unit_is_not() -> None:
+    ay, vr, mask = _banked_drive(3.5, 7.0)
+    rel = _lat(ay, vr, mask)
+    assert rel.slope < math.exp(-TOLERANCE["lat"])  # a plain fit reads the bank as scale
+    assert rel.usable and rel.holds  # the road term explains it
+    words, ev = rel.road.describe(1.0, *rel.window(1.0))
+    assert 5.5 < ev["road_bank_deg"] < 8.0 and ev["road_share_over_1deg"] > 0.5
+    assert "8 deg" in words
+    flipped = _lat(-ay, vr, mask)
+    assert flipped.usable and not flipped.holds and flipped.holds_for(-1.0)
+    in_g = _lat(ay / 9.81, vr, mask)  # a_y,m mapped in g
+    assert in_g.usable and not in_g.holds and in_g.holds_for(1 / 9.81)
+    kmh = _lat(ay, 3.6 * vr, mask)  # the wheels in km/h taken for m/s
+    assert not kmh.holds and kmh.holds_for(1 / 3.6)
+
+
+def test_a_drive_the_road_alone_could_give_cannot_judge_the_lateral_relation() -> None:
+    # Slow curves of 0.4 m/s^2 on a level road: a bank of 2.5 deg gives as much, and a
+    # flipped sign would be explained too: the relation does not judge.
+    ay, vr, mask = _banked_drive(0.4, 0.0, wiggle=0.0)
+    rel = _lat(ay, vr, mask)
+    assert rel.fit is not None and rel.fit.corr > 0.9
+    assert not rel.road.one_sign and not rel.usable
+    assert rel.road.explains(-1.3, -0.8)
+    # The same curves with lane keeping: faster than a bank changes, they tell the sign.
+    ay, vr, mask = _banked_drive(0.4, 0.0)
+    rel = _lat(ay, vr, mask)
+    assert rel.usable and rel.holds and not rel.holds_for(-1.0)
+
+
+def test_the_understeer_gradient_set_by_the_front_stiffness() -> None:
+    vehicle = load_config(None).vehicle
+    for k in (-0.001, 0.0, 0.0008, 0.004):
+        changed = kinematics.with_understeer(vehicle, k)
+        assert changed is not None and changed.C_r == vehicle.C_r
+        assert changed.understeer_gradient() == pytest.approx(k, abs=1e-12)
+    assert kinematics.with_understeer(vehicle, -1.0) is None  # no C_f > 0 gives it

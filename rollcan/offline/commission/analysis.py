@@ -116,8 +116,12 @@ def _relation_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
         f = rel.fit
         ev = f.evidence(("fit_slope", "fit_intercept")) if f is not None else {}
         ev["slope"] = rel.slope
+        road = ""
+        if rel.road is not None:
+            words, figures = rel.road.describe(1.0, *rel.window(1.0))
+            road, ev = f"; {words}", {**ev, **figures}
         if not rel.usable:
-            corr = f"correlation {f.corr:.2f} over {f.seconds:.0f} s" if f else "no data"
+            corr = f"correlation {f.corr:.2f} over {f.seconds:.0f} s{road}" if f else "no data"
             out.append(
                 Finding(
                     f"relation.{name}",
@@ -135,7 +139,7 @@ def _relation_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
                 involved,
                 Status.OK if sol.consistent or rel.holds else Status.PROBLEM,
                 f"{WHAT[name]}: slope {rel.slope:.4g} +- {rel.slope_se:.2g}, corr "
-                f"{f.corr:.3f}, {f.seconds:.0f} s ({100 * f.share:.0f} % of the drive)",
+                f"{f.corr:.3f}, {f.seconds:.0f} s ({100 * f.share:.0f} % of the drive){road}",
                 ev,
                 "high" if abs(f.corr) > 0.9 else "medium",
             )
@@ -174,7 +178,7 @@ def _solution_findings(rels: dict[str, Relation], sol: solve.Solution) -> list[F
                 Status.PROBLEM,
                 "the relations fail, and no sign or unit error of up to "
                 f"{solve.MAX_CHANGES} inputs explains them (a scale or a model error; a "
-                "banked road or a grade shifts the accelerometers' too): "
+                "road banked beyond 8 deg or a grade shifts the accelerometers' too): "
                 + "; ".join(f"{n} slope {e['slope']:.3g}" for n, e in evidence.items()),
                 {"relations": evidence},
                 "medium",

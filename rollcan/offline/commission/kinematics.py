@@ -6,9 +6,15 @@
   r / delta = v_x / (L + K_us v_x^2), 1/s.
 - `roll_rate_from_ay`: the 1-DOF roll model, eq. (6), driven by a_y,m m/s^2: its roll
   rate, rad/s.
+- `with_understeer`: the vehicle with another understeer gradient K_us (its front
+  cornering stiffness changed, the rear's kept): a data sheet's tyres leave K_us open
+  (the three simulated cars' files give 0; the cars understeer by 0.0002-0.0008
+  rad/(m/s^2)), and `rollcan.offline.commission.steering` measures it where it can.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -23,6 +29,15 @@ def steady_yaw_gain(vehicle: VehicleParams, vx: np.ndarray) -> np.ndarray:
     """Steady-state yaw rate per road-wheel angle, 1/s, at speeds vx m/s."""
     k = vehicle.understeer_gradient()
     return vx / (vehicle.wheelbase + k * vx * vx)
+
+
+def with_understeer(vehicle: VehicleParams, k_us: float) -> VehicleParams | None:
+    """`vehicle` with understeer gradient `k_us` rad/(m/s^2) by its front axle's cornering
+    stiffness (K_us = (m / L) (b / C_f - a / C_r)); None if no positive C_f gives it."""
+    inverse = k_us * vehicle.wheelbase / vehicle.mass + vehicle.a / vehicle.C_r
+    if not np.isfinite(inverse) or inverse <= 0:
+        return None
+    return dataclasses.replace(vehicle, C_f=vehicle.b / inverse)
 
 
 def yaw_from_steering(

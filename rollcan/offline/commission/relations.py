@@ -14,6 +14,12 @@ k (mapped = k * true) it reads the product `powers` of them.
   long      dv_x/dt on a_x,m, both high-passed        k_v / k_ax
   roll      p      on  the 1-DOF model's p from a_y,m k_p / k_ay
 
+The lateral accelerometer reads a road's bank (g sin beta) as well as the car's
+acceleration: `lat` also holds where a road term c(t), a bank of at most 8 deg that
+changes over seconds, explains a_y,m at a slope within the tolerance
+(`rollcan.offline.commission.road`), and judges only where no such term explains a slope
+of the other sign or a unit error (`MAX_SPREAD`).
+
 An accelerometer reads the road's grade (g sin theta) as well as the car's acceleration:
 `long` also compares the two less their moving averages over `GRADE_WINDOW` s, which a
 hill's grade changes too slowly to pass, and keeps whichever fit correlates better (a
@@ -26,6 +32,7 @@ a pitching body reads gravity, the steered wheels' difference is not the rear's)
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass
 
@@ -34,7 +41,8 @@ import numpy as np
 from rollcan.offline.commission import kinematics
 from rollcan.offline.commission.fits import Fit, fit
 from rollcan.offline.commission.grid import STEP, Grid, smooth
-from rollcan.vehicle import DrivenAxle, VehicleParams
+from rollcan.offline.commission.road import RoadAllowance, road_allowance
+from rollcan.vehicle import DrivenAxle, G, VehicleParams
 
 POWERS: dict[str, dict[str, int]] = {
     "lat": {"ay_m": 1, "v": -1, "yaw_rate": -1},
@@ -50,6 +58,13 @@ DRIVEN_TOLERANCE = 0.7
 """The driven axle's wheels slip apart under their drive torque even while a_x,m is small
 (the simulated cars' read 0.9-1.35 of r * track): their difference says left from right,
 not the scale. An all-wheel-drive car's axles both get half of it."""
+
+
+MAX_SPREAD = G * math.exp(-2 * TOLERANCE["lat"])
+"""The widest span (largest / smallest) of the slopes a road's bank lets the lateral
+relation explain for it to judge: under it, a_y,m mapped in g for m/s^2 (a factor 9.81)
+cannot be explained as a correct mapping on a banked road (both ends within the
+tolerance), nor can its sign (the explained slopes have one sign)."""
 
 
 def tolerance(name: str, vehicle: VehicleParams) -> float:
@@ -136,12 +151,17 @@ class Relation:
     tolerance: float
     inverse: bool = False
     """The fit is x on y: the relation's slope is the inverse of the fit's."""
+    road: RoadAllowance | None = None
+    """The lateral relation's: the slopes a road's bank explains (rollcan...road)."""
 
     @property
     def usable(self) -> bool:
-        """A fit with a strong enough correlation over enough of the drive."""
+        """A fit with a strong enough correlation over enough of the drive; with a road
+        allowance, one whose explained slopes have one sign and span under MAX_SPREAD."""
         f = self.fit
-        return f is not None and abs(f.corr) >= MIN_CORR and f.seconds >= MIN_SECONDS
+        if f is None or abs(f.corr) < MIN_CORR or f.seconds < MIN_SECONDS:
+            return False
+        return self.road is None or self.road.spread < MAX_SPREAD
 
     @property
     def slope_se(self) -> float:
@@ -162,9 +182,21 @@ class Relation:
 
     @property
     def holds(self) -> bool:
-        """The slope is positive and within its tolerance of 1."""
-        s = self.slope
-        return s > 0 and abs(float(np.log(s))) <= self.tolerance
+        """The slope is positive and within its tolerance of 1 (`holds_for`)."""
+        return self.holds_for(1.0)
+
+    def holds_for(self, expected: float) -> bool:
+        """The slope has the sign of `expected` and is within the tolerance of it (a log
+        ratio); with a road allowance, some slope there is explained."""
+        if self.road is not None:
+            return self.road.explains(*self.window(expected))
+        ratio = self.slope / expected
+        return ratio > 0 and abs(math.log(ratio)) <= self.tolerance
+
+    def window(self, expected: float) -> tuple[float, float]:
+        """The slopes within the tolerance of `expected`, the smaller first."""
+        a, b = expected * math.exp(-self.tolerance), expected * math.exp(self.tolerance)
+        return min(a, b), max(a, b)
 
     @property
     def slope(self) -> float:
@@ -182,15 +214,20 @@ def relations(grid: Grid, vehicle: VehicleParams, physical: bool) -> dict[str, R
     mov = moving(grid, v, physical)
     out: dict[str, Relation] = {}
 
-    def put(name: str, needs: tuple[str, ...], y, xs, mask, inverse: bool = False) -> None:
+    def put(
+        name: str, needs: tuple[str, ...], y, xs, mask, inverse: bool = False, road=False
+    ) -> None:
         if all(n in s for n in needs):
-            found = fit(y, xs, mask & grid.both(*needs), grid.n)
-            out[name] = Relation(name, found, tolerance(name, vehicle), inverse)
+            steps = mask & grid.both(*needs)
+            found = fit(y, xs, steps, grid.n)
+            allowance = road_allowance(y, xs[0], steps) if road else None
+            out[name] = Relation(name, found, tolerance(name, vehicle), inverse, allowance)
 
     wheels = ("wheel_fl", "wheel_fr", "wheel_rl", "wheel_rr")
     have_wheels = all(w in s for w in wheels)
     if have_wheels:
-        put("lat", ("ay_m", "yaw_rate"), s.get("ay_m"), [v * s.get("yaw_rate", one), one], mov)
+        vr = v * s.get("yaw_rate", one)
+        put("lat", ("ay_m", "yaw_rate"), s.get("ay_m"), [vr, one], mov, road=True)
         track = vehicle.track
         rear = (s["wheel_rr"] - s["wheel_rl"]) / track
         front = (s["wheel_fr"] - s["wheel_fl"]) / track

@@ -74,8 +74,7 @@ def _holds(rel: Relation, factors: dict[str, float]) -> bool:
     expected = 1.0
     for var, power in POWERS[rel.name].items():
         expected *= factors.get(var, 1.0) ** power
-    ratio = rel.slope / expected
-    return ratio > 0 and abs(math.log(ratio)) <= rel.tolerance
+    return rel.holds_for(expected)
 
 
 def solve(rels: dict[str, Relation], present: set[str]) -> Solution:
