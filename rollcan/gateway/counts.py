@@ -91,8 +91,15 @@ class Counts:
         return sum(self.rejected.values())
 
     def copy(self) -> Counts:
-        """An independent copy (for rates between two health lines)."""
-        return copy.deepcopy(self)
+        """An independent copy (for rates between two health lines, and the stats file each
+        second): each Counter copied, its keys and counts being immutable (a quarter of
+        copy.deepcopy's time)."""
+        out = copy.copy(self)
+        for f in dataclasses.fields(out):
+            value = getattr(out, f.name)
+            if isinstance(value, Counter):
+                setattr(out, f.name, Counter(value))
+        return out
 
     def add(self, other: Counts) -> None:
         """Add `other`'s totals to these (a reloaded daemon's counts go on from the

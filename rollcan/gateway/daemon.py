@@ -301,9 +301,10 @@ class Daemon:
 
     def _loop(self) -> int:
         gateway, link, config = self.gateway, self.link, self.config
-        assert gateway is not None and link is not None
+        assert gateway is not None and link is not None and self.stats is not None
         out_link = self.out_link or link
         period = config.period
+        stats_every = self.stats.interval
         clock, sleep = self._clock, self._sleep
         watchdog = self.notifier.watchdog_interval
         t_start = clock()
@@ -311,7 +312,7 @@ class Daemon:
             self._started = t_start
         started = self._started
         next_watchdog = t_start
-        last_health = t_start
+        last_health = last_stats = t_start
         health_before = gateway.counts_snapshot()
         last_save = t_start
         capped_before = link.drains_capped
@@ -391,7 +392,7 @@ class Daemon:
                     f"rejected {counts.total_rejected()}, overruns {counts.overruns}"
                 )
                 self._publish("running", health_before, now - last_health, now - started, result)
-                health_before, last_health = counts, now
+                health_before, last_health, last_stats = counts, now, now
                 if now - last_save >= SAVE_INTERVAL:
                     self.save_adapted()
                     last_save = now
@@ -403,6 +404,10 @@ class Daemon:
                         DRAIN_MAX,
                     )
                     capped_before = link.drains_capped
+            elif now - last_stats >= stats_every:
+                # Between health lines too: `rollcan status` current within a second.
+                self._publish("running", health_before, now - last_health, now - started, result)
+                last_stats = now
             k += 1
         # What came since the last step is received and counted too (not stepped): the
         # final counts cover every frame that reached the daemon before it stopped.

@@ -1,7 +1,9 @@
 """The running daemon's counters and state, as a JSON stats file and Prometheus text.
 
-`rollcan run` writes the stats file every health interval, once when it starts and once when
-it stops (`DaemonStats`); `rollcan status` reads it back (`read_stats`, `format_status`). By
+`rollcan run` writes the stats file once when it starts, then every `STATS_INTERVAL` (1 s;
+the health interval if that is shorter) and at every health line, and once when it stops
+(`DaemonStats`): `rollcan status` shows counts at most a second old from the first second
+on. It reads the file back (`read_stats`, `format_status`). By
 default the file is `$RUNTIME_DIRECTORY/stats.json`, which systemd sets to /run/rollcan for
 a unit with `RuntimeDirectory=rollcan`; a daemon started by hand writes it to the user's own
 folder, `$XDG_RUNTIME_DIR/rollcan/stats.json`, or without XDG_RUNTIME_DIR (a container, su,
@@ -48,6 +50,11 @@ DEFAULT_RUN_DIR = Path("/run/rollcan")
 """Where `rollcan status` looks without RUNTIME_DIRECTORY (the unit's RuntimeDirectory)."""
 
 _RAD = 180.0 / math.pi
+
+STATS_INTERVAL = 1.0
+"""s between two writes of the stats file (between health lines too): a write is one
+small JSON document replaced atomically, a fraction of a millisecond a second on tmpfs
+(docs/gateway.md, the stats file)."""
 
 
 def user_run_dir() -> Path:
@@ -254,10 +261,15 @@ class DaemonStats:
         self.started = time.time()
         self.writes = 0
         self._failed: set[Path] = set()
+        self.interval = (
+            min(STATS_INTERVAL, health_interval) if health_interval > 0 else (STATS_INTERVAL)
+        )
+        """s between the daemon's writes of the file."""
         self._fixed = {
             "config": source,
             "rate_hz": rate_hz,
             "health_interval": health_interval,
+            "stats_interval": self.interval,
             "inputs": list(inputs),
         }
         self._bus = {"interface": interface, "channel": channel}
@@ -524,9 +536,12 @@ def format_status(stats: dict[str, Any], now: float | None = None) -> str:
         if age >= -FUTURE_SLACK
         else f"written {_duration(-age)} in the future"
     )
+    every = stats.get("stats_interval")
+    if isinstance(every, bool) or not isinstance(every, int | float):
+        every = stats["health_interval"]  # a file of an older rollcan: its health lines'
     lines = [
         f"rollcan {stats['rollcan']}, pid {stats['pid']}: {state}, up {_duration(stats['uptime'])}"
-        f" ({written}, every {stats['health_interval']:g} s)",
+        f" ({written}, every {every:g} s)",
         f"config    {stats['config']}, {stats['rate_hz']:g} Hz",
         f"bus       {bus['interface']} {bus['channel']}: {'up' if bus['up'] else 'DOWN'}, "
         f"{c['bus_errors']} errors, {c['bus_reopens']} reopens",

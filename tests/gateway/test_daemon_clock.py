@@ -7,6 +7,7 @@ give the same steps bit for bit, and a late wake-up is counted as the overruns i
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -140,3 +141,30 @@ def test_the_step_observer_sees_every_step_and_one_that_fails_is_dropped(config,
     assert calls == 3 and daemon.on_step is None  # dropped, not called again
     assert len([e for e in daemon.gateway.journal if e[0] == "step"]) == len(steps)
     assert daemon.gateway.counts.loop_errors == 0 and len(frames) > 0
+
+
+def test_the_stats_file_is_current_within_a_second_of_the_start(config, channel) -> None:
+    """With health lines a minute apart (the default), the stats file still carries the
+    counts of the last second: `rollcan status` does not show the start's zeros."""
+    config = dataclasses.replace(config, health_interval=60.0)
+    period = config.period
+    times: list[float] = []
+    seen: list[tuple[int, dict]] = []  # (steps done, the stats file then)
+
+    def look(result) -> None:
+        times.append(result.now)
+        if not seen and result.now - times[0] >= 1.5 - period / 2:
+            seen.append((len(times), json.loads(config.stats_file.read_text())))
+
+    daemon, _, _ = _run(config, channel, late=False, on_step=look)
+    steps, stats = seen[0]
+    # Written at most a second (and a step) before, with the counts of then.
+    assert steps - round(1.0 / period) - 1 <= stats["counts"]["steps"] <= steps
+    assert stats["uptime"] >= 1.5 - 1.0 - period
+    assert stats["counts"]["decoded"] > 0 and stats["last_step"] is not None
+    assert stats["state"] == "running" and stats["stats_interval"] == 1.0
+    assert stats["rates"]["steps"] == pytest.approx(1.0 / period, rel=0.02)
+    # One write a second, not one a step: at start, at 1 s and 2 s, at stop.
+    final = json.loads(config.stats_file.read_text())
+    assert final["state"] == "stopped" and final["writes"] == 4
+    assert final["counts"]["steps"] == daemon.gateway.counts.steps

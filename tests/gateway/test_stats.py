@@ -9,6 +9,7 @@ import os
 import tempfile
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 import can
@@ -104,6 +105,25 @@ def test_daemon_writes_its_stats_while_running_and_at_stop(
     }
     assert per_message == final["counts"]["decoded_by_message"]
     assert not list(tmp_path.glob(".*.tmp")), "a temporary file was left behind"
+
+
+def test_a_counts_copy_is_independent_of_the_running_counts() -> None:
+    counts = Counts(received=7, steps=3)
+    counts.rejected[Reject.CRC] = 2
+    counts.signal_rejected[("ay_m", Reject.RANGE)] = 1
+    snapshot = counts.copy()
+    assert snapshot == counts
+    for f in dataclasses.fields(Counts):  # every Counter is a copy of its own
+        value = getattr(counts, f.name)
+        if isinstance(value, Counter):
+            value["later"] += 1
+    counts.received += 1
+    assert snapshot.received == 7 and snapshot.rejected == {Reject.CRC: 2}
+    assert all(
+        "later" not in getattr(snapshot, f.name)
+        for f in dataclasses.fields(Counts)
+        if isinstance(getattr(snapshot, f.name), Counter)
+    )
 
 
 def test_counters_with_labels_in_prometheus_text(tmp_path: Path) -> None:
