@@ -94,7 +94,8 @@ class JournalGateway(Gateway):
     def step(self, now: float, dt: float | None = None):
         with self._journal_lock:
             result = super().step(now, dt)
-            self.journal.append(("step", now, dt, result))
+            # the overruns counted so far: deadlines the loop skipped before this step
+            self.journal.append(("step", now, dt, result, self.counts.overruns))
             return result
 
 
@@ -143,13 +144,16 @@ def _live_equals_offline(project_config, channel, log, p90, roll_tolerance):
             replayed += [bytes(f.data) for f in offline.step(entry[1], entry[2]).frames]
     assert replayed == computed
     # 3. The loop ran on absolute 10 ms deadlines: every deadline was stepped or counted
-    #    as an overrun (a loaded machine overruns; it must not drift or catch up).
+    #    as an overrun (a loaded machine overruns; it must not drift or catch up). The
+    #    span counted is the first step's to the last: deadlines skipped before the first
+    #    step (a stall while the daemon starts) are overruns outside it.
     times = [e[1] for e in steps]
+    overruns_in_span = counts.overruns - steps[0][4]
     assert all(
         b - a == pytest.approx(0.01 * round((b - a) / 0.01), abs=1e-6)
         for a, b in itertools.pairwise(times)
     )
-    assert counts.steps + counts.overruns == round((times[-1] - times[0]) / 0.01) + 1
+    assert counts.steps + overruns_in_span == round((times[-1] - times[0]) / 0.01) + 1
     assert counts.overruns < 0.2 * counts.steps
     # 4. The log as the daemon's host would record it (candump-style: each frame stamped
     #    when it arrived), stepped by run_frames on the log's own clock as `rollcan
