@@ -424,8 +424,10 @@ ORDINARY = (
     "banked-curve",
     "grade",
     "mountain-road",
+    "parking",
 )
-"""The scenarios a correct config is run on (every vehicle, full length)."""
+"""The scenarios a correct config is run on (every vehicle, full length; parking: turns at
+full lock, where the front axle runs faster than the rear by the turn's geometry)."""
 
 
 @pytest.fixture(scope="session")

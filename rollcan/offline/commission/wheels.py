@@ -25,6 +25,9 @@ SCALE_TOLERANCE = 0.03
 """A wheel more than 3 % off the others' median while driving straight is mis-scaled."""
 TRACTION = 0.3
 MIN_SECONDS = 5.0
+TURN_LIMIT = 0.045
+"""|L r / v| below which a turn's geometry (the front axle on the larger circle) adds
+less than 0.1 % to the traction slip the front/rear check measures."""
 
 
 def _describe_ratio(ratio: float) -> tuple[float, str]:
@@ -145,6 +148,11 @@ def front_rear(grid: Grid, vehicle: VehicleParams, ax_sign: float | None) -> Fin
     with np.errstate(invalid="ignore", divide="ignore"):
         y = (driven - other) / v
         mask = moving(grid, v, False) & (ax > TRACTION) & grid.both(*names)
+        if "yaw_rate" in s:
+            # In a turn the front axle runs on the larger circle, faster than the rear by
+            # sqrt(1 + (L r / v)^2) - 1 (11 % at full lock at 2 m/s), which a pull-away in
+            # a turn reads as slip: only where that is below 0.1 % of the speed.
+            mask &= np.abs(vehicle.wheelbase * s["yaw_rate"] / v) < TURN_LIMIT
     f = fit(y, [ax, np.ones(grid.n)], mask, grid.n)
     if f is None or f.seconds < MIN_SECONDS:
         return Finding(
